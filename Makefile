@@ -1,0 +1,34 @@
+# mjx-cdpr: `make test` and `make train` work on a fresh machine (they install first).
+PYTHON ?= python3
+VENV ?= .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed-stamp
+PYTEST_ARGS ?=
+TRAIN_ARGS ?=
+EVAL_ARGS ?=
+BENCH_ARGS ?=
+
+.PHONY: install test train eval bench clean
+
+install: $(STAMP)
+
+$(STAMP): pyproject.toml
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -e '.[test]'
+	touch $(STAMP)
+
+test: install
+	XLA_FLAGS="$${XLA_FLAGS:---xla_force_host_platform_device_count=4}" $(PY) -m pytest -q $(PYTEST_ARGS)
+
+train: install
+	$(VENV)/bin/mjx-cdpr-train $(TRAIN_ARGS)
+
+eval: install
+	$(VENV)/bin/mjx-cdpr-eval $(EVAL_ARGS)
+
+bench: install
+	$(VENV)/bin/mjx-cdpr-bench $(BENCH_ARGS)
+
+clean:
+	rm -rf $(VENV) runs .pytest_cache
