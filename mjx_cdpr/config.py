@@ -1,0 +1,130 @@
+"""Environment configuration: every tunable of the CDPR tasks, with the spec's defaults.
+
+API:
+    EnvConfig(...)            frozen dataclass; construct with keyword overrides.
+    EnvConfig.validate()      raises ValueError naming the bad field and its allowed range.
+    EnvConfig.replace(**kw)   validated copy with some fields changed.
+    OBJECT_NAMES              the eight object categories, in model order.
+    ACTION_DIM                5 = (dx, dy, dz, dyaw, gripper) per sub-action.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+
+OBJECT_NAMES: tuple[str, ...] = ("apple", "baseball", "bowl", "cup", "mug", "peach", "pear", "plate")
+ACTION_DIM = 5
+IMPLS = ("warp", "jax")
+INSTRUCTION_SETS = ("directions", "all")
+
+
+@dataclasses.dataclass(frozen=True)
+class EnvConfig:
+    # Simulation backend. The batch renderer needs Warp data, so render=True requires impl="warp".
+    impl: str = "warp"
+    render: bool = True
+    image_size: int = 224
+    # Decision / control timing.
+    chunk: int = 8
+    ctrl_dt: float = 0.05
+    episode_decisions: int = 4
+    instructions: str = "directions"
+    # Scene sampling (spec section 5).
+    min_objects: int = 2
+    max_objects: int = 3
+    object_xy_bound: float = 0.30
+    min_object_gap: float = 0.03
+    min_ee_distance: float = 0.12
+    ee_start_xy_bound: float = 0.18
+    ee_start_z: float = 0.40
+    scene_candidates: int = 64
+    # Tasks and success (spec section 6).
+    direction_goal_distance: float = 0.25
+    direction_success_distance: float = 0.20
+    object_success_radius: float = 0.05
+    object_success_radius_tight: float = 0.02
+    # Reward r_t = w_p (d_{t-1} - d_t) + b_s 1[success] - w_a P(a) + w_prox / (1 + (d/s)^2).
+    progress_weight: float = 10.0
+    success_bonus: float = 1.0
+    saturation_weight: float = 0.1
+    saturation_threshold: float = 0.95
+    proximity_weight: float = 0.0
+    proximity_scale: float = 0.05
+    # Domain randomisation, per world, resampled every episode.
+    domain_randomization: bool = True
+    color_jitter: float = 0.08
+    light_intensity_range: tuple[float, float] = (0.7, 1.3)
+    light_direction_noise: float = 0.15
+    camera_position_noise: float = 0.01
+    camera_rotation_noise: float = 0.02
+    # Disjoint seed streams for scenes (jax.random.fold_in ids).
+    train_stream: int = 0
+    eval_stream: int = 1
+
+    def __post_init__(self):
+        self.validate()
+
+    def replace(self, **changes) -> "EnvConfig":
+        return dataclasses.replace(self, **changes)
+
+    @property
+    def action_size(self) -> int:
+        return self.chunk * ACTION_DIM
+
+    def validate(self) -> "EnvConfig":
+        def check(name: str, ok: bool, allowed: str):
+            if not ok:
+                raise ValueError(f"EnvConfig.{name}={getattr(self, name)!r} is invalid: must be {allowed}")
+
+        def positive(name: str):
+            value = getattr(self, name)
+            check(name, isinstance(value, (int, float)) and math.isfinite(value) and value > 0, "a finite number > 0")
+
+        def non_negative(name: str):
+            value = getattr(self, name)
+            check(name, isinstance(value, (int, float)) and math.isfinite(value) and value >= 0, "a finite number >= 0")
+
+        check("impl", self.impl in IMPLS, f"one of {IMPLS}")
+        check("render", isinstance(self.render, bool), "a bool")
+        check("render", not (self.render and self.impl != "warp"),
+              "False when impl='jax' (the MJX batch renderer needs Warp data: use impl='warp' to render)")
+        check("image_size", isinstance(self.image_size, int) and 8 <= self.image_size <= 1024, "an int in [8, 1024]")
+        check("chunk", isinstance(self.chunk, int) and 1 <= self.chunk <= 64, "an int in [1, 64]")
+        positive("ctrl_dt")
+        check("episode_decisions", isinstance(self.episode_decisions, int) and self.episode_decisions >= 1,
+              "an int >= 1")
+        check("instructions", self.instructions in INSTRUCTION_SETS, f"one of {INSTRUCTION_SETS}")
+        check("min_objects", isinstance(self.min_objects, int) and 1 <= self.min_objects <= len(OBJECT_NAMES),
+              f"an int in [1, {len(OBJECT_NAMES)}]")
+        check("max_objects",
+              isinstance(self.max_objects, int) and self.min_objects <= self.max_objects <= len(OBJECT_NAMES),
+              f"an int in [min_objects={self.min_objects}, {len(OBJECT_NAMES)}]")
+        check("object_xy_bound", 0 < self.object_xy_bound <= 0.45, "in (0, 0.45] m (the workspace box)")
+        non_negative("min_object_gap")
+        non_negative("min_ee_distance")
+        check("ee_start_xy_bound", 0 <= self.ee_start_xy_bound <= 0.45, "in [0, 0.45] m (the workspace box)")
+        check("ee_start_z", 0.2 <= self.ee_start_z <= 0.60, "in [0.2, 0.60] m (the workspace box)")
+        check("scene_candidates", isinstance(self.scene_candidates, int) and self.scene_candidates >= 1,
+              "an int >= 1")
+        positive("direction_goal_distance")
+        check("direction_success_distance", 0 < self.direction_success_distance <= self.direction_goal_distance,
+              f"in (0, direction_goal_distance={self.direction_goal_distance}]")
+        positive("object_success_radius")
+        check("object_success_radius_tight", 0 < self.object_success_radius_tight <= self.object_success_radius,
+              f"in (0, object_success_radius={self.object_success_radius}]")
+        non_negative("progress_weight")
+        non_negative("success_bonus")
+        non_negative("saturation_weight")
+        check("saturation_threshold", 0 <= self.saturation_threshold < 1, "in [0, 1)")
+        non_negative("proximity_weight")
+        positive("proximity_scale")
+        check("domain_randomization", isinstance(self.domain_randomization, bool), "a bool")
+        check("color_jitter", 0 <= self.color_jitter <= 0.5, "in [0, 0.5]")
+        lo, hi = self.light_intensity_range
+        check("light_intensity_range", 0 < lo <= hi <= 3, "(lo, hi) with 0 < lo <= hi <= 3")
+        check("light_direction_noise", 0 <= self.light_direction_noise <= 0.5, "in [0, 0.5] (unit-vector noise)")
+        check("camera_position_noise", 0 <= self.camera_position_noise <= 0.05, "in [0, 0.05] m")
+        check("camera_rotation_noise", 0 <= self.camera_rotation_noise <= 0.1, "in [0, 0.1] rad")
+        check("eval_stream", self.eval_stream != self.train_stream,
+              f"different from train_stream={self.train_stream} (disjoint seed streams)")
+        return self

@@ -1,0 +1,512 @@
+"""The CDPR MuJoCo model: composition, index tables, cable geometry and resets.
+
+Public API (names are stable; part B builds on them):
+
+- ``OBJECT_NAMES``: the eight object categories, in order (apple .. plate).
+- ``PARK_POSITIONS``: float (8, 3) body-origin positions where inactive objects rest, on the floor
+  behind the overview camera (y = -6), outside every camera's view.
+- ``DEFAULT_TIMESTEP`` (0.01 s, ``implicitfast``): 5 physics substeps per 0.05 s control tick.
+- ``build_model(config=None, *, timestep=..., integrator=..., iterations=..., ls_iterations=...,
+  object_collisions=True, assets_dir=None) -> (mujoco.MjModel, ModelIndex)``: robot + table +
+  cameras + lights + all eight objects (each a free body, parked). ``config`` may be any object with
+  some of those names as attributes (e.g. part B's EnvConfig); explicit keywords win.
+- ``ModelIndex``: frozen dataclass of python ints / floats / numpy arrays (ids, qpos/qvel addresses,
+  cable geometry, workspace facts). Hashable by identity, so it can be a static jit argument.
+- ``cable_lengths(index, attach_pos)``: the EE-side length of each cable (attach point -> over the top
+  pulley -> to the cable's mid-height site), computed exactly as MuJoCo wraps the tendon. Pure JAX.
+- ``measured_cable_lengths(index, data)``: the same quantity read off ``data.ten_length`` and the
+  slider positions (works for ``mujoco.MjData`` and MJX ``Data`` of either impl).
+- ``taut_slider_positions(index, ee_pos)``: slider positions that put every tendon at its length limit.
+- ``static_tensions(index, ee_pos)``: static cable tensions (N) holding the EE at rest (max-min split).
+- ``reset_qpos(index, ee_pos, ee_yaw, object_pos) -> (qpos, ctrl)``: pure JAX reset: EE base at
+  ``ee_pos`` (upright, tool yaw ``ee_yaw``, gripper open), objects at ``object_pos`` (body origins, (8, 3);
+  use ``index.object_rest_z`` for "on the table" heights or ``PARK_POSITIONS``), sliders pre-loaded so each
+  cable sits exactly at its length limit.
+- ``ee_yaw(index, qpos)``: tool yaw (base yaw + hinge angle) from ``qpos``.
+
+Conventions: the "EE position" is the EE base body origin; the cables attach ``index.attach_offset``
+(0.08 m) above it at the site ``topcenter``. The gripper opening is the finger joint position
+(0 closed .. 0.03 open, per finger). Tendon length = cable length + ``cable_const`` +
+``slider_dl_dq`` * slider position, with ``slider_dl_dq`` == 1 by construction (each winch slides along
+its cable's horizontal exit line).
+"""
+from __future__ import annotations
+
+import dataclasses
+import os
+from pathlib import Path
+from typing import Any, Optional
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+
+ASSETS_DIR = Path(__file__).resolve().parent.parent / "assets"
+ROBOT_XML = "cdpr.xml"
+OBJECT_NAMES = ("apple", "baseball", "bowl", "cup", "mug", "peach", "pear", "plate")
+OBJECT_PREFIX = "obj/"
+NUM_CABLES = 4
+DEFAULT_TIMESTEP = 0.01
+DEFAULT_INTEGRATOR = "implicitfast"
+GRIPPER_OPEN = 0.03
+GRIPPER_CLOSED = 0.0
+
+# Inactive objects rest on the floor 6 m behind the overview camera (which sits at y = -1.3 looking
+# towards +y), 0.5 m apart so they never touch. Body origins are the objects' resting bottoms.
+PARK_POSITIONS = np.array([[-1.75 + 0.5 * i, -6.0, 0.0] for i in range(len(OBJECT_NAMES))])
+
+_INTEGRATORS = {
+    "euler": mujoco.mjtIntegrator.mjINT_EULER,
+    "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST,
+    "implicit": mujoco.mjtIntegrator.mjINT_IMPLICIT,
+    "rk4": mujoco.mjtIntegrator.mjINT_RK4,
+}
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class ModelIndex:
+    """Ids, addresses and geometry of one built model. All fields are python scalars/tuples or numpy."""
+
+    # sizes / timing
+    nq: int
+    nv: int
+    nu: int
+    timestep: float
+    qpos0: np.ndarray                # (nq,) model default qpos (objects parked)
+    # cables / winches
+    tendon_ids: np.ndarray           # (4,)
+    slider_joint_ids: np.ndarray     # (4,)
+    slider_qpos_adr: np.ndarray      # (4,)
+    slider_dof_adr: np.ndarray       # (4,)
+    slider_act_ids: np.ndarray       # (4,)
+    slider_ctrl_range: np.ndarray    # (4, 2)
+    slider_kp: np.ndarray            # (4,) servo stiffness of each winch
+    cable_max_length: np.ndarray     # (4,) tendon upper length limit (4.235)
+    cable_const: np.ndarray          # (4,) tendon length not on the EE side and not slider travel
+    slider_dl_dq: np.ndarray         # (4,) d(tendon length)/d(slider position), == 1
+    pulley_pos: np.ndarray           # (4, 3) top pulley centres
+    pulley_mat: np.ndarray           # (4, 3, 3) top pulley frames (columns = local axes; z = cylinder axis)
+    pulley_radius: np.ndarray        # (4,)
+    pulley_side: np.ndarray          # (4, 3) top pulley sidesite positions (choose the wrap side)
+    cable_mid: np.ndarray            # (4, 3) mid-height site of each cable (end of its EE-side length)
+    anchors: np.ndarray              # (4, 3) top pulley contact points for the EE at its XML pose (0, 0, 0.4)
+    attach_offset: np.ndarray        # (3,) topcenter site in the EE base frame
+    # end effector
+    ee_body_id: int
+    ee_joint_id: int
+    ee_qpos_adr: int                 # free joint: pos at [adr:adr+3], quat at [adr+3:adr+7]
+    ee_qvel_adr: int
+    ee_mass: float                   # total mass hanging on the cables (EE subtree)
+    topcenter_site_id: int
+    gripper_site_id: int
+    yaw_joint_id: int
+    yaw_qpos_adr: int
+    yaw_dof_adr: int
+    yaw_act_id: int
+    yaw_range: np.ndarray            # (2,) rad
+    stabiliser_qpos_adr: int         # ball joint quat at [adr:adr+4]
+    gripper_joint_ids: np.ndarray    # (2,) right (actuated), left (coupled)
+    gripper_qpos_adr: np.ndarray     # (2,)
+    gripper_act_id: int
+    gripper_open: float
+    gripper_closed: float
+    ee_bottom_clearance: float       # EE base origin height above the lowest EE geom point
+    ee_geom_ids: np.ndarray          # visual geoms of the robot EE
+    # objects
+    object_names: tuple
+    object_body_ids: np.ndarray      # (8,)
+    object_joint_ids: np.ndarray     # (8,)
+    object_qpos_adr: np.ndarray      # (8,) free joint pos at [adr:adr+3], quat at [adr+3:adr+7]
+    object_qvel_adr: np.ndarray      # (8,)
+    object_geom_ids: tuple           # 8 numpy arrays: every visual geom of each object
+    object_main_geom_ids: np.ndarray  # (8,) the main body ("skin") geom of each object
+    object_collision_geom_ids: np.ndarray  # (8,) the collision proxy of each object
+    object_rest_z: np.ndarray        # (8,) body-origin z that rests an upright object on the table
+    object_radius: np.ndarray        # (8,) horizontal radius of each object's collision proxy
+    park_positions: np.ndarray       # (8, 3) == PARK_POSITIONS
+    # world
+    table_geom_id: int
+    floor_geom_id: int
+    table_top: float                 # z of the table surface
+    table_half_size: np.ndarray      # (2,) table half extents in x, y
+    overview_cam_id: int
+    wrist_cam_id: int
+    camera_names: tuple              # ("overview", "wrist") in camera-id order
+    light_ids: np.ndarray            # (nlight,)
+
+    @property
+    def n_objects(self) -> int:
+        return len(self.object_names)
+
+    def n_substeps(self, ctrl_dt: float) -> int:
+        """Physics substeps per control tick; raises if ``ctrl_dt`` is not a multiple of the timestep."""
+        n = int(round(ctrl_dt / self.timestep))
+        if n < 1 or abs(n * self.timestep - ctrl_dt) > 1e-9:
+            raise ValueError(f"ctrl_dt={ctrl_dt} is not an integer multiple of timestep={self.timestep}")
+        return n
+
+
+# ----------------------------------------------------------------------------------------------
+# model composition
+
+
+def _require(path: Path, what: str) -> Path:
+    if not path.is_file():
+        raise FileNotFoundError(f"missing CDPR asset file ({what}): {path}")
+    return path
+
+
+def _setting(config: Any, name: str, value: Any, default: Any) -> Any:
+    if value is not None:
+        return value
+    if config is not None and getattr(config, name, None) is not None:
+        return getattr(config, name)
+    return default
+
+
+def build_spec(assets_dir: Optional[os.PathLike] = None, object_collisions: bool = True) -> mujoco.MjSpec:
+    """The robot spec with all eight objects attached (parked). Raises FileNotFoundError on missing files."""
+    assets = Path(assets_dir) if assets_dir is not None else ASSETS_DIR
+    spec = mujoco.MjSpec.from_file(str(_require(assets / ROBOT_XML, "robot MJCF")))
+    for name, park in zip(OBJECT_NAMES, PARK_POSITIONS):
+        obj_xml = _require(assets / "objects" / f"{name}.xml", f"object MJCF '{name}'")
+        child = mujoco.MjSpec.from_file(str(obj_xml))
+        for mesh in child.meshes:  # resolve mesh files against the object's own folder
+            mesh_path = obj_xml.parent / (child.meshdir or "") / mesh.file
+            mesh.file = str(_require(mesh_path.resolve(), f"mesh of object '{name}'"))
+        if not object_collisions:  # objects still touch the world and the gripper, not each other
+            for geom in child.geoms:
+                if geom.contype & 2:
+                    geom.conaffinity = geom.conaffinity & ~2
+        frame = spec.worldbody.add_frame(pos=park)
+        spec.attach(child, frame=frame, prefix=OBJECT_PREFIX)
+    return spec
+
+
+def build_model(
+    config: Any = None,
+    *,
+    timestep: Optional[float] = None,
+    integrator: Optional[str] = None,
+    iterations: Optional[int] = None,
+    ls_iterations: Optional[int] = None,
+    object_collisions: Optional[bool] = None,
+    assets_dir: Optional[os.PathLike] = None,
+) -> tuple[mujoco.MjModel, ModelIndex]:
+    """Compose robot + objects and compile. See the module docstring."""
+    timestep = float(_setting(config, "timestep", timestep, DEFAULT_TIMESTEP))
+    integrator = str(_setting(config, "integrator", integrator, DEFAULT_INTEGRATOR)).lower()
+    object_collisions = bool(_setting(config, "object_collisions", object_collisions, True))
+    if integrator not in _INTEGRATORS:
+        raise ValueError(f"integrator must be one of {sorted(_INTEGRATORS)}, got {integrator!r}")
+    spec = build_spec(assets_dir, object_collisions=object_collisions)
+    spec.option.timestep = timestep
+    spec.option.integrator = _INTEGRATORS[integrator]
+    iterations = _setting(config, "solver_iterations", iterations, None)
+    ls_iterations = _setting(config, "ls_iterations", ls_iterations, None)
+    if iterations is not None:
+        spec.option.iterations = int(iterations)
+    if ls_iterations is not None:
+        spec.option.ls_iterations = int(ls_iterations)
+    m = spec.compile()
+    return m, make_index(m)
+
+
+def _id(m: mujoco.MjModel, obj: mujoco.mjtObj, name: str) -> int:
+    i = mujoco.mj_name2id(m, obj, name)
+    if i < 0:
+        raise KeyError(f"model has no {obj.name[5:].lower()} named {name!r}")
+    return int(i)
+
+
+def make_index(m: mujoco.MjModel) -> ModelIndex:
+    """Read ids, addresses and cable geometry off a compiled CDPR model."""
+    J, B, G, S, T, A, C = (mujoco.mjtObj.mjOBJ_JOINT, mujoco.mjtObj.mjOBJ_BODY, mujoco.mjtObj.mjOBJ_GEOM,
+                           mujoco.mjtObj.mjOBJ_SITE, mujoco.mjtObj.mjOBJ_TENDON,
+                           mujoco.mjtObj.mjOBJ_ACTUATOR, mujoco.mjtObj.mjOBJ_CAMERA)
+    i4 = range(NUM_CABLES)
+    tendon_ids = np.array([_id(m, T, f"cable{i}") for i in i4])
+    slider_j = np.array([_id(m, J, f"winch{i}") for i in i4])
+    slider_act = np.array([_id(m, A, f"winch{i}") for i in i4])
+    rotor = np.array([_id(m, G, f"rotor{i}") for i in i4])
+    ee_body = _id(m, B, "ee")
+    ee_joint = _id(m, J, "ee_free")
+    yaw_j = _id(m, J, "ee_yaw")
+    grip_j = np.array([_id(m, J, "finger_right"), _id(m, J, "finger_left")])
+    obj_body = np.array([_id(m, B, OBJECT_PREFIX + n) for n in OBJECT_NAMES])
+    obj_joint = np.array([_id(m, J, f"{OBJECT_PREFIX}{n}_free") for n in OBJECT_NAMES])
+    topcenter = _id(m, S, "topcenter")
+
+    # Geometry at the default pose (EE at its XML position, sliders at 0).
+    d = mujoco.MjData(m)
+    mujoco.mj_forward(m, d)
+    attach_offset = d.site_xpos[topcenter] - d.xpos[ee_body]
+    pulley_pos = d.geom_xpos[rotor].copy()
+    pulley_mat = d.geom_xmat[rotor].reshape(NUM_CABLES, 3, 3).copy()
+    pulley_side = np.array([d.site_xpos[_id(m, S, f"rotor{i}_side")] for i in i4])
+    cable_mid = np.array([d.site_xpos[_id(m, S, f"cable{i}_mid")] for i in i4])
+    radius = m.geom_size[rotor, 0].copy()
+    geo = dict(pulley_pos=pulley_pos, pulley_mat=pulley_mat, pulley_radius=radius,
+               pulley_side=pulley_side, cable_mid=cable_mid)
+    ee_side, w0, _ = _cable_geometry(geo, d.site_xpos[topcenter], xp=np)
+    slider_q = d.qpos[m.jnt_qposadr[slider_j]]
+    cable_const = d.ten_length[tendon_ids] - ee_side - slider_q
+    # d(tendon length)/d(slider q), by finite difference
+    eps = 1e-4
+    d2 = mujoco.MjData(m)
+    d2.qpos[:] = d.qpos
+    d2.qpos[m.jnt_qposadr[slider_j]] += eps
+    mujoco.mj_forward(m, d2)
+    dl_dq = (d2.ten_length[tendon_ids] - d.ten_length[tendon_ids]) / eps
+
+    # EE geometry: lowest point of the EE's geoms (AABBs in the default upright pose)
+    ee_bodies = [b for b in range(m.nbody) if _is_descendant(m, b, ee_body)]
+    ee_geoms = np.array([g for g in range(m.ngeom) if m.geom_bodyid[g] in ee_bodies])
+    lowest = min(_geom_world_aabb(m, d, g)[0][2] for g in ee_geoms)
+    ee_bottom = float(d.xpos[ee_body][2] - lowest)
+    ee_mass = float(m.body_subtreemass[ee_body])
+
+    # objects
+    obj_geoms, main_geoms, coll_geoms, rest_z, obj_radius = [], [], [], [], []
+    table = _id(m, G, "table")
+    table_top = float(m.geom_pos[table][2] + m.geom_size[table][2])
+    for n, b in zip(OBJECT_NAMES, obj_body):
+        gs = np.array([g for g in range(m.ngeom) if m.geom_bodyid[g] == b])
+        vis = np.array([g for g in gs if m.geom_group[g] <= 2])
+        col = [g for g in gs if m.geom_contype[g] != 0]
+        if len(col) != 1:
+            raise ValueError(f"object {n!r} must have exactly one collision geom, has {len(col)}")
+        obj_geoms.append(vis)
+        main_geoms.append(_id(m, G, f"{OBJECT_PREFIX}{n}_body"))
+        coll_geoms.append(col[0])
+        lo, hi = _geom_world_aabb(m, d, col[0])
+        rest_z.append(table_top + (d.xpos[b][2] - lo[2]))
+        obj_radius.append(0.5 * max(hi[0] - lo[0], hi[1] - lo[1]))
+
+    yaw_act = _id(m, A, "yaw")
+    anchors = np.asarray(w0)
+    idx = ModelIndex(
+        nq=m.nq, nv=m.nv, nu=m.nu, timestep=float(m.opt.timestep), qpos0=m.qpos0.copy(),
+        tendon_ids=tendon_ids, slider_joint_ids=slider_j, slider_qpos_adr=m.jnt_qposadr[slider_j].copy(),
+        slider_dof_adr=m.jnt_dofadr[slider_j].copy(), slider_act_ids=slider_act,
+        slider_ctrl_range=m.actuator_ctrlrange[slider_act].copy(),
+        slider_kp=m.actuator_gainprm[slider_act, 0].copy(),
+        cable_max_length=m.tendon_range[tendon_ids, 1].copy(), cable_const=cable_const,
+        slider_dl_dq=dl_dq, **geo, anchors=anchors, attach_offset=attach_offset,
+        ee_body_id=ee_body, ee_joint_id=ee_joint, ee_qpos_adr=int(m.jnt_qposadr[ee_joint]),
+        ee_qvel_adr=int(m.jnt_dofadr[ee_joint]), ee_mass=ee_mass, topcenter_site_id=topcenter,
+        gripper_site_id=_id(m, S, "gripper_center"), yaw_joint_id=yaw_j,
+        yaw_qpos_adr=int(m.jnt_qposadr[yaw_j]), yaw_dof_adr=int(m.jnt_dofadr[yaw_j]), yaw_act_id=yaw_act,
+        yaw_range=m.jnt_range[yaw_j].copy(),
+        stabiliser_qpos_adr=int(m.jnt_qposadr[_id(m, J, "ee_stabiliser")]),
+        gripper_joint_ids=grip_j, gripper_qpos_adr=m.jnt_qposadr[grip_j].copy(),
+        gripper_act_id=_id(m, A, "gripper"), gripper_open=GRIPPER_OPEN, gripper_closed=GRIPPER_CLOSED,
+        ee_bottom_clearance=ee_bottom, ee_geom_ids=np.array([g for g in ee_geoms if m.geom_group[g] <= 2]),
+        object_names=OBJECT_NAMES, object_body_ids=obj_body, object_joint_ids=obj_joint,
+        object_qpos_adr=m.jnt_qposadr[obj_joint].copy(), object_qvel_adr=m.jnt_dofadr[obj_joint].copy(),
+        object_geom_ids=tuple(obj_geoms), object_main_geom_ids=np.array(main_geoms),
+        object_collision_geom_ids=np.array(coll_geoms), object_rest_z=np.array(rest_z),
+        object_radius=np.array(obj_radius), park_positions=PARK_POSITIONS.copy(),
+        table_geom_id=table, floor_geom_id=_id(m, G, "floor"), table_top=table_top,
+        table_half_size=m.geom_size[table][:2].copy(),
+        overview_cam_id=_id(m, C, "overview"), wrist_cam_id=_id(m, C, "wrist"),
+        camera_names=tuple(m.camera(i).name for i in range(m.ncam)),
+        light_ids=np.arange(m.nlight),
+    )
+    return idx
+
+
+def _is_descendant(m: mujoco.MjModel, body: int, ancestor: int) -> bool:
+    while body > 0:
+        if body == ancestor:
+            return True
+        body = m.body_parentid[body]
+    return ancestor == 0
+
+
+def _geom_world_aabb(m: mujoco.MjModel, d: mujoco.MjData, g: int) -> tuple[np.ndarray, np.ndarray]:
+    """World axis-aligned bounding box of a geom (from its local AABB and pose)."""
+    centre, half = m.geom_aabb[g, :3], m.geom_aabb[g, 3:]
+    mat = d.geom_xmat[g].reshape(3, 3)
+    c = d.geom_xpos[g] + mat @ centre
+    h = np.abs(mat) @ half
+    return c - h, c + h
+
+
+# ----------------------------------------------------------------------------------------------
+# cable geometry (pure JAX; mirrors MuJoCo's cylinder wrapping with a sidesite)
+
+_MINVAL = 1e-15
+
+
+def _cable_geometry(geo, attach, xp=jnp):
+    """EE-side cable lengths for an attach point. ``geo``: a ModelIndex or a dict with its pulley fields.
+
+    Returns (lengths (..., 4), first wrap point (..., 4, 3), last wrap point (..., 4, 3)). ``xp`` is the
+    array module: ``jax.numpy`` (traceable, default) or ``numpy`` (float64, used at build time).
+    """
+    jnp = xp  # noqa: F811 -- the same code runs on numpy and jax.numpy
+    get = geo.get if isinstance(geo, dict) else (lambda k: getattr(geo, k))
+    c = jnp.asarray(get("pulley_pos"))
+    mat = jnp.asarray(get("pulley_mat"))
+    rad = jnp.asarray(get("pulley_radius"))
+    side = jnp.asarray(get("pulley_side"))
+    mid = jnp.asarray(get("cable_mid"))
+    x0 = jnp.asarray(attach)[..., None, :]
+    # local frames: p = R^T (x - c)
+    p0 = jnp.einsum("cji,...cj->...ci", mat, x0 - c)
+    p1 = jnp.einsum("cji,cj->ci", mat, mid - c)
+    s = jnp.einsum("cji,cj->ci", mat, side - c)
+    p1 = jnp.broadcast_to(p1, p0.shape)
+    sd = s[:, :2] / jnp.linalg.norm(s[:, :2], axis=-1, keepdims=True) * rad[:, None]
+
+    d0, d1 = p0[..., :2], p1[..., :2]
+    sq0 = jnp.sum(d0 * d0, -1)
+    sq1 = jnp.sum(d1 * d1, -1)
+    r2 = rad * rad
+    sqrt0 = jnp.sqrt(jnp.maximum(_MINVAL, sq0 - r2))
+    sqrt1 = jnp.sqrt(jnp.maximum(_MINVAL, sq1 - r2))
+
+    def tangents(sgn):
+        a0 = (d0[..., 0] * r2 + sgn * rad * d0[..., 1] * sqrt0) / sq0
+        a1 = (d0[..., 1] * r2 - sgn * rad * d0[..., 0] * sqrt0) / sq0
+        b0 = (d1[..., 0] * r2 - sgn * rad * d1[..., 1] * sqrt1) / sq1
+        b1 = (d1[..., 1] * r2 + sgn * rad * d1[..., 0] * sqrt1) / sq1
+        return jnp.stack([a0, a1], -1), jnp.stack([b0, b1], -1)
+
+    ta_p, tb_p = tangents(1.0)
+    ta_m, tb_m = tangents(-1.0)
+
+    def goodness(ta, tb):
+        mean = ta + tb
+        mean = mean / jnp.maximum(_MINVAL, jnp.linalg.norm(mean, axis=-1, keepdims=True))
+        good = jnp.sum(mean * sd, -1)
+        return jnp.where(_segments_cross(d0, ta, d1, tb, xp), -10000.0, good)
+
+    use_plus = goodness(ta_p, tb_p) >= goodness(ta_m, tb_m)
+    ta = jnp.where(use_plus[..., None], ta_p, ta_m)
+    tb = jnp.where(use_plus[..., None], tb_p, tb_m)
+    # arc length between the tangent points (MuJoCo's length_circle)
+    na = ta / jnp.linalg.norm(ta, axis=-1, keepdims=True)
+    nb = tb / jnp.linalg.norm(tb, axis=-1, keepdims=True)
+    ang = jnp.arccos(jnp.clip(jnp.sum(na * nb, -1), -1.0, 1.0))
+    cross = ta[..., 1] * tb[..., 0] - ta[..., 0] * tb[..., 1]
+    flip = ((cross > 0) & ~use_plus) | ((cross < 0) & use_plus)
+    arc = rad * jnp.where(flip, 2 * jnp.pi - ang, ang)
+    # axial (cylinder z) interpolation and 3-D wrap length
+    l0 = jnp.linalg.norm(d0 - ta, axis=-1)
+    l1 = jnp.linalg.norm(d1 - tb, axis=-1)
+    total = l0 + arc + l1
+    z0 = p0[..., 2] + (p1[..., 2] - p0[..., 2]) * l0 / total
+    z1 = p0[..., 2] + (p1[..., 2] - p0[..., 2]) * (l0 + arc) / total
+    arc3 = jnp.sqrt(arc * arc + (z1 - z0) ** 2)
+    w0 = jnp.einsum("cij,...cj->...ci", mat, jnp.concatenate([ta, z0[..., None]], -1)) + c
+    w1 = jnp.einsum("cij,...cj->...ci", mat, jnp.concatenate([tb, z1[..., None]], -1)) + c
+    length = jnp.linalg.norm(x0 - w0, axis=-1) + arc3 + jnp.linalg.norm(w1 - mid, axis=-1)
+    return length, w0, w1
+
+
+def _segments_cross(p1, p2, p3, p4, xp=jnp):
+    """Whether 2-D segments p1-p2 and p3-p4 intersect (MuJoCo's is_intersect)."""
+    jnp = xp  # noqa: F811
+    det = (p4[..., 1] - p3[..., 1]) * (p2[..., 0] - p1[..., 0]) - (p4[..., 0] - p3[..., 0]) * (
+        p2[..., 1] - p1[..., 1])
+    safe = jnp.where(jnp.abs(det) < _MINVAL, 1.0, det)
+    a = ((p4[..., 0] - p3[..., 0]) * (p1[..., 1] - p3[..., 1])
+         - (p4[..., 1] - p3[..., 1]) * (p1[..., 0] - p3[..., 0])) / safe
+    b = ((p2[..., 0] - p1[..., 0]) * (p1[..., 1] - p3[..., 1])
+         - (p2[..., 1] - p1[..., 1]) * (p1[..., 0] - p3[..., 0])) / safe
+    hit = (a >= 0) & (a <= 1) & (b >= 0) & (b <= 1)
+    return jnp.where(jnp.abs(det) < _MINVAL, False, hit)
+
+
+def cable_lengths(index: ModelIndex, attach_pos: jax.Array) -> jax.Array:
+    """EE-side cable lengths (..., 4) for cable attach point(s) ``attach_pos`` (..., 3)."""
+    return _cable_geometry(index, attach_pos)[0]
+
+
+def cable_directions(index: ModelIndex, attach_pos: jax.Array) -> jax.Array:
+    """Unit vectors (..., 4, 3) from the attach point towards each cable's top pulley contact."""
+    w0 = _cable_geometry(index, attach_pos)[1]
+    v = w0 - jnp.asarray(attach_pos)[..., None, :]
+    return v / jnp.linalg.norm(v, axis=-1, keepdims=True)
+
+
+def measured_cable_lengths(index: ModelIndex, data: Any) -> jax.Array:
+    """EE-side cable lengths (4,) read from tendon lengths and slider positions of ``data``."""
+    ten = jnp.asarray(data.ten_length)[index.tendon_ids]
+    q = jnp.asarray(data.qpos)[index.slider_qpos_adr]
+    return ten - index.cable_const - index.slider_dl_dq * q
+
+
+def taut_slider_positions(index: ModelIndex, ee_pos: jax.Array) -> jax.Array:
+    """Slider positions (..., 4) at which every tendon is exactly at its length limit."""
+    attach = jnp.asarray(ee_pos) + index.attach_offset
+    return (index.cable_max_length - index.cable_const - cable_lengths(index, attach)) / index.slider_dl_dq
+
+
+def static_tensions(index: ModelIndex, ee_pos: jax.Array) -> jax.Array:
+    """Static cable tensions (..., 4) in N holding the EE at rest at ``ee_pos``, the slackest cable as
+    tight as possible.
+
+    Four cables on one point leave a one-parameter family of equilibria t = t_min_norm + a * n (n spans
+    the null space of the 3x4 direction matrix); ``a`` is chosen to maximise the smallest tension.
+    """
+    u = cable_directions(index, jnp.asarray(ee_pos) + index.attach_offset)  # (..., 4, 3)
+    w = jnp.array([0.0, 0.0, index.ee_mass * 9.81])
+    utu = jnp.einsum("...ci,...cj->...ij", u, u)
+    y = jnp.linalg.solve(utu, jnp.broadcast_to(w, utu.shape[:-1])[..., None])[..., 0]
+    t0 = jnp.einsum("...ci,...i->...c", u, y)  # minimum-norm solution
+    # null vector of u^T (3x4): signed 3x3 minors
+    cols = [[j for j in range(NUM_CABLES) if j != i] for i in range(NUM_CABLES)]
+    n = jnp.stack([(-1.0) ** i * jnp.linalg.det(u[..., cols[i], :]) for i in range(NUM_CABLES)], -1)
+    n = n / jnp.linalg.norm(n, axis=-1, keepdims=True)
+    # maximise min_i (t0_i + a n_i): the optimum is where a rising and a falling line cross
+    num = t0[..., None, :] - t0[..., :, None]           # [i, j] = t0_j - t0_i
+    den = n[..., :, None] - n[..., None, :]             # [i, j] = n_i - n_j
+    a = jnp.where(jnp.abs(den) > 1e-9, num / jnp.where(jnp.abs(den) > 1e-9, den, 1.0), 0.0)
+    a = a.reshape(a.shape[:-2] + (-1,))
+    a = jnp.concatenate([a, jnp.zeros(a.shape[:-1] + (1,))], -1)
+    t_all = t0[..., None, :] + a[..., :, None] * n[..., None, :]   # (..., candidates, 4)
+    best = jnp.argmax(jnp.min(t_all, -1), -1)
+    return jnp.take_along_axis(t_all, best[..., None, None], -2)[..., 0, :]
+
+
+def reset_qpos(index: ModelIndex, ee_pos: jax.Array, ee_yaw: jax.Array,
+               object_pos: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """(qpos, ctrl) for an EE at ``ee_pos`` with tool yaw ``ee_yaw`` and objects at ``object_pos`` (8, 3).
+
+    Orientations are upright (identity quaternions), the gripper is open and each winch slider sits
+    exactly where its tendon reaches the length limit (taut). ``ctrl`` holds the sliders, yaw and gripper
+    where they are.
+    """
+    ee_pos = jnp.asarray(ee_pos, jnp.float32)
+    object_pos = jnp.asarray(object_pos, jnp.float32)
+    qpos = jnp.asarray(index.qpos0, jnp.float32)
+    quat = jnp.array([1.0, 0.0, 0.0, 0.0], jnp.float32)
+    a = index.ee_qpos_adr
+    qpos = qpos.at[a:a + 3].set(ee_pos).at[a + 3:a + 7].set(quat)
+    qpos = qpos.at[index.yaw_qpos_adr].set(ee_yaw)
+    s = index.stabiliser_qpos_adr
+    qpos = qpos.at[s:s + 4].set(quat)
+    qpos = qpos.at[index.gripper_qpos_adr].set(index.gripper_open)
+    adr = index.object_qpos_adr[:, None]
+    qpos = qpos.at[adr + np.arange(3)].set(object_pos)
+    qpos = qpos.at[adr + np.arange(3, 7)].set(jnp.broadcast_to(quat, (index.n_objects, 4)))
+    sliders = taut_slider_positions(index, ee_pos).astype(jnp.float32)
+    qpos = qpos.at[index.slider_qpos_adr].set(sliders)
+    ctrl = jnp.zeros(index.nu, jnp.float32)
+    ctrl = ctrl.at[index.slider_act_ids].set(sliders)
+    ctrl = ctrl.at[index.yaw_act_id].set(ee_yaw)
+    ctrl = ctrl.at[index.gripper_act_id].set(index.gripper_open)
+    return qpos, ctrl
+
+
+def ee_yaw(index: ModelIndex, qpos: jax.Array) -> jax.Array:
+    """Tool yaw (rad): yaw of the EE base quaternion plus the yaw hinge angle, wrapped to [-pi, pi)."""
+    a = index.ee_qpos_adr
+    w, x, y, z = (qpos[a + 3 + i] for i in range(4))
+    base = jnp.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    yaw = base + qpos[index.yaw_qpos_adr]
+    return jnp.mod(yaw + jnp.pi, 2 * jnp.pi) - jnp.pi

@@ -1,0 +1,95 @@
+"""Instructions, goals and success predicates (spec section 6). Pure JAX, jit/vmap friendly.
+
+API:
+    INSTRUCTIONS                 the 4 directions then "move to <object>" for the 8 objects.
+    NUM_DIRECTIONS               4; ids [0, 4) are directions in every instruction set.
+    instruction_set(name)        tuple of instructions for "directions" | "all".
+    instruction_id(text, set)    index of `text` in the set; ValueError if unknown.
+    prompt(text)                 OpenVLA prompt string.
+    is_object_instruction(id)    bool array.
+    instruction_object(id)       object category index (0..7) of a "move to" id, -1 for directions.
+    target_position(id, start_pos, object_pos, goal_distance)   directional goal point or object centre.
+    distance_to_target(id, ee_pos, target_pos)                  3-D for directions, XY for objects.
+    success(id, ee_pos, start_pos, target_pos, config)          -> (success, success_tight) float32.
+    sample_instruction(key, instruction_count, present)          uniform over the valid ids.
+"""
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from mjx_cdpr.config import OBJECT_NAMES, EnvConfig
+
+DIRECTIONS: tuple[str, ...] = ("move left", "move right", "move forward", "move backward")
+NUM_DIRECTIONS = len(DIRECTIONS)
+# Unit XY axis of each direction: left -x, right +x, forward +y, backward -y.
+DIRECTION_AXES = jnp.array([[-1.0, 0.0], [1.0, 0.0], [0.0, 1.0], [0.0, -1.0]], dtype=jnp.float32)
+INSTRUCTIONS: tuple[str, ...] = DIRECTIONS + tuple(f"move to {name}" for name in OBJECT_NAMES)
+
+
+def instruction_set(name: str) -> tuple[str, ...]:
+    if name == "directions":
+        return DIRECTIONS
+    if name == "all":
+        return INSTRUCTIONS
+    raise ValueError(f"unknown instruction set {name!r}: must be 'directions' or 'all'")
+
+
+def instruction_id(text: str, instructions: tuple[str, ...] = INSTRUCTIONS) -> int:
+    if text not in instructions:
+        raise ValueError(f"unknown instruction {text!r}: must be one of {list(instructions)}")
+    return instructions.index(text)
+
+
+def prompt(text: str) -> str:
+    return f"In: What action should the robot take to {text}?\nOut:"
+
+
+def is_object_instruction(instruction: jax.Array) -> jax.Array:
+    return jnp.asarray(instruction) >= NUM_DIRECTIONS
+
+
+def instruction_object(instruction: jax.Array) -> jax.Array:
+    instruction = jnp.asarray(instruction, jnp.int32)
+    return jnp.where(is_object_instruction(instruction), instruction - NUM_DIRECTIONS, -1)
+
+
+def _direction_axis(instruction: jax.Array) -> jax.Array:
+    return DIRECTION_AXES[jnp.clip(instruction, 0, NUM_DIRECTIONS - 1)]
+
+
+def target_position(instruction, start_pos, object_pos, goal_distance: float) -> jax.Array:
+    """object_pos: (8, 3) centres of all object categories (parked ones included)."""
+    axis = _direction_axis(instruction)
+    direction_goal = start_pos + goal_distance * jnp.concatenate([axis, jnp.zeros(1)])
+    object_goal = object_pos[jnp.clip(instruction_object(instruction), 0, len(OBJECT_NAMES) - 1)]
+    return jnp.where(is_object_instruction(instruction), object_goal, direction_goal)
+
+
+def distance_to_target(instruction, ee_pos, target_pos) -> jax.Array:
+    full = jnp.linalg.norm(ee_pos - target_pos)
+    planar = jnp.linalg.norm(ee_pos[:2] - target_pos[:2])
+    return jnp.where(is_object_instruction(instruction), planar, full)
+
+
+def success(instruction, ee_pos, start_pos, target_pos, config: EnvConfig) -> tuple[jax.Array, jax.Array]:
+    """Directional: signed XY displacement along the axis >= threshold. Object: XY distance <= radius."""
+    displacement = jnp.dot(ee_pos[:2] - start_pos[:2], _direction_axis(instruction))
+    direction_ok = displacement >= config.direction_success_distance
+    planar = jnp.linalg.norm(ee_pos[:2] - target_pos[:2])
+    is_object = is_object_instruction(instruction)
+    ok = jnp.where(is_object, planar <= config.object_success_radius, direction_ok)
+    tight = jnp.where(is_object, planar <= config.object_success_radius_tight, direction_ok)
+    return ok.astype(jnp.float32), tight.astype(jnp.float32)
+
+
+def sample_instruction(key, instruction_count: int, present: jax.Array) -> jax.Array:
+    """Uniform over the directions and the "move to" ids of objects present in the scene.
+
+    present: (8,) bool, which object categories are in the scene.
+    """
+    valid = jnp.arange(instruction_count) < NUM_DIRECTIONS
+    if instruction_count > NUM_DIRECTIONS:
+        valid = valid | jnp.concatenate([jnp.zeros(NUM_DIRECTIONS, bool), present[: instruction_count - NUM_DIRECTIONS]])
+    logits = jnp.where(valid, 0.0, -jnp.inf)
+    return jax.random.categorical(key, logits).astype(jnp.int32)

@@ -1,0 +1,193 @@
+"""Policy configurations: `tiny` (CPU tests), `small` (one GPU, from scratch), `openvla-7b` (exact shapes)."""
+from __future__ import annotations
+
+import dataclasses
+
+import jax.numpy as jnp
+
+DINO_MEAN = (0.485, 0.456, 0.406)
+DINO_STD = (0.229, 0.224, 0.225)
+SIGLIP_MEAN = (0.5, 0.5, 0.5)
+SIGLIP_STD = (0.5, 0.5, 0.5)
+
+_DTYPES = {"float32": jnp.float32, "bfloat16": jnp.bfloat16, "float16": jnp.float16}
+
+
+@dataclasses.dataclass(frozen=True)
+class ViTConfig:
+    """One vision tower. `depth` counts the checkpoint's blocks; features come from block depth-2,
+    so only the first depth-1 blocks are built and run."""
+
+    width: int
+    depth: int
+    heads: int
+    mlp_dim: int
+    num_registers: int = 0
+    has_cls: bool = False
+    layer_scale: bool = False
+    mean: tuple[float, float, float] = SIGLIP_MEAN
+    std: tuple[float, float, float] = SIGLIP_STD
+    ln_eps: float = 1e-6
+
+    @property
+    def num_blocks_used(self) -> int:
+        return self.depth - 1
+
+    @property
+    def num_prefix_tokens(self) -> int:
+        return int(self.has_cls) + self.num_registers
+
+
+@dataclasses.dataclass(frozen=True)
+class LlamaConfig:
+    vocab_size: int
+    hidden: int
+    layers: int
+    heads: int
+    mlp_dim: int
+    rope_theta: float = 10000.0
+    rms_eps: float = 1e-6
+
+    @property
+    def head_dim(self) -> int:
+        return self.hidden // self.heads
+
+
+@dataclasses.dataclass(frozen=True)
+class PolicyConfig:
+    name: str
+    dino: ViTConfig
+    siglip: ViTConfig
+    llm: LlamaConfig
+    image_size: int = 224          # tower input resolution
+    patch_size: int = 14
+    input_size: int = 224          # camera resolution the model accepts (resized in-graph to image_size)
+    num_images: int = 2            # overview, then wrist
+    projector_dim: int = 8704      # fc1 width of the fused GELU projector
+    action_dim: int = 5
+    chunk: int = 8
+    proprio_dim: int = 5           # 0: no proprio token
+    head_hidden: int = 4096        # MLPResNet and value-head width
+    head_blocks: int = 2
+    use_film: bool = False
+    value_head: bool = True
+    lora_rank: int = 32            # 0: no LoRA adapters
+    lora_alpha: float = 16.0
+    train_proprio: bool = True
+    train_base: bool = False       # True: every weight trains (from scratch), not only LoRA + heads
+    log_std_init: float = -1.2
+    bos_id: int = 1
+    eos_id: int = 2
+    pad_id: int = 32000
+    dtype: str = "float32"         # compute dtype
+    param_dtype: str = "float32"   # trainable params (LoRA, heads, log-std)
+    base_dtype: str = "float32"    # frozen base weights
+    remat: bool = False
+
+    def __post_init__(self):
+        for field in ("dtype", "param_dtype", "base_dtype"):
+            if getattr(self, field) not in _DTYPES:
+                raise ValueError(f"PolicyConfig.{field}={getattr(self, field)!r}; valid: {sorted(_DTYPES)}")
+        if self.image_size % self.patch_size:
+            raise ValueError(f"image_size {self.image_size} is not a multiple of patch_size {self.patch_size}")
+        for tower in ("dino", "siglip"):
+            vit = getattr(self, tower)
+            if vit.depth < 2:
+                raise ValueError(f"{tower}.depth={vit.depth}: features come from block depth-2, need depth >= 2")
+            if vit.width % vit.heads:
+                raise ValueError(f"{tower}.width {vit.width} not divisible by heads {vit.heads}")
+        if self.llm.hidden % self.llm.heads or self.llm.head_dim % 2:
+            raise ValueError(f"llm.hidden {self.llm.hidden} / heads {self.llm.heads} must give an even head dim")
+        for name in ("num_images", "action_dim", "chunk", "input_size"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"PolicyConfig.{name} must be >= 1, got {getattr(self, name)}")
+        if self.chunk * self.action_dim < self.action_dim:
+            raise ValueError("chunk * action_dim must cover one action")
+
+    @property
+    def compute_dtype(self):
+        return _DTYPES[self.dtype]
+
+    @property
+    def trainable_dtype(self):
+        return _DTYPES[self.param_dtype]
+
+    @property
+    def frozen_dtype(self):
+        return _DTYPES[self.base_dtype]
+
+    @property
+    def patches_per_image(self) -> int:
+        return (self.image_size // self.patch_size) ** 2
+
+    @property
+    def vision_dim(self) -> int:
+        return self.dino.width + self.siglip.width
+
+    @property
+    def num_action_tokens(self) -> int:
+        return self.chunk * self.action_dim
+
+    def sequence_length(self, prompt_len: int) -> int:
+        """Multimodal sequence length for prompt tokens of length `prompt_len` (BOS included)."""
+        return (prompt_len + self.num_images * self.patches_per_image + int(self.proprio_dim > 0)
+                + self.num_action_tokens + 1)
+
+
+def _openvla_7b() -> PolicyConfig:
+    return PolicyConfig(
+        name="openvla-7b",
+        dino=ViTConfig(width=1024, depth=24, heads=16, mlp_dim=4096, num_registers=4, has_cls=True,
+                       layer_scale=True, mean=DINO_MEAN, std=DINO_STD),
+        siglip=ViTConfig(width=1152, depth=27, heads=16, mlp_dim=4304),
+        llm=LlamaConfig(vocab_size=32064, hidden=4096, layers=32, heads=32, mlp_dim=11008),
+        image_size=224, patch_size=14, input_size=224, projector_dim=8704, head_hidden=4096,
+        dtype="bfloat16", param_dtype="float32", base_dtype="bfloat16", remat=True,
+    )
+
+
+def _small() -> PolicyConfig:
+    from policies.tokenizer import WORD_VOCAB_SIZE
+
+    return PolicyConfig(
+        name="small",
+        dino=ViTConfig(width=192, depth=5, heads=3, mlp_dim=768, num_registers=4, has_cls=True,
+                       layer_scale=True, mean=DINO_MEAN, std=DINO_STD),
+        siglip=ViTConfig(width=192, depth=5, heads=3, mlp_dim=768),
+        llm=LlamaConfig(vocab_size=WORD_VOCAB_SIZE, hidden=384, layers=4, heads=6, mlp_dim=1024),
+        image_size=64, patch_size=8, input_size=64, projector_dim=768, head_hidden=384,
+        lora_rank=0, train_base=True, bos_id=1, eos_id=2, pad_id=4,
+    )
+
+
+def _tiny() -> PolicyConfig:
+    from policies.tokenizer import WORD_VOCAB_SIZE
+
+    return PolicyConfig(
+        name="tiny",
+        dino=ViTConfig(width=32, depth=3, heads=2, mlp_dim=64, num_registers=2, has_cls=True,
+                       layer_scale=True, mean=DINO_MEAN, std=DINO_STD),
+        siglip=ViTConfig(width=32, depth=3, heads=2, mlp_dim=64),
+        llm=LlamaConfig(vocab_size=WORD_VOCAB_SIZE, hidden=64, layers=2, heads=4, mlp_dim=128),
+        image_size=32, patch_size=8, input_size=32, projector_dim=96, head_hidden=64,
+        lora_rank=4, lora_alpha=8.0, bos_id=1, eos_id=2, pad_id=4,
+    )
+
+
+_FACTORIES = {"tiny": _tiny, "small": _small, "openvla-7b": _openvla_7b}
+CONFIG_NAMES = tuple(_FACTORIES)
+
+
+def get_config(name: str, **overrides) -> PolicyConfig:
+    """A named config with field overrides; nested tower/LLM fields take `dino=dict(...)` etc."""
+    if name not in _FACTORIES:
+        raise ValueError(f"unknown policy config {name!r}; valid names: {', '.join(CONFIG_NAMES)}")
+    cfg = _FACTORIES[name]()
+    fields = {f.name for f in dataclasses.fields(PolicyConfig)}
+    unknown = set(overrides) - fields
+    if unknown:
+        raise ValueError(f"unknown PolicyConfig field(s) {sorted(unknown)}; valid: {sorted(fields)}")
+    for nested in ("dino", "siglip", "llm"):
+        if isinstance(overrides.get(nested), dict):
+            overrides[nested] = dataclasses.replace(getattr(cfg, nested), **overrides[nested])
+    return dataclasses.replace(cfg, **overrides)

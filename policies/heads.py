@@ -1,0 +1,65 @@
+"""OFT heads (L1 MLPResNet action head, proprio projector) and the RL value head (spec §4, §8)."""
+from __future__ import annotations
+
+import jax
+from flax import nnx
+
+from policies.configs import PolicyConfig
+
+
+class MLPResNetBlock(nnx.Module):
+    """x + ReLU(Linear(LayerNorm(x))); checkpoint names ffn.0 (LayerNorm), ffn.1 (Linear)."""
+
+    def __init__(self, dim: int, *, dtype, param_dtype, rngs: nnx.Rngs):
+        self.norm = nnx.LayerNorm(dim, epsilon=1e-5, dtype=dtype, param_dtype=param_dtype, rngs=rngs)
+        self.linear = nnx.Linear(dim, dim, dtype=dtype, param_dtype=param_dtype, rngs=rngs)
+
+    def __call__(self, x):
+        return x + jax.nn.relu(self.linear(self.norm(x)))
+
+
+class L1ActionHead(nnx.Module):
+    """MLPResNet: LayerNorm(action_dim*D) -> Linear(head_hidden) -> ReLU -> blocks -> LayerNorm -> Linear(action_dim)."""
+
+    def __init__(self, cfg: PolicyConfig, *, rngs: nnx.Rngs):
+        kw = dict(dtype=cfg.compute_dtype, param_dtype=cfg.trainable_dtype, rngs=rngs)
+        in_dim = cfg.action_dim * cfg.llm.hidden
+        self.layer_norm1 = nnx.LayerNorm(in_dim, epsilon=1e-5, **kw)
+        self.fc1 = nnx.Linear(in_dim, cfg.head_hidden, **kw)
+        self.blocks = nnx.List([MLPResNetBlock(cfg.head_hidden, **kw) for _ in range(cfg.head_blocks)])
+        self.layer_norm2 = nnx.LayerNorm(cfg.head_hidden, epsilon=1e-5, **kw)
+        self.fc2 = nnx.Linear(cfg.head_hidden, cfg.action_dim, **kw)
+
+    def __call__(self, action_states):
+        """(B, chunk, action_dim * D) -> (B, chunk, action_dim)."""
+        x = jax.nn.relu(self.fc1(self.layer_norm1(action_states)))
+        for block in self.blocks:
+            x = block(x)
+        return self.fc2(self.layer_norm2(x))
+
+
+class ProprioProjector(nnx.Module):
+    """Linear(P -> D), GELU, Linear(D -> D): one LLM token."""
+
+    def __init__(self, cfg: PolicyConfig, *, rngs: nnx.Rngs):
+        kw = dict(dtype=cfg.compute_dtype, param_dtype=cfg.trainable_dtype, rngs=rngs)
+        self.fc1 = nnx.Linear(cfg.proprio_dim, cfg.llm.hidden, **kw)
+        self.fc2 = nnx.Linear(cfg.llm.hidden, cfg.llm.hidden, **kw)
+
+    def __call__(self, proprio):
+        return self.fc2(jax.nn.gelu(self.fc1(proprio), approximate=False))
+
+
+class ValueHead(nnx.Module):
+    """Final states of the first action_dim placeholders (flattened) -> LayerNorm -> Linear -> GELU -> Linear(1)."""
+
+    def __init__(self, cfg: PolicyConfig, *, rngs: nnx.Rngs):
+        kw = dict(dtype=cfg.compute_dtype, param_dtype=cfg.trainable_dtype, rngs=rngs)
+        in_dim = cfg.action_dim * cfg.llm.hidden
+        self.norm = nnx.LayerNorm(in_dim, epsilon=1e-5, **kw)
+        self.fc1 = nnx.Linear(in_dim, cfg.head_hidden, **kw)
+        self.fc2 = nnx.Linear(cfg.head_hidden, 1, **kw)
+
+    def __call__(self, states):
+        """(B, action_dim * D) -> (B,)."""
+        return self.fc2(jax.nn.gelu(self.fc1(self.norm(states)), approximate=False))[:, 0]

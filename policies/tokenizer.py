@@ -1,0 +1,57 @@
+"""Tokenizers: the checkpoint's Llama-2 tokenizer from a local folder, or a project-built word-level one.
+
+The word-level tokenizer keeps the Llama conventions: BOS prepended, a pad token, and a "▁" token
+that ends every prompt (see prompts.py).
+"""
+from __future__ import annotations
+
+import os
+
+import transformers
+from tokenizers import Tokenizer, models, normalizers, pre_tokenizers, processors
+
+UNK, BOS, EOS, MARKER, PAD = "<unk>", "<s>", "</s>", "▁", "<pad>"
+SPECIAL_TOKENS = (UNK, BOS, EOS, MARKER, PAD)  # ids 0..4: bos 1, eos 2, "▁" 3, pad 4
+
+_PROMPT_WORDS = ("in", ":", "what", "action", "should", "the", "robot", "take", "to", "?", "out")
+_INSTRUCTION_WORDS = (
+    "move", "go", "reach", "pick", "up", "place", "put", "push", "grasp", "lift", "touch", "on", "of", "a",
+    "left", "right", "forward", "backward", "down", "center", "centre", "front", "back", "towards", "near",
+    "apple", "baseball", "bowl", "cup", "mug", "peach", "pear", "plate", "object", "table", "gripper",
+    "open", "close", "stop", "and", "then", ",", ".",
+)
+WORD_VOCAB: tuple[str, ...] = SPECIAL_TOKENS + tuple(dict.fromkeys(_PROMPT_WORDS + _INSTRUCTION_WORDS))
+WORD_VOCAB_SIZE = 64  # embedding rows for tiny/small (>= len(WORD_VOCAB), padded like the 7B's 32064)
+assert len(WORD_VOCAB) <= WORD_VOCAB_SIZE
+
+
+def build_word_tokenizer() -> transformers.PreTrainedTokenizerFast:
+    """Lower-cased word-level tokenizer over WORD_VOCAB; words outside it map to <unk>."""
+    vocab = {token: i for i, token in enumerate(WORD_VOCAB)}
+    core = Tokenizer(models.WordLevel(vocab=vocab, unk_token=UNK))
+    core.normalizer = normalizers.Lowercase()
+    core.pre_tokenizer = pre_tokenizers.Whitespace()
+    core.post_processor = processors.TemplateProcessing(single=f"{BOS} $A", special_tokens=[(BOS, vocab[BOS])])
+    return transformers.PreTrainedTokenizerFast(
+        tokenizer_object=core, bos_token=BOS, eos_token=EOS, unk_token=UNK, pad_token=PAD,
+        additional_special_tokens=[MARKER],
+    )
+
+
+def load_tokenizer(path: str | os.PathLike):
+    """A tokenizer saved in a local folder (e.g. the openvla-7b snapshot); never downloads."""
+    path = os.fspath(path)
+    if not os.path.isdir(path):
+        raise FileNotFoundError(f"tokenizer folder {path!r} does not exist")
+    try:
+        return transformers.AutoTokenizer.from_pretrained(path, local_files_only=True)
+    except (OSError, ValueError) as err:
+        raise FileNotFoundError(f"no loadable tokenizer in {path!r}: {err}") from err
+
+
+def tokenizer_for(config) -> transformers.PreTrainedTokenizerBase:
+    """The built-in tokenizer matching a from-scratch config (tiny/small)."""
+    if config.llm.vocab_size < len(WORD_VOCAB):
+        raise ValueError(f"config {config.name!r} has vocab {config.llm.vocab_size}; it needs a checkpoint "
+                         "tokenizer, use load_tokenizer(<snapshot folder>)")
+    return build_word_tokenizer()

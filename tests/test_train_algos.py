@@ -1,0 +1,144 @@
+"""Trainer algorithms on fixed numbers: GAE, PPO and GRPO losses/advantages, config validation."""
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from train import gae, grpo, ppo
+from train.config import ConfigError, PPOSection, GRPOSection, TrainConfig, apply_overrides, load_config
+
+
+def reference_gae(rewards, values, last_value, dones, truncs, boots, gamma, lam):
+    """Plain-python GAE, one world at a time."""
+    T, B = rewards.shape
+    adv = np.zeros((T, B))
+    for b in range(B):
+        running = 0.0
+        for t in reversed(range(T)):
+            if dones[t, b]:
+                next_v = boots[t, b] if truncs[t, b] else 0.0
+                running = 0.0
+            else:
+                next_v = values[t + 1, b] if t + 1 < T else last_value[b]
+            delta = rewards[t, b] + gamma * next_v - values[t, b]
+            running = delta + gamma * lam * running
+            adv[t, b] = running
+    return adv
+
+
+def test_gae_matches_reference_with_terminations_and_truncations():
+    rewards = np.array([[1.0, 0.5], [0.0, 2.0], [3.0, -1.0], [0.5, 0.25]])
+    values = np.array([[0.2, 0.1], [0.4, 0.3], [0.6, -0.2], [0.1, 0.7]])
+    dones = np.array([[0, 0], [1, 0], [0, 1], [0, 0]], float)   # world 0 terminates at t=1
+    truncs = np.array([[0, 0], [0, 0], [0, 1], [0, 0]], float)  # world 1 is truncated at t=2
+    boots = np.array([[0, 0], [0, 0], [0, 5.0], [0, 0]])          # V(final obs) of the truncated step
+    last = np.array([0.9, -0.4])
+    adv, ret = gae.compute_gae(*map(jnp.asarray, (rewards, values, last, dones, truncs, boots)), 0.99, 0.95)
+    expected = reference_gae(rewards, values, last, dones, truncs, boots, 0.99, 0.95)
+    np.testing.assert_allclose(adv, expected, rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(ret, expected + values, rtol=1e-6, atol=1e-6)
+    # By hand: terminated step bootstraps with 0, truncated step with its final-obs value.
+    assert math.isclose(float(adv[1, 0]), 0.0 - 0.4, abs_tol=1e-6)
+    assert math.isclose(float(adv[2, 1]), -1.0 + 0.99 * 5.0 + 0.2, rel_tol=1e-6)
+    assert math.isclose(float(adv[3, 0]), 0.5 + 0.99 * 0.9 - 0.1, rel_tol=1e-6)
+
+
+def test_ppo_loss_terms_match_hand_computation():
+    cfg = PPOSection(clip=0.2, value_clip=0.2, ent_coef=0.01, vf_coef=0.5, normalize_advantages=False)
+    log_prob = jnp.array([0.0, 0.5, -0.5, 0.1])
+    old = jnp.array([0.0, 0.0, 0.0, 0.0])
+    adv = jnp.array([1.0, 2.0, -1.0, -3.0])
+    values = jnp.array([1.0, 0.0, 2.0, -1.0])
+    old_values = jnp.array([0.5, 0.1, 1.0, -1.0])
+    returns = jnp.array([1.5, 1.0, 0.0, 0.0])
+    entropy = jnp.array([1.0, 2.0, 3.0, 4.0])
+    batch = {"advantages": adv, "log_prob": old, "value": old_values, "returns": returns}
+    loss, terms = ppo.ppo_loss_terms(log_prob, entropy, values, batch, cfg)
+    r = np.exp(np.array([0.0, 0.5, -0.5, 0.1]))
+    surr = np.minimum(r * adv, np.clip(r, 0.8, 1.2) * adv)
+    pg = -surr.mean()
+    v_clip = old_values + np.clip(values - old_values, -0.2, 0.2)
+    vf = 0.5 * np.maximum((values - returns) ** 2, (v_clip - returns) ** 2).mean()
+    np.testing.assert_allclose(terms["policy_loss"], pg, rtol=1e-6)
+    np.testing.assert_allclose(terms["value_loss"], vf, rtol=1e-6)
+    np.testing.assert_allclose(loss, pg + 0.5 * vf - 0.01 * 2.5, rtol=1e-6)
+    np.testing.assert_allclose(terms["clip_fraction"], 0.5)  # ratios e^0.5, e^-0.5 clip
+
+
+def test_ppo_advantage_normalisation():
+    cfg = PPOSection(normalize_advantages=True, ent_coef=0.0, vf_coef=0.0)
+    adv = jnp.array([1.0, 3.0, 5.0, 7.0])
+    batch = {"advantages": adv, "log_prob": jnp.zeros(4), "value": jnp.zeros(4), "returns": jnp.zeros(4)}
+    _, terms = ppo.ppo_loss_terms(jnp.zeros(4), jnp.zeros(4), jnp.zeros(4), batch, cfg)
+    assert abs(float(terms["policy_loss"])) < 1e-6  # ratio 1: loss = -mean(normalised adv) = 0
+
+
+def test_group_advantages_use_exactly_each_group():
+    scores = jnp.array([[1.0, 3.0], [10.0, 10.0], [0.0, 100.0]])
+    adv = grpo.group_advantages(scores, clip=6.0)
+    np.testing.assert_allclose(adv[0], [-1.0, 1.0], rtol=1e-6)
+    np.testing.assert_allclose(adv[1], [0.0, 0.0])       # std 0 -> floored, no NaN
+    np.testing.assert_allclose(adv[2], [-1.0, 1.0], rtol=1e-6)
+    # Changing another group's members leaves a group's advantages untouched.
+    changed = scores.at[2].set(jnp.array([5.0, -7.0]))
+    np.testing.assert_allclose(grpo.group_advantages(changed)[:2], adv[:2])
+    # Clipping to +-6 (a big outlier in a group of 40).
+    many = jnp.concatenate([jnp.zeros(39), jnp.array([1.0])])[None]
+    assert float(grpo.group_advantages(many, clip=6.0).max()) == 6.0
+
+
+def test_grpo_loss_matches_reference_with_mask_and_kl():
+    cfg = GRPOSection(clip=0.2, ent_coef=0.1, kl_coef=0.04)
+    log_prob = jnp.array([[0.1, -0.3], [0.4, 0.0]])
+    old = jnp.array([[0.0, 0.0], [0.0, 0.2]])
+    ref = jnp.array([[0.05, -0.1], [0.0, 0.0]])
+    adv = jnp.array([[1.0, -1.0], [2.0, 0.5]])
+    mask = jnp.array([[1.0, 1.0], [1.0, 0.0]])
+    entropy = jnp.array([1.0, 3.0])
+    batch = {"log_prob": old, "advantages": adv, "mask": mask}
+    loss, terms = grpo.grpo_loss_terms(log_prob, ref, entropy, batch, cfg)
+    lp, o, a, m = map(np.asarray, (log_prob, old, adv, mask))
+    r = np.exp(lp - o)
+    surr = np.minimum(r * a, np.clip(r, 0.8, 1.2) * a)
+    pg = -(surr * m).sum() / m.sum()
+    d = np.asarray(ref) - lp
+    kl = ((np.exp(d) - d - 1) * m).sum() / m.sum()
+    np.testing.assert_allclose(terms["policy_loss"], pg, rtol=1e-6)
+    np.testing.assert_allclose(terms["kl_ref"], kl, rtol=1e-5)
+    np.testing.assert_allclose(loss, pg - 0.1 * 2.0 + 0.04 * kl, rtol=1e-5)
+
+
+def test_branch_and_pick():
+    state = {"q": jnp.arange(6.0).reshape(3, 2), "t": jnp.array([7, 8, 9])}
+    copies = grpo.branch(state, 4)
+    assert copies["q"].shape == (12, 2)
+    for w in range(3):
+        for g in range(4):
+            np.testing.assert_array_equal(copies["q"][w * 4 + g], state["q"][w])
+    picked = grpo.pick_branch(jax.tree.map(lambda x: x * 1, copies), 4, jnp.array([3, 0, 2]))
+    np.testing.assert_array_equal(picked["t"], state["t"])
+
+
+def test_bad_config_values_fail_fast():
+    with pytest.raises(ConfigError, match="ppo.lr"):
+        load_config("cpu", ["ppo.lr=0"])
+    with pytest.raises(ConfigError, match="unknown config key"):
+        load_config("cpu", ["ppo.learning_rate=1e-3"])
+    with pytest.raises(ConfigError, match="env.num_worlds"):
+        load_config("cpu", ["env.num_worlds=0"])
+    with pytest.raises(ConfigError, match="EnvConfig.impl"):
+        load_config("cpu", ["env.impl=cuda"])
+    with pytest.raises(ConfigError, match="grpo.group_size"):
+        load_config("gpu_grpo", ["grpo.group_size=1"])
+    with pytest.raises(ConfigError, match="minibatches"):
+        load_config("cpu", ["ppo.minibatches=7"])
+    with pytest.raises(ConfigError, match="stage"):
+        load_config("cpu", ["stage=sft"])
+    with pytest.raises(ConfigError, match="not found"):
+        load_config("no_such_config")
+    with pytest.raises(ConfigError, match="dotted.key=value"):
+        apply_overrides({}, ["ppo.lr"])
+    cfg = load_config("cpu", ["ppo.lr=3e-4", "env.num_worlds=64"])
+    assert cfg.ppo.lr == 3e-4 and cfg.num_worlds == 64 and isinstance(cfg, TrainConfig)

@@ -1,0 +1,454 @@
+"""Throughput benchmark: physics, rendering, policy, updates and the full RL iteration, each
+beside the sequential C-MuJoCo stack the paper used, measured in one run.
+
+    mjx-cdpr-bench                                   # sizes picked for the device (CPU: minutes)
+    mjx-cdpr-bench --parts physics,render --worlds 1024,8192 --image-sizes 128,224
+
+Writes `bench/results/<device>-<date>.json` and `.md`; the JSON is rewritten after every figure,
+so a run that dies keeps what it measured. Compile time is reported apart from run time.
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import datetime
+import json
+import os
+import platform
+import re
+import sys
+import time
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+PARTS = ("matmul", "baseline", "physics", "render", "policy", "update", "iteration")
+IMPLS = ("warp", "jax")
+POLICIES = ("tiny", "small", "openvla-7b")
+
+# Issue 5 targets, for one H100.
+TARGETS = {
+    "physics/control_steps_per_s@8192": 1_000_000,
+    "render/frames_per_s@128": 250_000,
+    "render/frames_per_s@224": 100_000,
+    "policy/mfu/openvla-7b": 0.65,
+    "update/mfu/openvla-7b": 0.65,
+    "iteration/control_steps_per_s/small@128": 200_000,
+    "sim_render_vs_sequential": 150.0,
+}
+
+
+@dataclasses.dataclass
+class Sizes:
+    worlds: tuple[int, ...]
+    render_worlds: tuple[int, ...]
+    image_sizes: tuple[int, ...]
+    policies: tuple[str, ...]
+    batch_sizes: tuple[int, ...]
+    matmul_n: int
+    decisions: int
+    baseline_worlds: int
+    baseline_seconds: float
+
+
+def default_sizes(on_gpu: bool) -> Sizes:
+    if on_gpu:
+        return Sizes(worlds=(256, 1024, 4096, 8192, 16384), render_worlds=(1024, 4096),
+                     image_sizes=(64, 128, 224), policies=POLICIES, batch_sizes=(16, 64, 256),
+                     matmul_n=8192, decisions=8, baseline_worlds=12, baseline_seconds=10.0)
+    return Sizes(worlds=(16, 64), render_worlds=(8,), image_sizes=(32, 64), policies=("tiny",),
+                 batch_sizes=(4, 16), matmul_n=1024, decisions=2, baseline_worlds=4,
+                 baseline_seconds=3.0)
+
+
+def _ints(text: str) -> tuple[int, ...]:
+    try:
+        values = tuple(int(v) for v in text.split(",") if v)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated integers, got {text!r}") from None
+    if not values or min(values) < 1:
+        raise argparse.ArgumentTypeError(f"expected positive integers, got {text!r}")
+    return values
+
+
+def _choices(allowed: tuple[str, ...]) -> Callable[[str], tuple[str, ...]]:
+    def parse(text: str) -> tuple[str, ...]:
+        values = tuple(v for v in text.split(",") if v)
+        unknown = [v for v in values if v not in allowed]
+        if unknown or not values:
+            raise argparse.ArgumentTypeError(f"unknown {unknown or text!r}; choose from {', '.join(allowed)}")
+        return values
+    return parse
+
+
+def parse_args(argv: list[str] | None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(prog="mjx-cdpr-bench", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--parts", type=_choices(PARTS), default=PARTS, help=f"comma list of {PARTS}")
+    p.add_argument("--impls", type=_choices(IMPLS), default=IMPLS)
+    p.add_argument("--worlds", type=_ints, help="world counts for physics and the iteration")
+    p.add_argument("--render-worlds", type=_ints, help="world counts for rendering")
+    p.add_argument("--image-sizes", type=_ints, help="camera resolutions (px)")
+    p.add_argument("--policies", type=_choices(POLICIES), help="policy configs")
+    p.add_argument("--batch-sizes", type=_ints, help="policy/update batch sizes")
+    p.add_argument("--decisions", type=_ints, help="decisions per timed call (scan length)")
+    p.add_argument("--out", type=Path, default=Path("bench/results"), help="output folder")
+    p.add_argument("--tag", default="", help="suffix for the output file names")
+    return p.parse_args(argv)
+
+
+def device_name() -> str:
+    import jax
+    dev = jax.devices()[0]
+    if dev.platform == "cpu":
+        return f"cpu-{os.cpu_count()}core"
+    return re.sub(r"[^A-Za-z0-9]+", "-", dev.device_kind).strip("-").lower()
+
+
+def block(tree):
+    import jax
+    return jax.block_until_ready(tree)
+
+
+def time_call(fn: Callable, *args, repeats: int = 3) -> tuple[float, float, Any]:
+    """(compile+first-call seconds, mean seconds per later call, last output)."""
+    t0 = time.perf_counter()
+    out = block(fn(*args))
+    first = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    for _ in range(repeats):
+        out = block(fn(*args))
+    return first, (time.perf_counter() - t0) / repeats, out
+
+
+class Results:
+    """Figures in one run; flushed to JSON after every figure."""
+
+    def __init__(self, out_dir: Path, device: str, tag: str):
+        stamp = datetime.date.today().isoformat()
+        stem = f"{device}-{stamp}" + (f"-{tag}" if tag else "")
+        out_dir.mkdir(parents=True, exist_ok=True)
+        self.json_path = out_dir / f"{stem}.json"
+        self.md_path = out_dir / f"{stem}.md"
+        import jax
+        self.meta = {"device": device, "date": stamp, "jax": jax.__version__,
+                     "python": platform.python_version(), "host_cpus": os.cpu_count(),
+                     "devices": [str(d) for d in jax.devices()]}
+        self.rows: list[dict] = []
+        self.notes: list[str] = []
+
+    def add(self, part: str, name: str, value: float, unit: str, **extra) -> dict:
+        row = {"part": part, "name": name, "value": float(value), "unit": unit, **extra}
+        self.rows.append(row)
+        print(f"[bench] {part:9s} {name:48s} {value:14,.1f} {unit}  "
+              + " ".join(f"{k}={v}" for k, v in extra.items()), flush=True)
+        self.flush()
+        return row
+
+    def note(self, text: str) -> None:
+        print(f"[bench] note: {text}", flush=True)
+        self.notes.append(text)
+        self.flush()
+
+    def get(self, part: str, name: str) -> dict | None:
+        return next((r for r in self.rows if r["part"] == part and r["name"] == name), None)
+
+    def finalize(self) -> None:
+        """Ratios to the sequential baseline and target checks."""
+        base_phys = self.get("baseline", "sequential physics steps/s")
+        for r in self.rows:
+            if base_phys and r["unit"] == "physics steps/s" and r["part"] != "baseline":
+                r["ratio_vs_sequential"] = r["value"] / base_phys["value"]
+            size = r.get("image_size")
+            base_frames = size and self.get("baseline", f"sequential camera frames/s@{size}")
+            if base_frames and r["unit"] == "camera frames/s" and r["part"] != "baseline":
+                r["ratio_vs_sequential"] = r["value"] / base_frames["value"]
+        self.targets = []
+        for key, target in TARGETS.items():
+            achieved = self._achieved(key)
+            entry = {"target": key, "required": target, "achieved": achieved}
+            if achieved is not None:
+                entry["met"] = achieved >= target
+                entry["fraction_of_target"] = achieved / target
+            self.targets.append(entry)
+        self.flush()
+        self.write_markdown()
+
+    def _achieved(self, key: str) -> float | None:
+        def best(pred):
+            vals = [r["value"] for r in self.rows if pred(r)]
+            return max(vals) if vals else None
+        if key == "physics/control_steps_per_s@8192":
+            return best(lambda r: r["part"] == "physics" and r["unit"] == "control steps/s" and r.get("worlds") == 8192)
+        if key.startswith("render/frames_per_s@"):
+            size = int(key.split("@")[1])
+            return best(lambda r: r["part"] == "render" and r.get("image_size") == size)
+        if key.startswith(("policy/mfu/", "update/mfu/")):
+            part, _, name = key.split("/")
+            return max((r["mfu"] for r in self.rows if r["part"] == part and r.get("policy") == name
+                        and r.get("mfu") is not None), default=None)
+        if key.startswith("iteration/"):
+            size = int(key.split("@")[1])
+            return best(lambda r: r["part"] == "iteration" and r.get("image_size") == size
+                        and r.get("policy") == "small")
+        if key == "sim_render_vs_sequential":
+            vals = [r["ratio_vs_sequential"] for r in self.rows
+                    if r["part"] == "sim_render" and "ratio_vs_sequential" in r]
+            return max(vals) if vals else None
+        return None
+
+    def flush(self) -> None:
+        payload = {"meta": self.meta, "results": self.rows, "notes": self.notes,
+                   "targets": getattr(self, "targets", [])}
+        tmp = self.json_path.with_suffix(".json.tmp")
+        tmp.write_text(json.dumps(payload, indent=1, default=float))
+        os.replace(tmp, self.json_path)
+
+    def write_markdown(self) -> None:
+        lines = [f"# Benchmark: {self.meta['device']}, {self.meta['date']}", "",
+                 f"jax {self.meta['jax']}, Python {self.meta['python']}, {self.meta['host_cpus']} host CPUs.", "",
+                 "| part | figure | value | unit | vs sequential | details |", "|---|---|---:|---|---:|---|"]
+        for r in self.rows:
+            ratio = f"{r['ratio_vs_sequential']:.1f}x" if "ratio_vs_sequential" in r else ""
+            details = ", ".join(f"{k}={v:.3g}" if isinstance(v, float) else f"{k}={v}" for k, v in r.items()
+                                if k not in ("part", "name", "value", "unit", "ratio_vs_sequential"))
+            lines.append(f"| {r['part']} | {r['name']} | {r['value']:,.1f} | {r['unit']} | {ratio} | {details} |")
+        if self.targets:
+            lines += ["", "## Targets (issue 5, one H100)", "", "| target | required | achieved | met |",
+                      "|---|---:|---:|---|"]
+            for t in self.targets:
+                ach = "not measured" if t["achieved"] is None else f"{t['achieved']:,.3g}"
+                met = "" if t["achieved"] is None else ("yes" if t["met"] else f"no ({t['fraction_of_target']:.0%})")
+                lines.append(f"| {t['target']} | {t['required']:,} | {ach} | {met} |")
+        if self.notes:
+            lines += ["", "## Notes", ""] + [f"- {n}" for n in self.notes]
+        self.md_path.write_text("\n".join(lines) + "\n")
+
+
+# --------------------------------------------------------------------------------------------
+# Parts
+
+
+def bench_matmul(res: Results, sizes: Sizes) -> float:
+    """Achieved bf16 matmul FLOP/s on this device: the denominator of model FLOPs utilisation."""
+    import jax
+    import jax.numpy as jnp
+    n = sizes.matmul_n
+    a = jax.random.normal(jax.random.key(0), (n, n), jnp.bfloat16)
+    b = jax.random.normal(jax.random.key(1), (n, n), jnp.bfloat16)
+    matmul = jax.jit(lambda x, y: x @ y)
+    _, seconds, _ = time_call(matmul, a, b, repeats=10)
+    rate = 2 * n**3 / seconds
+    res.add("matmul", f"bf16 {n}^3 matmul", rate / 1e12, "TFLOP/s", n=n)
+    return rate
+
+
+def bench_baseline(res: Results, sizes: Sizes) -> None:
+    """The paper's stack: C MuJoCo worlds stepped one after another from Python, two cameras
+    rendered with mujoco.Renderer; and mujoco.rollout over threads (physics only)."""
+    import mujoco
+    from mujoco import rollout
+    from mjx_cdpr import EnvConfig
+    from mjx_cdpr.env import build_sim
+
+    config = EnvConfig(impl="jax", render=False)
+    sim = build_sim(config)
+    m = sim.mj_model
+    substeps = sim.substeps
+    worlds = [mujoco.MjData(m) for _ in range(sizes.baseline_worlds)]
+    for d in worlds:
+        mujoco.mj_resetDataKeyframe(m, d, 0) if m.nkey else mujoco.mj_resetData(m, d)
+        mujoco.mj_forward(m, d)
+    steps = 0
+    t0 = time.perf_counter()
+    while time.perf_counter() - t0 < sizes.baseline_seconds:
+        for d in worlds:  # one sub-action per world, world after world, as the paper's loop did
+            for _ in range(substeps):
+                mujoco.mj_step(m, d)
+            steps += substeps
+    seq_rate = steps / (time.perf_counter() - t0)
+    res.add("baseline", "sequential physics steps/s", seq_rate, "physics steps/s",
+            worlds=sizes.baseline_worlds, threads=1)
+    res.add("baseline", "sequential control steps/s", seq_rate / substeps, "control steps/s",
+            worlds=sizes.baseline_worlds, threads=1)
+
+    nthread = os.cpu_count() or 1
+    n_rollout = max(nthread * 4, sizes.baseline_worlds)
+    state0 = np.zeros((n_rollout, mujoco.mj_stateSize(m, mujoco.mjtState.mjSTATE_FULLPHYSICS)))
+    for i in range(n_rollout):
+        mujoco.mj_getState(m, worlds[i % len(worlds)], state0[i], mujoco.mjtState.mjSTATE_FULLPHYSICS)
+    nstep = substeps * 20
+    datas = [mujoco.MjData(m) for _ in range(nthread)]
+    with rollout.Rollout(nthread=nthread) as pool:
+        pool.rollout(m, datas, state0, nstep=nstep)
+        t0 = time.perf_counter()
+        pool.rollout(m, datas, state0, nstep=nstep)
+        thr_rate = n_rollout * nstep / (time.perf_counter() - t0)
+    res.add("baseline", "mujoco.rollout physics steps/s", thr_rate, "physics steps/s",
+            worlds=n_rollout, threads=nthread)
+
+    for size in sizes.image_sizes:
+        try:
+            renderer = mujoco.Renderer(m, height=size, width=size)
+        except Exception as err:  # no OpenGL context on this machine
+            res.note(f"sequential rendering baseline skipped at {size}px: {type(err).__name__}: {err}")
+            return
+        frames = 0
+        t0 = time.perf_counter()
+        while time.perf_counter() - t0 < sizes.baseline_seconds / 2:
+            for d in worlds:
+                for cam in ("overview", "wrist"):
+                    renderer.update_scene(d, camera=cam)
+                    renderer.render()
+                    frames += 1
+        rate = frames / (time.perf_counter() - t0)
+        renderer.close()
+        res.add("baseline", f"sequential camera frames/s@{size}", rate, "camera frames/s", image_size=size)
+        # Physics + rendering as the paper's loop ran it: per decision, chunk sub-actions then 2 frames.
+        per_decision = config.chunk * substeps / seq_rate + 2 / rate
+        res.add("baseline", f"sequential sim+render control steps/s@{size}", config.chunk / per_decision,
+                "control steps/s", image_size=size)
+
+
+def _env_rollout_fn(env, decisions: int):
+    """jit(scan over `decisions` env steps with random actions) on an already batched env."""
+    import jax
+    import jax.numpy as jnp
+
+    def run(state, key):
+        def body(carry, k):
+            s = carry
+            action = jax.random.uniform(k, (s.reward.shape[0], env.action_size), minval=-1, maxval=1)
+            s = env.step(s, action)
+            return s, s.reward.mean()
+        keys = jax.random.split(key, decisions)
+        state, rewards = jax.lax.scan(body, state, keys)
+        return state, rewards
+    return jax.jit(run)
+
+
+def bench_physics(res: Results, sizes: Sizes, impls: tuple[str, ...]) -> None:
+    import jax
+    from mjx_cdpr import EnvConfig, make_env
+
+    for impl in impls:
+        for n in sizes.worlds:
+            config = EnvConfig(impl=impl, render=False)
+            env = make_env(config, num_worlds=n)
+            t0 = time.perf_counter()
+            state = block(jax.jit(env.reset)(jax.random.split(jax.random.key(0), n)))
+            reset_s = time.perf_counter() - t0
+            run = _env_rollout_fn(env, sizes.decisions)
+            compile_s, seconds, _ = time_call(run, state, jax.random.key(1), repeats=2)
+            substeps = env.unwrapped.substeps
+            control = n * sizes.decisions * config.chunk / seconds
+            res.add("physics", f"{impl} control steps/s @{n}", control, "control steps/s", impl=impl,
+                    worlds=n, compile_s=compile_s, reset_s=reset_s)
+            res.add("physics", f"{impl} physics steps/s @{n}", control * substeps, "physics steps/s",
+                    impl=impl, worlds=n, substeps=substeps)
+
+
+def bench_render(res: Results, sizes: Sizes) -> None:
+    import jax
+    from mjx_cdpr import EnvConfig, make_env
+
+    for size in sizes.image_sizes:
+        for n in sizes.render_worlds:
+            config = EnvConfig(impl="warp", render=True, image_size=size)
+            env = make_env(config, num_worlds=n)
+            state = block(jax.jit(env.reset)(jax.random.split(jax.random.key(0), n)))
+            render = jax.jit(env.unwrapped.render_batch)
+            compile_s, seconds, _ = time_call(render, state, repeats=5)
+            res.add("render", f"2 cameras @{size}px, {n} worlds", 2 * n / seconds, "camera frames/s",
+                    image_size=size, worlds=n, compile_s=compile_s)
+            # Simulation + rendering per decision, as the RL loop runs it.
+            run = _env_rollout_fn(env, sizes.decisions)
+            compile_s, seconds, _ = time_call(run, state, jax.random.key(1), repeats=2)
+            control = n * sizes.decisions * config.chunk / seconds
+            row = res.add("sim_render", f"sim+render control steps/s @{size}px, {n} worlds", control,
+                          "control steps/s", image_size=size, worlds=n, compile_s=compile_s)
+            base = res.get("baseline", f"sequential sim+render control steps/s@{size}")
+            if base:
+                row["ratio_vs_sequential"] = control / base["value"]
+
+
+def _peak_memory_gb() -> float | None:
+    import jax
+    stats = jax.devices()[0].memory_stats() or {}
+    peak = stats.get("peak_bytes_in_use")
+    return None if peak is None else peak / 2**30
+
+
+def bench_policy(res: Results, sizes: Sizes, matmul_rate: float | None) -> None:
+    import jax
+    import jax.numpy as jnp
+    from flax import nnx
+    from policies import OpenVLAOFT, get_config
+    from policies.flops import forward_flops
+
+    for name in sizes.policies:
+        pcfg = get_config(name, dtype="bfloat16") if name != "tiny" else get_config(name)
+        graphdef, _ = nnx.split(nnx.eval_shape(lambda: OpenVLAOFT(pcfg, rngs=nnx.Rngs(0))))
+        state = jax.jit(lambda: nnx.state(OpenVLAOFT(pcfg, rngs=nnx.Rngs(0))))()  # random init on device
+
+        @jax.jit
+        def forward(state, images, tokens, mask, proprio):
+            m = nnx.merge(graphdef, state)
+            return m(images, tokens, mask, proprio).mean
+
+        seq = 16
+        for batch in sizes.batch_sizes:
+            images = jnp.zeros((batch, pcfg.num_images, pcfg.input_size, pcfg.input_size, 3), jnp.uint8)
+            tokens = jnp.ones((batch, seq), jnp.int32)
+            mask = jnp.ones((batch, seq), bool)
+            proprio = jnp.zeros((batch, pcfg.proprio_dim), jnp.float32)
+            try:
+                compile_s, seconds, _ = time_call(forward, state, images, tokens, mask, proprio, repeats=5)
+            except Exception as err:  # out of memory at this batch
+                res.note(f"policy {name} batch {batch}: {type(err).__name__}: {str(err)[:200]}")
+                break
+            flops = forward_flops(pcfg, batch, seq)
+            mfu = flops / seconds / matmul_rate if matmul_rate else None
+            res.add("policy", f"{name} forward samples/s @batch {batch}", batch / seconds, "samples/s",
+                    policy=name, batch=batch, compile_s=compile_s, mfu=mfu, peak_memory_gb=_peak_memory_gb())
+        del state
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    import jax
+    import warp
+    warp.config.quiet = True
+    on_gpu = jax.devices()[0].platform == "gpu"
+    sizes = default_sizes(on_gpu)
+    overrides = {"worlds": args.worlds, "render_worlds": args.render_worlds, "image_sizes": args.image_sizes,
+                 "policies": args.policies, "batch_sizes": args.batch_sizes,
+                 "decisions": args.decisions[0] if args.decisions else None}
+    sizes = dataclasses.replace(sizes, **{k: v for k, v in overrides.items() if v is not None})
+    res = Results(args.out, device_name(), args.tag)
+    print(f"[bench] {res.meta['device']}: parts {','.join(args.parts)}; writing {res.json_path}", flush=True)
+    matmul_rate = None
+    for part in args.parts:
+        t0 = time.perf_counter()
+        if part == "matmul":
+            matmul_rate = bench_matmul(res, sizes)
+        elif part == "baseline":
+            bench_baseline(res, sizes)
+        elif part == "physics":
+            bench_physics(res, sizes, args.impls)
+        elif part == "render":
+            bench_render(res, sizes)
+        elif part == "policy":
+            bench_policy(res, sizes, matmul_rate)
+        elif part in ("update", "iteration"):
+            from train import throughput
+            getattr(throughput, f"bench_{part}")(res, sizes, matmul_rate)
+        print(f"[bench] part {part} took {time.perf_counter() - t0:.1f} s", flush=True)
+    res.finalize()
+    print(f"[bench] wrote {res.json_path} and {res.md_path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,311 @@
+"""Trainer configuration: YAML files in train/configs/ plus dotted command-line overrides.
+
+API:
+    load_config(name_or_path, overrides=()) -> TrainConfig   (validated)
+    apply_overrides(tree, ["ppo.lr=3e-4", "env.num_worlds=64"]) -> dict
+    TrainConfig.from_dict(d), .to_dict(), .env_config() -> mjx_cdpr EnvConfig
+Every bad value raises ConfigError naming the dotted key and what is allowed.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import pathlib
+from typing import Any
+
+import yaml
+
+CONFIG_DIR = pathlib.Path(__file__).parent / "configs"
+STAGES = ("ppo", "grpo")
+GRPO_MODES = ("step", "episode")
+CONTINUE_WITH = ("sample", "best")
+
+
+class ConfigError(ValueError):
+    pass
+
+
+def _check(ok: bool, key: str, value: Any, allowed: str):
+    if not ok:
+        raise ConfigError(f"config {key}={value!r} is invalid: must be {allowed}")
+
+
+def _positive_int(key, value):
+    _check(isinstance(value, int) and not isinstance(value, bool) and value >= 1, key, value, "an int >= 1")
+
+
+def _non_negative_int(key, value):
+    _check(isinstance(value, int) and not isinstance(value, bool) and value >= 0, key, value, "an int >= 0")
+
+
+def _number(key, value, lo=-math.inf, hi=math.inf, lo_open=False):
+    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+    ok = ok and (value > lo if lo_open else value >= lo) and value <= hi
+    _check(ok, key, value, f"a finite number in {'(' if lo_open else '['}{lo}, {hi}]")
+
+
+@dataclasses.dataclass(frozen=True)
+class PolicySection:
+    name: str = "tiny"
+    seed: int = 0
+    max_prompt_len: int = 32
+    overrides: dict = dataclasses.field(default_factory=dict)
+
+
+@dataclasses.dataclass(frozen=True)
+class PPOSection:
+    lr: float = 3e-4              # LoRA / action head / log-std
+    value_lr: float = 1e-3        # value head
+    gamma: float = 0.99
+    lam: float = 0.95
+    clip: float = 0.2
+    value_clip: float = 0.2
+    ent_coef: float = 0.01
+    vf_coef: float = 0.5
+    max_grad_norm: float = 1.0
+    epochs: int = 4
+    minibatches: int = 4
+    grad_accum: int = 1
+    normalize_advantages: bool = True
+
+
+@dataclasses.dataclass(frozen=True)
+class GRPOSection:
+    mode: str = "step"            # "step": candidates per decision (paper); "episode": whole-episode groups
+    group_size: int = 2
+    lr: float = 1e-4
+    clip: float = 0.2
+    ent_coef: float = 0.01
+    kl_coef: float = 0.0          # k3 KL to the frozen starting policy; 0 = off (paper)
+    adv_clip: float = 6.0
+    max_grad_norm: float = 1.0
+    epochs: int = 4
+    minibatches: int = 4
+    grad_accum: int = 1
+    continue_with: str = "sample"  # step mode: which candidate continues the episode
+
+
+@dataclasses.dataclass(frozen=True)
+class CheckpointSection:
+    every: int = 1                # updates between checkpoints
+    keep: int = 3                 # last k kept, plus the best by eval success
+
+
+@dataclasses.dataclass(frozen=True)
+class EvalSection:
+    every: int = 0                # updates between periodic evals (0: only at the end)
+    episodes_per_instruction: int = 8
+    seed: int = 12345
+
+
+@dataclasses.dataclass(frozen=True)
+class MeshSection:
+    devices: int = 0              # 0: all local devices
+    fsdp: bool = False            # shard the frozen base params over the mesh
+
+
+@dataclasses.dataclass(frozen=True)
+class LogSection:
+    tensorboard: bool = True
+    progress: bool = True
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainConfig:
+    stage: str = "ppo"
+    seed: int = 0
+    num_updates: int = 10
+    decisions_per_update: int = 16   # rollout length per world (PPO; GRPO episode mode uses episode length)
+    out_dir: str = "runs/default"
+    env: dict = dataclasses.field(default_factory=lambda: {"num_worlds": 16, "impl": "jax", "render": False})
+    policy: PolicySection = PolicySection()
+    ppo: PPOSection = PPOSection()
+    grpo: GRPOSection = GRPOSection()
+    checkpoint: CheckpointSection = CheckpointSection()
+    eval: EvalSection = EvalSection()
+    mesh: MeshSection = MeshSection()
+    log: LogSection = LogSection()
+
+    @property
+    def num_worlds(self) -> int:
+        return int(self.env["num_worlds"])
+
+    def env_config(self):
+        from mjx_cdpr.config import EnvConfig
+        kwargs = {k: v for k, v in self.env.items() if k != "num_worlds"}
+        if isinstance(kwargs.get("light_intensity_range"), list):
+            kwargs["light_intensity_range"] = tuple(kwargs["light_intensity_range"])
+        try:
+            return EnvConfig(**kwargs)
+        except TypeError as err:
+            raise ConfigError(f"config env: {err}") from None
+        except ValueError as err:
+            raise ConfigError(f"config env: {err}") from None
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, tree: dict) -> "TrainConfig":
+        return _build(cls, tree, "").validate()
+
+    def replace(self, **changes) -> "TrainConfig":
+        return dataclasses.replace(self, **changes).validate()
+
+    def validate(self) -> "TrainConfig":
+        _check(self.stage in STAGES, "stage", self.stage, f"one of {STAGES}")
+        _non_negative_int("seed", self.seed)
+        _positive_int("num_updates", self.num_updates)
+        _positive_int("decisions_per_update", self.decisions_per_update)
+        _check(isinstance(self.out_dir, str) and self.out_dir, "out_dir", self.out_dir, "a non-empty path")
+        _check(isinstance(self.env, dict), "env", self.env, "a mapping of EnvConfig fields plus num_worlds")
+        _positive_int("env.num_worlds", self.env.get("num_worlds"))
+        self.env_config()
+        _check(isinstance(self.policy.name, str), "policy.name", self.policy.name, "a policy config name")
+        _non_negative_int("policy.seed", self.policy.seed)
+        _positive_int("policy.max_prompt_len", self.policy.max_prompt_len)
+        _check(isinstance(self.policy.overrides, dict), "policy.overrides", self.policy.overrides, "a mapping")
+        for section, name in ((self.ppo, "ppo"), (self.grpo, "grpo")):
+            _number(f"{name}.lr", section.lr, 0, 1, lo_open=True)
+            _number(f"{name}.clip", section.clip, 0, 1, lo_open=True)
+            _number(f"{name}.ent_coef", section.ent_coef, 0)
+            _number(f"{name}.max_grad_norm", section.max_grad_norm, 0, lo_open=True)
+            _positive_int(f"{name}.epochs", section.epochs)
+            _positive_int(f"{name}.minibatches", section.minibatches)
+            _positive_int(f"{name}.grad_accum", section.grad_accum)
+        _number("ppo.value_lr", self.ppo.value_lr, 0, 1, lo_open=True)
+        _number("ppo.gamma", self.ppo.gamma, 0, 1)
+        _number("ppo.lam", self.ppo.lam, 0, 1)
+        _number("ppo.value_clip", self.ppo.value_clip, 0, lo_open=True)
+        _number("ppo.vf_coef", self.ppo.vf_coef, 0)
+        _check(self.grpo.mode in GRPO_MODES, "grpo.mode", self.grpo.mode, f"one of {GRPO_MODES}")
+        _check(isinstance(self.grpo.group_size, int) and self.grpo.group_size >= 2, "grpo.group_size",
+               self.grpo.group_size, "an int >= 2 (a group needs members to compare)")
+        _number("grpo.kl_coef", self.grpo.kl_coef, 0)
+        _number("grpo.adv_clip", self.grpo.adv_clip, 0, lo_open=True)
+        _check(self.grpo.continue_with in CONTINUE_WITH, "grpo.continue_with", self.grpo.continue_with,
+               f"one of {CONTINUE_WITH}")
+        _positive_int("checkpoint.every", self.checkpoint.every)
+        _positive_int("checkpoint.keep", self.checkpoint.keep)
+        _non_negative_int("eval.every", self.eval.every)
+        _positive_int("eval.episodes_per_instruction", self.eval.episodes_per_instruction)
+        _non_negative_int("mesh.devices", self.mesh.devices)
+        self._check_batch_divisibility()
+        return self
+
+    def _check_batch_divisibility(self):
+        n = self.num_worlds
+        if self.stage == "ppo":
+            section, samples, what = self.ppo, n * self.decisions_per_update, "env.num_worlds * decisions_per_update"
+        else:
+            section = self.grpo
+            if self.grpo.mode == "episode":
+                _check(n % self.grpo.group_size == 0, "env.num_worlds", n,
+                       f"a multiple of grpo.group_size={self.grpo.group_size} (episode groups)")
+                samples = n * self.env_config().episode_decisions
+                what = "env.num_worlds * env.episode_decisions"
+            else:
+                samples = n * self.decisions_per_update
+                what = "env.num_worlds * decisions_per_update"
+        chunk = section.minibatches * section.grad_accum
+        _check(samples % chunk == 0, f"{self.stage}.minibatches", section.minibatches,
+               f"such that minibatches * grad_accum ({chunk}) divides {what} ({samples})")
+
+
+def _build(cls, tree: Any, prefix: str):
+    if not isinstance(tree, dict):
+        raise ConfigError(f"config {prefix.rstrip('.') or '<root>'} must be a mapping, got {tree!r}")
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(tree) - set(fields))
+    if unknown:
+        raise ConfigError(f"unknown config key(s) {[prefix + k for k in unknown]}; known: "
+                          f"{[prefix + k for k in fields]}")
+    kwargs = {}
+    defaults = cls()
+    for name, value in tree.items():
+        default = getattr(defaults, name)
+        key = prefix + name
+        if dataclasses.is_dataclass(default):
+            kwargs[name] = _build(type(default), value, key + ".")
+        elif isinstance(default, dict):
+            _check(isinstance(value, dict), key, value, "a mapping")
+            kwargs[name] = {**default, **value} if name == "env" else dict(value)
+        else:
+            kwargs[name] = _coerce(key, value, default)
+    return cls(**kwargs)
+
+
+def _coerce(key: str, value: Any, default: Any):
+    if isinstance(default, bool):
+        _check(isinstance(value, bool), key, value, "true or false")
+    elif isinstance(default, int):
+        _check(isinstance(value, int) and not isinstance(value, bool), key, value, "an integer")
+    elif isinstance(default, float):
+        if isinstance(value, str):  # YAML 1.1 reads "3e-4" (no dot) as a string
+            try:
+                value = float(value)
+            except ValueError:
+                pass
+        _check(isinstance(value, (int, float)) and not isinstance(value, bool), key, value, "a number")
+        value = float(value)
+    elif isinstance(default, str):
+        _check(isinstance(value, str), key, value, "a string")
+    return value
+
+
+def apply_overrides(tree: dict, overrides) -> dict:
+    """Apply "a.b.c=value" strings (value parsed as YAML) to a nested dict copy."""
+    import copy
+    tree = copy.deepcopy(tree)
+    for item in overrides:
+        if "=" not in item:
+            raise ConfigError(f"override {item!r} is not of the form dotted.key=value")
+        key, raw = item.split("=", 1)
+        parts = key.strip().split(".")
+        if not all(parts):
+            raise ConfigError(f"override key {key!r} is malformed")
+        try:
+            value = yaml.safe_load(raw)
+        except yaml.YAMLError as err:
+            raise ConfigError(f"override {item!r}: value is not valid YAML ({err})") from None
+        node = tree
+        for part in parts[:-1]:
+            node = node.setdefault(part, {})
+            if not isinstance(node, dict):
+                raise ConfigError(f"override {item!r}: {part!r} is not a section")
+        node[parts[-1]] = value
+    return tree
+
+
+def resolve_config_path(name_or_path: str) -> pathlib.Path:
+    path = pathlib.Path(name_or_path)
+    if path.suffix in (".yaml", ".yml") and path.exists():
+        return path
+    candidate = CONFIG_DIR / f"{name_or_path}.yaml"
+    if candidate.exists():
+        return candidate
+    known = sorted(p.stem for p in CONFIG_DIR.glob("*.yaml"))
+    raise ConfigError(f"config {name_or_path!r} not found: give a .yaml path or one of {known}")
+
+
+def read_yaml(path: pathlib.Path) -> dict:
+    """Read a config YAML; a top-level `base: <name>` key inherits from another config."""
+    tree = yaml.safe_load(path.read_text()) or {}
+    if not isinstance(tree, dict):
+        raise ConfigError(f"config file {path} must hold a mapping")
+    base = tree.pop("base", None)
+    if base is not None:
+        tree = _merge(read_yaml(resolve_config_path(base)), tree)
+    return tree
+
+
+def _merge(base: dict, top: dict) -> dict:
+    out = dict(base)
+    for key, value in top.items():
+        out[key] = _merge(out[key], value) if isinstance(value, dict) and isinstance(out.get(key), dict) else value
+    return out
+
+
+def load_config(name_or_path: str, overrides=()) -> TrainConfig:
+    tree = read_yaml(resolve_config_path(name_or_path))
+    return TrainConfig.from_dict(apply_overrides(tree, overrides))

@@ -1,0 +1,60 @@
+"""PPO on chunk decisions: GAE targets, clipped surrogate, clipped value loss, entropy bonus."""
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from train.gae import compute_gae
+from train.rollout import Transition
+
+
+def normalize(x, eps: float = 1e-8):
+    return (x - jnp.mean(x)) / (jnp.std(x) + eps)
+
+
+def clipped_surrogate(log_prob, old_log_prob, advantages, clip: float):
+    """-E[min(r A, clip(r, 1-eps, 1+eps) A)] with r = exp(log_prob - old_log_prob)."""
+    ratio = jnp.exp(log_prob - old_log_prob)
+    unclipped = ratio * advantages
+    clipped = jnp.clip(ratio, 1.0 - clip, 1.0 + clip) * advantages
+    loss = -jnp.mean(jnp.minimum(unclipped, clipped))
+    stats = {
+        "approx_kl": jnp.mean((ratio - 1.0) - (log_prob - old_log_prob)),
+        "clip_fraction": jnp.mean((jnp.abs(ratio - 1.0) > clip).astype(jnp.float32)),
+    }
+    return loss, stats
+
+
+def clipped_value_loss(values, old_values, returns, clip: float):
+    """0.5 E[max((V - R)^2, (V_old + clip(V - V_old) - R)^2)]."""
+    clipped = old_values + jnp.clip(values - old_values, -clip, clip)
+    return 0.5 * jnp.mean(jnp.maximum(jnp.square(values - returns), jnp.square(clipped - returns)))
+
+
+def ppo_loss_terms(log_prob, entropy, values, batch, cfg):
+    """Total loss and named terms for one minibatch of per-sample arrays."""
+    advantages = normalize(batch["advantages"]) if cfg.normalize_advantages else batch["advantages"]
+    policy_loss, stats = clipped_surrogate(log_prob, batch["log_prob"], advantages, cfg.clip)
+    value_loss = clipped_value_loss(values, batch["value"], batch["returns"], cfg.value_clip)
+    entropy_mean = jnp.mean(entropy)
+    loss = policy_loss + cfg.vf_coef * value_loss - cfg.ent_coef * entropy_mean
+    return loss, dict(stats, policy_loss=policy_loss, value_loss=value_loss, entropy=entropy_mean)
+
+
+def ppo_batch(transitions: Transition, last_value, cfg) -> dict:
+    """Flattens a (T, B) rollout into per-sample training arrays with GAE targets."""
+    advantages, returns = compute_gae(
+        transitions.reward, transitions.value, last_value, transitions.done, transitions.truncation,
+        transitions.bootstrap_value, cfg.gamma, cfg.lam)
+    fields = {"obs": transitions.obs, "action": transitions.action, "log_prob": transitions.log_prob,
+              "value": transitions.value, "advantages": advantages, "returns": returns}
+    return jax.tree.map(lambda x: x.reshape((-1,) + x.shape[2:]), fields)
+
+
+def make_ppo_loss(agent, frozen, cfg):
+    def loss_fn(trainable, batch):
+        out = agent.forward((trainable, frozen), batch["obs"])
+        log_prob = agent.log_prob_fn(out.mean, out.log_std, batch["action"])
+        entropy = agent.entropy_fn(out.mean, out.log_std)
+        return ppo_loss_terms(log_prob, entropy, out.value, batch, cfg)
+    return loss_fn

@@ -1,0 +1,95 @@
+"""Batched rollouts: one jitted lax.scan over decisions for every world at once.
+
+Per decision: obs -> policy sample (one chunk) -> env step -> trainer auto-reset.
+Keys are given per world and per step ((T, B, 2) arrays), so the same worlds get
+the same randomness however the batch is sharded over devices.
+"""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from train.agent import IMAGE_KEYS
+
+POLICY_OBS_KEYS = IMAGE_KEYS + ("proprio", "instruction")
+
+
+class Transition(NamedTuple):
+    obs: dict                 # uint8 images, int32 instruction ids, float32 proprio
+    action: jax.Array         # (B, chunk, 5) in (-1, 1)
+    log_prob: jax.Array       # (B,) chunk log-prob
+    value: jax.Array          # (B,)
+    reward: jax.Array         # (B,) sum over the chunk
+    done: jax.Array           # (B,) episode ended at this step (success or truncation)
+    truncation: jax.Array     # (B,) ended by the time limit (not a termination)
+    success: jax.Array        # (B,)
+    bootstrap_value: jax.Array  # (B,) V(final obs) where truncated, else 0
+    episode_return: jax.Array   # (B,) return of the episode that ended here, else 0
+
+
+def policy_obs(obs: dict) -> dict:
+    return {k: obs[k] for k in POLICY_OBS_KEYS if k in obs}
+
+
+def select_where(mask, on_true, on_false):
+    """Per-world select over two batched pytrees of the same structure."""
+    def pick(a, b):
+        m = jnp.reshape(mask > 0, mask.shape + (1,) * (a.ndim - mask.ndim))
+        return jnp.where(m, a, b)
+    return jax.tree.map(pick, on_true, on_false)
+
+
+def auto_reset(env, state, done, reset_keys):
+    """Replace the worlds that finished by fresh resets; skips the reset when none did."""
+    return jax.lax.cond(jnp.any(done > 0),
+                        lambda: select_where(done, env.reset(reset_keys), state),
+                        lambda: state)
+
+
+def success_of(state):
+    return state.info["success"].astype(jnp.float32)
+
+
+def world_keys(key, num_steps: int, num_worlds: int):
+    """(T, B, 2) keys: one per (step, world), independent of the device layout."""
+    return jax.vmap(lambda t: jax.random.split(jax.random.fold_in(key, t), num_worlds))(jnp.arange(num_steps))
+
+
+def rollout(env, agent, params, state, sample_keys, reset_keys):
+    """Runs T = sample_keys.shape[0] decisions. Returns (final_state, Transition (T, B), last_value (B,))."""
+
+    def step(carry, keys):
+        state, running_return = carry
+        sample_key, reset_key = keys
+        action, log_prob, value = agent.act(params, state.obs, sample_key)
+        next_state = env.step(state, action)
+        done = next_state.done.astype(jnp.float32)
+        truncation = next_state.info["truncation"].astype(jnp.float32)
+        bootstrap = jax.lax.cond(jnp.any(truncation > 0),
+                                 lambda: agent.value(params, next_state.obs),
+                                 lambda: jnp.zeros_like(value))
+        running_return = running_return + next_state.reward
+        transition = Transition(
+            obs=policy_obs(state.obs), action=action, log_prob=log_prob, value=value,
+            reward=next_state.reward, done=done, truncation=truncation, success=success_of(next_state),
+            bootstrap_value=bootstrap * truncation, episode_return=running_return * done)
+        next_state = auto_reset(env, next_state, done, reset_key)
+        return (next_state, running_return * (1.0 - done)), transition
+
+    zeros = jnp.zeros(sample_keys.shape[1], jnp.float32)
+    (state, _), transitions = jax.lax.scan(step, (state, zeros), (sample_keys, reset_keys))
+    return state, transitions, agent.value(params, state.obs)
+
+
+def episode_stats(transitions: Transition) -> dict:
+    """Means over the episodes that ended inside the rollout."""
+    finished = jnp.sum(transitions.done)
+    denom = jnp.maximum(finished, 1.0)
+    return {
+        "episodes": finished,
+        "success": jnp.sum(transitions.done * transitions.success) / denom,
+        "episode_return": jnp.sum(transitions.episode_return) / denom,
+        "reward_per_decision": jnp.mean(transitions.reward),
+    }

@@ -1,0 +1,179 @@
+"""One training run: builds env, policy, optimiser and mesh from a TrainConfig, and the jitted update.
+
+`Trainer.step(update)` is one end-to-end jitted update (purejaxrl style): fresh reset
+-> rollout (shard_map over worlds) -> advantages -> epochs x minibatches of SGD.
+All randomness of update u comes from fold_in(seed, u) (see checkpoint.py on resume).
+"""
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+from flax import nnx
+from jax.sharding import PartitionSpec as P
+
+from train import grpo as grpo_lib
+from train import ppo as ppo_lib
+from train import sharding
+from train.agent import build_agent
+from train.envs import BatchedEnv
+from train.rollout import episode_stats, rollout, world_keys
+from train.update import make_optimizer, sgd_epochs
+
+AXIS = sharding.AXIS
+
+
+def policy_config(cfg, env_cfg, value_head: bool):
+    from policies import get_config
+    overrides = dict(cfg.policy.overrides)
+    overrides["chunk"] = env_cfg.chunk
+    if env_cfg.render:
+        overrides["input_size"] = env_cfg.image_size
+    if not value_head:
+        overrides["value_head"] = False
+    try:
+        return get_config(cfg.policy.name, **overrides)
+    except (ValueError, TypeError) as err:
+        from train.config import ConfigError
+        raise ConfigError(f"config policy: {err}") from None
+
+
+def build_policy(cfg, env_cfg, instructions, value_head: bool = True):
+    """(agent, trainable, frozen, policy config) for the run's policy, tokenised over `instructions`."""
+    from policies import OpenVLAOFT, distribution, prompts, tokenizer_for
+    pcfg = policy_config(cfg, env_cfg, value_head)
+    model = OpenVLAOFT(pcfg, rngs=nnx.Rngs(cfg.policy.seed))
+    tokenizer = tokenizer_for(pcfg)
+    agent, trainable, frozen = build_agent(
+        model, instructions, lambda ins: prompts.tokenize_instructions(tokenizer, ins, cfg.policy.max_prompt_len),
+        distribution, pcfg.num_images, pcfg.input_size)
+    return agent, trainable, frozen, pcfg
+
+
+class Trainer:
+    def __init__(self, cfg, *, mesh=None, base_env_factory=None):
+        self.cfg = cfg
+        self.env_cfg = cfg.env_config()
+        self.mesh = mesh if mesh is not None else sharding.make_mesh(cfg.mesh.devices)
+        self.num_devices = self.mesh.devices.size
+        sharding.check_divisible(cfg.num_worlds, self.mesh)
+        local_worlds = cfg.num_worlds // self.num_devices
+        base = base_env_factory(self.env_cfg, local_worlds) if base_env_factory else None
+        self.env = BatchedEnv(self.env_cfg, local_worlds, base_env=base)
+        self.is_grpo = cfg.stage == "grpo"
+        if self.is_grpo and cfg.grpo.mode == "episode":
+            groups = cfg.num_worlds // cfg.grpo.group_size
+            if groups % self.num_devices:
+                raise ValueError(f"grpo episode mode: env.num_worlds / grpo.group_size = {groups} groups must be a "
+                                 f"multiple of the device count ({self.num_devices})")
+        self.agent, trainable, frozen, self.policy_cfg = build_policy(
+            cfg, self.env_cfg, self.env.instructions, value_head=not self.is_grpo)
+        section = cfg.grpo if self.is_grpo else cfg.ppo
+        self.section = section
+        self.optimizer = make_optimizer(section.lr, section.max_grad_norm,
+                                        None if self.is_grpo else cfg.ppo.value_lr)
+        self.trainable, self.frozen = sharding.place_params(trainable, frozen, self.mesh, cfg.mesh.fsdp)
+        self.ref_trainable = self.trainable
+        self.opt_state = self.optimizer.init(self.trainable)
+        self.base_key = jax.random.PRNGKey(cfg.seed)
+        replicated = sharding.replicated(self.mesh)
+        self._step = jax.jit(self._grpo_step if self.is_grpo else self._ppo_step, donate_argnums=(0, 1),
+                             out_shardings=(replicated, replicated, replicated))
+
+    def set_trainable(self, trainable, opt_state=None, *, as_reference: bool = False):
+        self.trainable = sharding.replicate(trainable, self.mesh)
+        self.opt_state = self.optimizer.init(self.trainable) if opt_state is None else \
+            sharding.replicate(opt_state, self.mesh)
+        if as_reference:
+            self.ref_trainable = self.trainable
+
+    @property
+    def decisions_per_update(self) -> int:
+        if self.is_grpo and self.cfg.grpo.mode == "episode":
+            return self.env_cfg.episode_decisions
+        return self.cfg.decisions_per_update
+
+    @property
+    def env_steps_per_update(self) -> int:
+        """Env decisions actually simulated per update (GRPO step mode runs G candidates per decision)."""
+        factor = self.cfg.grpo.group_size if self.is_grpo and self.cfg.grpo.mode == "step" else 1
+        return self.cfg.num_worlds * self.decisions_per_update * factor
+
+    def update_key(self, update):
+        stream = jax.random.fold_in(self.base_key, self.env_cfg.train_stream)
+        return jax.random.fold_in(stream, update)
+
+    def step(self, update: int):
+        """Runs update number `update` (0-based) in place; returns its metrics as floats."""
+        self.trainable, self.opt_state, metrics = self._step(
+            self.trainable, self.opt_state, self.frozen, self.ref_trainable, jnp.asarray(update, jnp.int32))
+        return {k: float(v) for k, v in jax.device_get(metrics).items()}
+
+    def _sgd(self, loss_fn, trainable, opt_state, batch, key):
+        return sgd_epochs(loss_fn, self.optimizer, trainable, opt_state, batch, key,
+                          epochs=self.section.epochs, minibatches=self.section.minibatches,
+                          accum=self.section.grad_accum, batch_constraint=sharding.constrain_batch(self.mesh))
+
+    def _ppo_step(self, trainable, opt_state, frozen, ref_trainable, update):
+        del ref_trainable
+        cfg, env, agent = self.cfg, self.env, self.agent
+        n, t = cfg.num_worlds, self.decisions_per_update
+        init_key, sample_key, reset_key, sgd_key = jax.random.split(self.update_key(update), 4)
+
+        def local(params, init_keys, sample_keys, reset_keys):
+            _, transitions, last_value = rollout(env, agent, params, env.reset(init_keys), sample_keys, reset_keys)
+            return transitions, last_value
+
+        sharded = sharding.shard_worlds(local, self.mesh, in_specs=(P(), P(AXIS), P(None, AXIS), P(None, AXIS)),
+                                        out_specs=(P(None, AXIS), P(AXIS)))
+        transitions, last_value = sharded((trainable, frozen), jax.random.split(init_key, n),
+                                          world_keys(sample_key, t, n), world_keys(reset_key, t, n))
+        batch = ppo_lib.ppo_batch(transitions, last_value, cfg.ppo)
+        loss_fn = ppo_lib.make_ppo_loss(agent, frozen, cfg.ppo)
+        trainable, opt_state, metrics = self._sgd(loss_fn, trainable, opt_state, batch, sgd_key)
+        metrics.update(episode_stats(transitions))
+        metrics["value_mean"] = jnp.mean(transitions.value)
+        metrics["log_std_mean"] = jnp.mean(agent.forward((trainable, frozen), jax.tree.map(
+            lambda x: x[0, :1], transitions.obs)).log_std)
+        return trainable, opt_state, metrics
+
+    def _grpo_step(self, trainable, opt_state, frozen, ref_trainable, update):
+        cfg, env, agent, g = self.cfg, self.env, self.agent, self.cfg.grpo.group_size
+        n, t = cfg.num_worlds, self.decisions_per_update
+        keys = jax.random.split(self.update_key(update), 5)
+        if cfg.grpo.mode == "step":
+            def local(params, init_keys, cand_keys, choice_keys, reset_keys):
+                _, batch = grpo_lib.step_group_rollout(env, agent, params, env.reset(init_keys), cand_keys,
+                                                       choice_keys, reset_keys, cfg.grpo)
+                return batch
+            cand_keys = jax.vmap(lambda k: k.reshape(n, g, 2))(world_keys(keys[1], t, n * g))
+            sharded = sharding.shard_worlds(
+                local, self.mesh, in_specs=(P(), P(AXIS), P(None, AXIS), P(None, AXIS), P(None, AXIS)),
+                out_specs=P(None, AXIS))
+            rollout_batch = sharded((trainable, frozen), jax.random.split(keys[0], n), cand_keys,
+                                    world_keys(keys[2], t, n), world_keys(keys[3], t, n))
+        else:
+            groups = n // g
+            num_instr = len(env.instructions)
+            instructions = (update * groups + jnp.arange(groups)) % num_instr  # uniform cycle over instructions
+
+            def local(params, group_keys, group_instr, sample_keys):
+                _, batch, _ = grpo_lib.episode_group_rollout(env, agent, params, group_keys, group_instr,
+                                                             sample_keys, cfg.grpo)
+                return batch
+            sharded = sharding.shard_worlds(local, self.mesh, in_specs=(P(), P(AXIS), P(AXIS), P(None, AXIS)),
+                                            out_specs=P(None, AXIS))
+            rollout_batch = sharded((trainable, frozen), jax.random.split(keys[0], groups),
+                                    instructions.astype(jnp.int32), world_keys(keys[1], t, n))
+        batch = grpo_lib.grpo_batch(rollout_batch)
+        loss_fn = grpo_lib.make_grpo_loss(agent, frozen, ref_trainable, cfg.grpo)
+        trainable, opt_state, metrics = self._sgd(loss_fn, trainable, opt_state, batch, keys[4])
+        finished = jnp.maximum(jnp.sum(rollout_batch.done), 1.0)
+        metrics.update({
+            "episodes": jnp.sum(rollout_batch.done),
+            "success": jnp.sum(rollout_batch.done * rollout_batch.success) / finished,
+            "episode_return": jnp.sum(rollout_batch.episode_return) / finished,
+            "reward_per_decision": jnp.mean(rollout_batch.reward),
+        })
+        return trainable, opt_state, metrics
