@@ -24,6 +24,9 @@ class EnvConfig:
     impl: str = "warp"
     render: bool = True
     image_size: int = 224
+    # MJX-Warp preallocates contact/constraint buffers (measured here: <= 20 contacts, 87 rows).
+    warp_contacts_per_world: int = 48
+    warp_constraints_per_world: int = 256
     # Decision / control timing.
     chunk: int = 8
     ctrl_dt: float = 0.05
@@ -89,6 +92,10 @@ class EnvConfig:
         check("render", not (self.render and self.impl != "warp"),
               "False when impl='jax' (the MJX batch renderer needs Warp data: use impl='warp' to render)")
         check("image_size", isinstance(self.image_size, int) and 8 <= self.image_size <= 1024, "an int in [8, 1024]")
+        check("warp_contacts_per_world", isinstance(self.warp_contacts_per_world, int)
+              and 1 <= self.warp_contacts_per_world <= 4096, "an int in [1, 4096]")
+        check("warp_constraints_per_world", isinstance(self.warp_constraints_per_world, int)
+              and 1 <= self.warp_constraints_per_world <= 65536, "an int in [1, 65536]")
         check("chunk", isinstance(self.chunk, int) and 1 <= self.chunk <= 64, "an int in [1, 64]")
         positive("ctrl_dt")
         check("episode_decisions", isinstance(self.episode_decisions, int) and self.episode_decisions >= 1,

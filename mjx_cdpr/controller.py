@@ -3,28 +3,33 @@
 Public API:
 
 - ``ControllerParams``: frozen dataclass of gains (hashable; pass it as a static/closure constant).
-- ``ControllerState``: pytree ``(integral (4,), prev_error (4,))``; batch it with ``jax.vmap``.
-- ``init_controller_state(params, index, data=None, target_pos=None) -> ControllerState``: zero error
-  history; with ``target_pos`` the integral is pre-loaded with the static-tension share so a freshly
-  reset robot (``robot.reset_qpos``) holds still instead of sagging (only matters when
-  ``params.tension_feedforward`` is off); with ``data`` too the previous error is the current one
-  (no derivative kick on the first step).
+- ``DEFAULT_PARAMS``: the tuned gains for the default model (timestep 0.01 s, implicitfast).
+- ``ControllerState``: pytree (integral (4,), prev_error (4,), ref_pos (3,), ref_vel (3,)); batch it
+  with ``jax.vmap``.
+- ``init_controller_state(params, index, ee_pos, data=None) -> ControllerState``: at rest at ``ee_pos``
+  (the EE start position of ``robot.reset_qpos``); with ``data`` the previous error is the current one.
 - ``control(params, index, state, data, target_pos, target_yaw, gripper) -> (ctrl, state)``: one
-  controller update; ``data`` is an MJX ``Data`` (jax or warp impl) or anything with ``ten_length`` and
-  ``qpos``; ``gripper`` >= 0.5 means closed.
+  controller update; ``data`` is an MJX ``Data`` (jax or warp impl), a ``mujoco.MjData`` or anything with
+  ``ten_length`` and ``qpos``; ``gripper`` >= 0.5 means closed.
 - ``hold(mx, data, ctrl_state, target_pos, target_yaw, gripper, n_substeps, params, index) ->
   (data, ctrl_state)``: ``n_substeps`` of (control, ``mjx.step``) in a ``lax.scan``.
-- ``DEFAULT_PARAMS``: the tuned gains for the default model (timestep 0.01 s, implicitfast).
 
-The law, per cable i (lengths are the EE-side cable lengths of ``robot.cable_lengths``):
-  l*_i = L_i(p* + attach offset)         IK: exact MuJoCo wrap over the top pulley
-  e_i  = l_i - l*_i                      l_i measured from data.ten_length and the slider position
-  u_i  = q_ff,i + (T_ff,i / k_servo)     feed-forward: the slider travel that puts the tendon at its
-                                         length limit for the target (via dL/dq), plus the servo lag of
-                                         the static tension the cable must carry there
-         + (Kp e_i + Ki int e_i + Kd de_i/dt) / (dL/dq)
-  clipped to the servo range; the integral is clamped (anti-windup) and frozen while saturated.
-Yaw: target yaw -> yaw servo, clipped to the joint range. Gripper: binary open (0.03) / closed (0).
+The law, every substep (cable lengths are the EE-side lengths of ``robot.cable_lengths``):
+
+1. Reference: p* moves towards the commanded target through a critically damped second-order filter
+   (``ref_omega``), its acceleration scaled down where needed so that the tension split for
+   m (g + a) keeps every cable above ``min_tension`` (a suspended CDPR can pull down-and-outward only
+   as hard as gravity lets it; without this a step at a workspace corner slackens the far cables).
+2. IK: l*_i = L_i(p* + attach offset), the exact MuJoCo wrap over the top pulley (to first order
+   |anchor_i - (p* + attach offset)|); measured l_i from ``data.ten_length`` minus the slider travel.
+3. PID in cable space, e_i = l_i - l*_i:
+     u_i = q_ff,i + (Kp e_i + Ki int e_i + Kd de_i/dt + K_slack slack_i) / (dL/dq)_i
+   where q_ff,i is the feed-forward geometric mapping: the slider position that puts the tendon at its
+   length limit for p* (via dL/dq), plus the servo's lag for the cable tension, slider velocity and
+   acceleration the reference needs. ``slack_i`` = max(0, limit - tendon length) takes up slack (the
+   PID alone would pay a slack cable out further, since its geometric length is short). The integral
+   is clamped (anti-windup) and frozen while the command saturates; u is clipped to the servo range.
+4. Yaw: target yaw to the yaw servo, clipped to the joint range. Gripper: binary open 0.03 / closed 0.
 """
 from __future__ import annotations
 
@@ -42,13 +47,17 @@ from mjx_cdpr.robot import ModelIndex
 
 @dataclasses.dataclass(frozen=True)
 class ControllerParams:
-    """PID gains in cable space (errors in m, slider commands in m)."""
+    """Gains. Errors are in m of cable, commands in m of slider travel."""
 
-    kp: float = 3.0                   # slider m per m of cable error
+    kp: float = 2.0                   # slider m per m of cable error
     ki: float = 20.0                  # 1/s
     kd: float = 0.0                   # s
-    integral_limit: float = 5e-4      # |int e dt| clamp, m*s (Ki * limit = 1 cm of slider command)
-    tension_feedforward: bool = True  # add the static-tension servo lag to the feed-forward
+    integral_limit: float = 5e-4      # |int e dt| clamp, m s (Ki * limit = 1 cm of slider command)
+    slack_gain: float = 4.0           # reel-in per m of slack
+    ref_omega: float = 30.0           # reference filter natural frequency, rad/s (critically damped)
+    min_tension: float = 1.0          # N; reference accelerations keep every cable at least this tight
+    feasibility_iters: int = 8        # bisection steps of the acceleration scaling
+    dynamic_feedforward: bool = True  # tension / velocity / acceleration terms of the feed-forward
 
 
 DEFAULT_PARAMS = ControllerParams()
@@ -56,60 +65,104 @@ DEFAULT_PARAMS = ControllerParams()
 
 @struct.dataclass
 class ControllerState:
-    integral: jax.Array    # (4,) integral of the cable error, m*s
+    integral: jax.Array    # (4,) integral of the cable error, m s
     prev_error: jax.Array  # (4,) cable error at the previous update, m
+    ref_pos: jax.Array     # (3,) reference EE position p*
+    ref_vel: jax.Array     # (3,) reference EE velocity
 
 
-def _dt(index: ModelIndex) -> float:
-    return index.timestep
-
-
-def cable_error(index: ModelIndex, data: Any, target_pos: jax.Array) -> jax.Array:
-    """e = measured EE-side cable length - IK length for ``target_pos`` (4,)."""
-    target = robot.cable_lengths(index, jnp.asarray(target_pos) + index.attach_offset)
+def cable_error(index: ModelIndex, data: Any, ref_pos: jax.Array) -> jax.Array:
+    """e = measured EE-side cable length - IK length for the EE at ``ref_pos`` (4,)."""
+    target = robot.cable_lengths(index, jnp.asarray(ref_pos) + index.attach_offset)
     return robot.measured_cable_lengths(index, data) - target
 
 
-def init_controller_state(params: ControllerParams, index: ModelIndex, data: Any = None,
-                          target_pos: jax.Array = None) -> ControllerState:
+def init_controller_state(params: ControllerParams, index: ModelIndex, ee_pos: jax.Array,
+                          data: Any = None) -> ControllerState:
+    del params  # same state layout for every gain set
+    ee_pos = jnp.asarray(ee_pos, jnp.float32)
     zeros = jnp.zeros(robot.NUM_CABLES, jnp.float32)
-    integral = zeros
-    if target_pos is not None and not params.tension_feedforward and params.ki > 0:
-        lag = robot.static_tensions(index, target_pos) / index.slider_kp
-        integral = jnp.clip(lag / params.ki, -params.integral_limit, params.integral_limit)
-    prev = zeros
-    if data is not None and target_pos is not None:
-        prev = cable_error(index, data, target_pos)
-    return ControllerState(integral=integral.astype(jnp.float32), prev_error=prev.astype(jnp.float32))
+    prev = zeros if data is None else cable_error(index, data, ee_pos).astype(jnp.float32)
+    return ControllerState(integral=zeros, prev_error=prev, ref_pos=ee_pos,
+                           ref_vel=jnp.zeros(3, jnp.float32))
+
+
+def _reference_step(params: ControllerParams, index: ModelIndex, state: ControllerState,
+                    target_pos: jax.Array):
+    """Advance the reference one substep. Returns (pos, vel, acc, cable directions at pos)."""
+    dt = index.timestep
+    w = params.ref_omega
+    r, v = state.ref_pos, state.ref_vel
+    acc = w * w * (target_pos - r) - 2.0 * w * v
+    u = robot.cable_directions(index, r + index.attach_offset)           # (4, 3)
+    m = index.ee_mass
+    base = jnp.array([0.0, 0.0, m * index.gravity]) + index.ee_damping * v
+    utu = u.T @ u
+    pinv = u @ jnp.linalg.inv(utu)                                       # (4, 3): t0 = pinv @ force
+    null = robot._null_vector(u)
+
+    def min_tension(scale):
+        return jnp.min(robot._max_min_along(pinv @ (base + scale * m * acc), null))
+
+    # largest scale in [0, 1] with min tension >= floor (concave in scale: bisection). The floor gives
+    # way where even standing still is looser than min_tension (outside the workspace), so the
+    # reference can always move.
+    floor = jnp.minimum(params.min_tension, 0.5 * min_tension(0.0))
+
+    def bisect(_, lohi):
+        lo, hi = lohi
+        mid = 0.5 * (lo + hi)
+        ok = min_tension(mid) >= floor
+        return jnp.where(ok, mid, lo), jnp.where(ok, hi, mid)
+
+    full_ok = min_tension(1.0) >= floor
+    lo, _ = jax.lax.fori_loop(0, params.feasibility_iters, bisect, (jnp.zeros(()), jnp.ones(())))
+    acc = acc * jnp.where(full_ok, 1.0, lo)
+    v = v + dt * acc
+    r = r + dt * v
+    return r, v, acc, u
 
 
 def control(params: ControllerParams, index: ModelIndex, state: ControllerState, data: Any,
             target_pos: jax.Array, target_yaw: jax.Array, gripper: jax.Array
             ) -> tuple[jax.Array, ControllerState]:
     """One controller update -> (ctrl (nu,), new state). See the module docstring for the law."""
-    dt = _dt(index)
-    target_pos = jnp.asarray(target_pos)
-    target_len = robot.cable_lengths(index, target_pos + index.attach_offset)
+    dt = index.timestep
+    target_pos = jnp.asarray(target_pos, jnp.float32)
+    r, v, acc, u_dir = _reference_step(params, index, state, target_pos)
+
+    target_len = robot.cable_lengths(index, r + index.attach_offset)
     e = robot.measured_cable_lengths(index, data) - target_len
     dl_dq = index.slider_dl_dq
     q_ff = (index.cable_max_length - index.cable_const - target_len) / dl_dq
-    if params.tension_feedforward:
-        q_ff = q_ff + robot.static_tensions(index, target_pos) / index.slider_kp
+    if params.dynamic_feedforward:
+        force = (jnp.array([0.0, 0.0, index.ee_mass * index.gravity]) + index.ee_mass * acc
+                 + index.ee_damping * v)
+        tension = jnp.maximum(robot.tension_split(u_dir, force), 0.0)
+        q_dot = (u_dir @ v) / dl_dq      # reeling in as the EE moves towards the pulley
+        q_ddot = (u_dir @ acc) / dl_dq
+        servo = (tension + (index.slider_kv + index.slider_damping) * q_dot
+                 + index.slider_mass * q_ddot)
+        q_ff = q_ff + servo / index.slider_kp
+    ten = jnp.asarray(data.ten_length)[index.tendon_ids]
+    slack = jnp.maximum(index.cable_max_length - ten, 0.0)
     integral = jnp.clip(state.integral + e * dt, -params.integral_limit, params.integral_limit)
     de = (e - state.prev_error) / dt
-    u = q_ff + (params.kp * e + params.ki * integral + params.kd * de) / dl_dq
+    u = q_ff + (params.kp * e + params.ki * integral + params.kd * de + params.slack_gain * slack) / dl_dq
     lo, hi = index.slider_ctrl_range[:, 0], index.slider_ctrl_range[:, 1]
     saturated = (u <= lo) | (u >= hi)
     integral = jnp.where(saturated, state.integral, integral)  # conditional integration
     u = jnp.clip(u, lo, hi)
 
-    ctrl = jnp.zeros(index.nu, u.dtype)
+    ctrl = jnp.zeros(index.nu, jnp.float32)
     ctrl = ctrl.at[index.slider_act_ids].set(u)
     yaw = jnp.clip(target_yaw, index.yaw_range[0], index.yaw_range[1])
     ctrl = ctrl.at[index.yaw_act_id].set(yaw)
     grip = jnp.where(jnp.asarray(gripper) >= 0.5, index.gripper_closed, index.gripper_open)
     ctrl = ctrl.at[index.gripper_act_id].set(grip)
-    return ctrl, ControllerState(integral=integral, prev_error=e)
+    new_state = ControllerState(integral=integral.astype(jnp.float32), prev_error=e.astype(jnp.float32),
+                                ref_pos=r.astype(jnp.float32), ref_vel=v.astype(jnp.float32))
+    return ctrl, new_state
 
 
 def hold(mx: mjx.Model, data: mjx.Data, ctrl_state: ControllerState, target_pos: jax.Array,

@@ -5,7 +5,9 @@ API (docs/design.md, Contract 1):
         .reset(rng) / .reset_with(rng, instruction) / .step(state, action)
         .instructions (tuple of str), .action_size (chunk * 5), .observation_size
     make_env(config, num_worlds, split="train") -> batched env: vmap + EpisodeWrapper +
-        AutoResetWrapper (fresh scene per episode, keys carried in state.info["reset_rng"]).
+        AutoResetWrapper (fresh scene per episode, keys carried in state.info["reset_rng"]);
+        .reset(keys (N, 2)), .reset_with(keys, instruction ids (N,)), .step(state, (N, chunk, 5)).
+    batch(env)   the same stack around an existing CDPREnv.
     EnvState   the pipeline state (physics data, controller/target state, scene, task).
 
 One step = one decision = config.chunk sub-actions, each held config.ctrl_dt with the PID run
@@ -61,7 +63,12 @@ class CDPREnv(Env):
         self._stream = config.train_stream if split == "train" else config.eval_stream
         self.mj_model, self.index = robot.build_model(config)
         self.mx = mjx.put_model(self.mj_model, impl=config.impl)
-        self._data_template = mjx.make_data(self.mj_model, impl=config.impl)
+        if config.impl == "warp":
+            self._data_template = mjx.make_data(self.mj_model, impl="warp",
+                                                naconmax=num_worlds * config.warp_contacts_per_world,
+                                                njmax=config.warp_constraints_per_world)
+        else:
+            self._data_template = mjx.make_data(self.mj_model, impl="jax")
         self.n_substeps = self.index.n_substeps(config.ctrl_dt)
         self.controller_params = cdpr_controller.DEFAULT_PARAMS
         self.layout = scenes.layout_from_model(self.mj_model, self.index)
@@ -183,7 +190,7 @@ class CDPREnv(Env):
         ee = self._ee_pos(data)
         ps = EnvState(
             data=data,
-            controller=cdpr_controller.init_controller_state(self.controller_params, self.index, data, scene.ee_start),
+            controller=cdpr_controller.init_controller_state(self.controller_params, self.index, scene.ee_start, data),
             target=cdpr_actions.init_target(scene.ee_start),
             scene=scene,
             instruction=jnp.asarray(instruction, jnp.int32),
@@ -254,6 +261,8 @@ class AutoResetWrapper(Wrapper):
         done = state.done > 0
 
         def where_done(new, old):
+            if new.ndim == 0 or new.shape[0] != done.shape[0]:  # unbatched (e.g. empty Warp buffers)
+                return old
             return jnp.where(jnp.reshape(done, done.shape + (1,) * (new.ndim - done.ndim)), new, old)
 
         info = dict(state.info, reset_rng=keys[:, 1])
@@ -262,7 +271,11 @@ class AutoResetWrapper(Wrapper):
                              obs=jax.tree.map(where_done, fresh.obs, state.obs), info=info)
 
 
-def make_env(config: EnvConfig, num_worlds: int, split: str = "train", render_devices=None) -> Env:
-    """Batched env for training: reset(keys (N, 2) or (N,) typed keys), step(state, (N, chunk, 5))."""
-    env = CDPREnv(config, num_worlds=num_worlds, split=split, render_devices=render_devices)
-    return AutoResetWrapper(EpisodeWrapper(VmapWrapper(env), config.episode_decisions, 1))
+def batch(env: CDPREnv) -> AutoResetWrapper:
+    """vmap over env.num_worlds worlds + brax EpisodeWrapper (truncation) + fresh-scene auto-reset."""
+    return AutoResetWrapper(EpisodeWrapper(VmapWrapper(env), env.config.episode_decisions, 1))
+
+
+def make_env(config: EnvConfig, num_worlds: int, split: str = "train", render_devices=None) -> AutoResetWrapper:
+    """Batched env: reset(keys (N, 2)), reset_with(keys, ids (N,)), step(state, actions (N, chunk, 5))."""
+    return batch(CDPREnv(config, num_worlds=num_worlds, split=split, render_devices=render_devices))

@@ -73,6 +73,7 @@ class ModelIndex:
     nv: int
     nu: int
     timestep: float
+    gravity: float                   # magnitude of gravity (along -z), m/s^2
     qpos0: np.ndarray                # (nq,) model default qpos (objects parked)
     # cables / winches
     tendon_ids: np.ndarray           # (4,)
@@ -81,7 +82,10 @@ class ModelIndex:
     slider_dof_adr: np.ndarray       # (4,)
     slider_act_ids: np.ndarray       # (4,)
     slider_ctrl_range: np.ndarray    # (4, 2)
-    slider_kp: np.ndarray            # (4,) servo stiffness of each winch
+    slider_kp: np.ndarray            # (4,) servo stiffness of each winch (N/m)
+    slider_kv: np.ndarray            # (4,) servo damping of each winch (N s/m)
+    slider_damping: np.ndarray       # (4,) joint damping of each winch slider (N s/m)
+    slider_mass: np.ndarray          # (4,) moving mass of each winch slider (kg, incl. armature)
     cable_max_length: np.ndarray     # (4,) tendon upper length limit (4.235)
     cable_const: np.ndarray          # (4,) tendon length not on the EE side and not slider travel
     slider_dl_dq: np.ndarray         # (4,) d(tendon length)/d(slider position), == 1
@@ -98,6 +102,7 @@ class ModelIndex:
     ee_qpos_adr: int                 # free joint: pos at [adr:adr+3], quat at [adr+3:adr+7]
     ee_qvel_adr: int
     ee_mass: float                   # total mass hanging on the cables (EE subtree)
+    ee_damping: float                # translational damping of the EE free joint (N s/m)
     topcenter_site_id: int
     gripper_site_id: int
     yaw_joint_id: int
@@ -287,15 +292,20 @@ def make_index(m: mujoco.MjModel) -> ModelIndex:
     yaw_act = _id(m, A, "yaw")
     anchors = np.asarray(w0)
     idx = ModelIndex(
-        nq=m.nq, nv=m.nv, nu=m.nu, timestep=float(m.opt.timestep), qpos0=m.qpos0.copy(),
+        nq=m.nq, nv=m.nv, nu=m.nu, timestep=float(m.opt.timestep),
+        gravity=float(-m.opt.gravity[2]), qpos0=m.qpos0.copy(),
         tendon_ids=tendon_ids, slider_joint_ids=slider_j, slider_qpos_adr=m.jnt_qposadr[slider_j].copy(),
         slider_dof_adr=m.jnt_dofadr[slider_j].copy(), slider_act_ids=slider_act,
         slider_ctrl_range=m.actuator_ctrlrange[slider_act].copy(),
         slider_kp=m.actuator_gainprm[slider_act, 0].copy(),
+        slider_kv=-m.actuator_biasprm[slider_act, 2].copy(),
+        slider_damping=m.dof_damping[m.jnt_dofadr[slider_j]].copy(),
+        slider_mass=(m.body_mass[m.jnt_bodyid[slider_j]] + m.dof_armature[m.jnt_dofadr[slider_j]]).copy(),
         cable_max_length=m.tendon_range[tendon_ids, 1].copy(), cable_const=cable_const,
         slider_dl_dq=dl_dq, **geo, anchors=anchors, attach_offset=attach_offset,
         ee_body_id=ee_body, ee_joint_id=ee_joint, ee_qpos_adr=int(m.jnt_qposadr[ee_joint]),
-        ee_qvel_adr=int(m.jnt_dofadr[ee_joint]), ee_mass=ee_mass, topcenter_site_id=topcenter,
+        ee_qvel_adr=int(m.jnt_dofadr[ee_joint]), ee_mass=ee_mass,
+        ee_damping=float(m.dof_damping[m.jnt_dofadr[ee_joint]]), topcenter_site_id=topcenter,
         gripper_site_id=_id(m, S, "gripper_center"), yaw_joint_id=yaw_j,
         yaw_qpos_adr=int(m.jnt_qposadr[yaw_j]), yaw_dof_adr=int(m.jnt_dofadr[yaw_j]), yaw_act_id=yaw_act,
         yaw_range=m.jnt_range[yaw_j].copy(),
@@ -446,31 +456,45 @@ def taut_slider_positions(index: ModelIndex, ee_pos: jax.Array) -> jax.Array:
     return (index.cable_max_length - index.cable_const - cable_lengths(index, attach)) / index.slider_dl_dq
 
 
-def static_tensions(index: ModelIndex, ee_pos: jax.Array) -> jax.Array:
-    """Static cable tensions (..., 4) in N holding the EE at rest at ``ee_pos``, the slackest cable as
-    tight as possible.
+def tension_split(directions: jax.Array, force: jax.Array) -> jax.Array:
+    """Cable tensions (..., 4) with sum_i t_i * directions_i == force, the smallest tension maximal.
 
-    Four cables on one point leave a one-parameter family of equilibria t = t_min_norm + a * n (n spans
-    the null space of the 3x4 direction matrix); ``a`` is chosen to maximise the smallest tension.
+    ``directions`` (..., 4, 3) are unit vectors from the attach point along each cable, ``force`` (..., 3)
+    the net force the cables must apply. Four cables on one point leave a one-parameter family
+    t = t_min_norm + a * n (n spans the null space of the 3x4 direction matrix); ``a`` maximises
+    min_i t_i. A negative result means no all-pulling split exists (the cables cannot produce ``force``).
     """
-    u = cable_directions(index, jnp.asarray(ee_pos) + index.attach_offset)  # (..., 4, 3)
-    w = jnp.array([0.0, 0.0, index.ee_mass * 9.81])
+    u = directions
     utu = jnp.einsum("...ci,...cj->...ij", u, u)
-    y = jnp.linalg.solve(utu, jnp.broadcast_to(w, utu.shape[:-1])[..., None])[..., 0]
+    y = jnp.linalg.solve(utu, jnp.broadcast_to(force, utu.shape[:-1])[..., None])[..., 0]
     t0 = jnp.einsum("...ci,...i->...c", u, y)  # minimum-norm solution
-    # null vector of u^T (3x4): signed 3x3 minors
+    return _max_min_along(t0, _null_vector(u))
+
+
+def _null_vector(u: jax.Array) -> jax.Array:
+    """Unit null vector n (..., 4) of u^T for u (..., 4, 3): signed 3x3 minors."""
     cols = [[j for j in range(NUM_CABLES) if j != i] for i in range(NUM_CABLES)]
     n = jnp.stack([(-1.0) ** i * jnp.linalg.det(u[..., cols[i], :]) for i in range(NUM_CABLES)], -1)
-    n = n / jnp.linalg.norm(n, axis=-1, keepdims=True)
-    # maximise min_i (t0_i + a n_i): the optimum is where a rising and a falling line cross
+    return n / jnp.linalg.norm(n, axis=-1, keepdims=True)
+
+
+def _max_min_along(t0: jax.Array, n: jax.Array) -> jax.Array:
+    """t0 + a n with a maximising min_i: the optimum is where a rising and a falling line cross."""
     num = t0[..., None, :] - t0[..., :, None]           # [i, j] = t0_j - t0_i
     den = n[..., :, None] - n[..., None, :]             # [i, j] = n_i - n_j
-    a = jnp.where(jnp.abs(den) > 1e-9, num / jnp.where(jnp.abs(den) > 1e-9, den, 1.0), 0.0)
+    ok = jnp.abs(den) > 1e-9
+    a = jnp.where(ok, num / jnp.where(ok, den, 1.0), 0.0)
     a = a.reshape(a.shape[:-2] + (-1,))
     a = jnp.concatenate([a, jnp.zeros(a.shape[:-1] + (1,))], -1)
     t_all = t0[..., None, :] + a[..., :, None] * n[..., None, :]   # (..., candidates, 4)
     best = jnp.argmax(jnp.min(t_all, -1), -1)
     return jnp.take_along_axis(t_all, best[..., None, None], -2)[..., 0, :]
+
+
+def static_tensions(index: ModelIndex, ee_pos: jax.Array) -> jax.Array:
+    """Cable tensions (..., 4) in N holding the EE at rest at ``ee_pos`` (see ``tension_split``)."""
+    u = cable_directions(index, jnp.asarray(ee_pos) + index.attach_offset)
+    return tension_split(u, jnp.array([0.0, 0.0, index.ee_mass * index.gravity]))
 
 
 def reset_qpos(index: ModelIndex, ee_pos: jax.Array, ee_yaw: jax.Array,

@@ -5,14 +5,15 @@ import jax
 from flax import nnx
 
 from policies.configs import PolicyConfig
+from policies.lora import DENSE_INIT
 
 
 class MLPResNetBlock(nnx.Module):
     """x + ReLU(Linear(LayerNorm(x))); checkpoint names ffn.0 (LayerNorm), ffn.1 (Linear)."""
 
-    def __init__(self, dim: int, *, dtype, param_dtype, rngs: nnx.Rngs):
+    def __init__(self, dim: int, *, dtype, param_dtype, rngs):
         self.norm = nnx.LayerNorm(dim, epsilon=1e-5, dtype=dtype, param_dtype=param_dtype, rngs=rngs)
-        self.linear = nnx.Linear(dim, dim, dtype=dtype, param_dtype=param_dtype, rngs=rngs)
+        self.linear = nnx.Linear(dim, dim, dtype=dtype, param_dtype=param_dtype, kernel_init=DENSE_INIT, rngs=rngs)
 
     def __call__(self, x):
         return x + jax.nn.relu(self.linear(self.norm(x)))
@@ -21,14 +22,15 @@ class MLPResNetBlock(nnx.Module):
 class L1ActionHead(nnx.Module):
     """MLPResNet: LayerNorm(action_dim*D) -> Linear(head_hidden) -> ReLU -> blocks -> LayerNorm -> Linear(action_dim)."""
 
-    def __init__(self, cfg: PolicyConfig, *, rngs: nnx.Rngs):
+    def __init__(self, cfg: PolicyConfig, *, rngs):
         kw = dict(dtype=cfg.compute_dtype, param_dtype=cfg.trainable_dtype, rngs=rngs)
+        dense = dict(kw, kernel_init=DENSE_INIT)
         in_dim = cfg.action_dim * cfg.llm.hidden
         self.layer_norm1 = nnx.LayerNorm(in_dim, epsilon=1e-5, **kw)
-        self.fc1 = nnx.Linear(in_dim, cfg.head_hidden, **kw)
+        self.fc1 = nnx.Linear(in_dim, cfg.head_hidden, **dense)
         self.blocks = nnx.List([MLPResNetBlock(cfg.head_hidden, **kw) for _ in range(cfg.head_blocks)])
         self.layer_norm2 = nnx.LayerNorm(cfg.head_hidden, epsilon=1e-5, **kw)
-        self.fc2 = nnx.Linear(cfg.head_hidden, cfg.action_dim, **kw)
+        self.fc2 = nnx.Linear(cfg.head_hidden, cfg.action_dim, **dense)
 
     def __call__(self, action_states):
         """(B, chunk, action_dim * D) -> (B, chunk, action_dim)."""
@@ -41,8 +43,8 @@ class L1ActionHead(nnx.Module):
 class ProprioProjector(nnx.Module):
     """Linear(P -> D), GELU, Linear(D -> D): one LLM token."""
 
-    def __init__(self, cfg: PolicyConfig, *, rngs: nnx.Rngs):
-        kw = dict(dtype=cfg.compute_dtype, param_dtype=cfg.trainable_dtype, rngs=rngs)
+    def __init__(self, cfg: PolicyConfig, *, rngs):
+        kw = dict(dtype=cfg.compute_dtype, param_dtype=cfg.trainable_dtype, rngs=rngs, kernel_init=DENSE_INIT)
         self.fc1 = nnx.Linear(cfg.proprio_dim, cfg.llm.hidden, **kw)
         self.fc2 = nnx.Linear(cfg.llm.hidden, cfg.llm.hidden, **kw)
 
@@ -53,12 +55,13 @@ class ProprioProjector(nnx.Module):
 class ValueHead(nnx.Module):
     """Final states of the first action_dim placeholders (flattened) -> LayerNorm -> Linear -> GELU -> Linear(1)."""
 
-    def __init__(self, cfg: PolicyConfig, *, rngs: nnx.Rngs):
+    def __init__(self, cfg: PolicyConfig, *, rngs):
         kw = dict(dtype=cfg.compute_dtype, param_dtype=cfg.trainable_dtype, rngs=rngs)
+        dense = dict(kw, kernel_init=DENSE_INIT)
         in_dim = cfg.action_dim * cfg.llm.hidden
         self.norm = nnx.LayerNorm(in_dim, epsilon=1e-5, **kw)
-        self.fc1 = nnx.Linear(in_dim, cfg.head_hidden, **kw)
-        self.fc2 = nnx.Linear(cfg.head_hidden, 1, **kw)
+        self.fc1 = nnx.Linear(in_dim, cfg.head_hidden, **dense)
+        self.fc2 = nnx.Linear(cfg.head_hidden, 1, **dense)
 
     def __call__(self, states):
         """(B, action_dim * D) -> (B,)."""

@@ -33,7 +33,7 @@ def rope(x: jax.Array, positions: jax.Array, theta: float) -> jax.Array:
 
 
 class LlamaBlock(nnx.Module):
-    def __init__(self, cfg: PolicyConfig, *, rngs: nnx.Rngs):
+    def __init__(self, cfg: PolicyConfig, *, rngs):
         llm = cfg.llm
         dense = dict(use_bias=False, rank=cfg.lora_rank, alpha=cfg.lora_alpha, dtype=cfg.compute_dtype,
                      param_dtype=cfg.frozen_dtype, lora_dtype=cfg.trainable_dtype, rngs=rngs)
@@ -62,7 +62,7 @@ class LlamaBlock(nnx.Module):
 
 
 class Llama(nnx.Module):
-    def __init__(self, cfg: PolicyConfig, *, rngs: nnx.Rngs):
+    def __init__(self, cfg: PolicyConfig, *, rngs):
         llm = cfg.llm
         self.remat = cfg.remat
         self.embed_tokens = nnx.Embed(llm.vocab_size, llm.hidden, dtype=cfg.compute_dtype,

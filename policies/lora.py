@@ -6,6 +6,10 @@ import jax.numpy as jnp
 from flax import nnx
 
 
+# LeCun normal without truncation: same variance, and far cheaper to compile per shape on CPU.
+DENSE_INIT = nnx.initializers.variance_scaling(1.0, "fan_in", "normal")
+
+
 class LoRAParam(nnx.Param):
     """A low-rank adapter factor; the only variable type the LoRA optimiser updates inside base layers."""
 
@@ -15,16 +19,16 @@ class LoRALinear(nnx.Module):
 
     def __init__(self, in_features: int, out_features: int, *, use_bias: bool = True, rank: int = 0,
                  alpha: float = 16.0, dtype=jnp.float32, param_dtype=jnp.float32,
-                 lora_dtype=jnp.float32, rngs: nnx.Rngs):
+                 lora_dtype=jnp.float32, rngs):
         self.in_features, self.out_features = in_features, out_features
         self.dtype = dtype
-        self.kernel = nnx.Param(
-            nnx.initializers.lecun_normal()(rngs.params(), (in_features, out_features), param_dtype))
+        kernel_key, lora_key = jax.random.split(rngs.params())
+        self.kernel = nnx.Param(DENSE_INIT(kernel_key, (in_features, out_features), param_dtype))
         self.bias = nnx.Param(jnp.zeros((out_features,), param_dtype)) if use_bias else None
         self.rank = rank
         self.scale = alpha / rank if rank else 0.0
         if rank:
-            self.lora_a = LoRAParam(jax.random.normal(rngs.params(), (in_features, rank), lora_dtype) / rank)
+            self.lora_a = LoRAParam(jax.random.normal(lora_key, (in_features, rank), lora_dtype) / rank)
             self.lora_b = LoRAParam(jnp.zeros((rank, out_features), lora_dtype))
 
     def __call__(self, x: jax.Array) -> jax.Array:

@@ -6,6 +6,7 @@ import jax.numpy as jnp
 from flax import nnx, struct
 
 from policies.configs import PolicyConfig
+from policies.keys import KeyStream
 from policies.heads import L1ActionHead, ProprioProjector, ValueHead
 from policies.llama import Llama
 from policies.lora import LoRAParam
@@ -26,6 +27,7 @@ class PolicyOutput:
 class OpenVLAOFT(nnx.Module):
     def __init__(self, cfg: PolicyConfig, *, rngs: nnx.Rngs):
         self.cfg = cfg
+        rngs = KeyStream(rngs.params())
         self.vision_backbone = FusedVisionBackbone(cfg, rngs=rngs)
         self.projector = FusedGELUProjector(cfg, rngs=rngs)
         self.language_model = Llama(cfg, rngs=rngs)

@@ -11,7 +11,7 @@ from policies.lora import LoRALinear
 class FusedGELUProjector(nnx.Module):
     """fc1 vision_dim -> projector_dim, GELU, fc2 -> hidden, GELU, fc3 -> hidden; all with bias."""
 
-    def __init__(self, cfg: PolicyConfig, *, rngs: nnx.Rngs):
+    def __init__(self, cfg: PolicyConfig, *, rngs):
         dense = dict(rank=cfg.lora_rank, alpha=cfg.lora_alpha, dtype=cfg.compute_dtype,
                      param_dtype=cfg.frozen_dtype, lora_dtype=cfg.trainable_dtype, rngs=rngs)
         hidden = cfg.llm.hidden

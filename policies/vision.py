@@ -6,7 +6,7 @@ import jax.numpy as jnp
 from flax import nnx
 
 from policies.configs import PolicyConfig, ViTConfig
-from policies.lora import LoRALinear
+from policies.lora import DENSE_INIT, LoRALinear
 
 
 def _gelu(x):
@@ -16,9 +16,10 @@ def _gelu(x):
 class FiLM(nnx.Module):
     """x * (1 + gamma) + beta with gamma, beta = Linear(llm_dim -> width)(language embedding)."""
 
-    def __init__(self, cond_dim: int, width: int, *, dtype, param_dtype, rngs: nnx.Rngs):
-        self.scale = nnx.Linear(cond_dim, width, dtype=dtype, param_dtype=param_dtype, rngs=rngs)
-        self.shift = nnx.Linear(cond_dim, width, dtype=dtype, param_dtype=param_dtype, rngs=rngs)
+    def __init__(self, cond_dim: int, width: int, *, dtype, param_dtype, rngs):
+        kw = dict(dtype=dtype, param_dtype=param_dtype, kernel_init=DENSE_INIT, rngs=rngs)
+        self.scale = nnx.Linear(cond_dim, width, **kw)
+        self.shift = nnx.Linear(cond_dim, width, **kw)
 
     def __call__(self, x, cond):
         gamma = self.scale(cond)[:, None, :]
@@ -27,7 +28,7 @@ class FiLM(nnx.Module):
 
 
 class ViTBlock(nnx.Module):
-    def __init__(self, vit: ViTConfig, cfg: PolicyConfig, *, rngs: nnx.Rngs):
+    def __init__(self, vit: ViTConfig, cfg: PolicyConfig, *, rngs):
         dense = dict(rank=cfg.lora_rank, alpha=cfg.lora_alpha, dtype=cfg.compute_dtype,
                      param_dtype=cfg.frozen_dtype, lora_dtype=cfg.trainable_dtype, rngs=rngs)
         norm = dict(epsilon=vit.ln_eps, dtype=cfg.compute_dtype, param_dtype=cfg.frozen_dtype, rngs=rngs)
@@ -64,11 +65,11 @@ class ViTBlock(nnx.Module):
 class ViT(nnx.Module):
     """timm-style ViT returning the raw output of block depth-2 without prefix tokens."""
 
-    def __init__(self, vit: ViTConfig, cfg: PolicyConfig, *, rngs: nnx.Rngs):
+    def __init__(self, vit: ViTConfig, cfg: PolicyConfig, *, rngs):
         self.vit, self.remat = vit, cfg.remat
         p, width, fdt = cfg.patch_size, vit.width, cfg.frozen_dtype
         self.patch_embed = nnx.Conv(3, width, kernel_size=(p, p), strides=(p, p), padding="VALID",
-                                    dtype=cfg.compute_dtype, param_dtype=fdt, rngs=rngs)
+                                    dtype=cfg.compute_dtype, param_dtype=fdt, kernel_init=DENSE_INIT, rngs=rngs)
         init = nnx.initializers.normal(0.02)
         self.cls_token = nnx.Param(init(rngs.params(), (1, 1, width), fdt)) if vit.has_cls else None
         self.reg_token = (nnx.Param(init(rngs.params(), (1, vit.num_registers, width), fdt))
@@ -102,7 +103,7 @@ def preprocess(images: jax.Array, size: int, mean, std) -> jax.Array:
 class FusedVisionBackbone(nnx.Module):
     """featurizer = DINOv2 (channels 0:3 of the checkpoint's 6), fused_featurizer = SigLIP (3:6)."""
 
-    def __init__(self, cfg: PolicyConfig, *, rngs: nnx.Rngs):
+    def __init__(self, cfg: PolicyConfig, *, rngs):
         self.cfg = cfg
         self.featurizer = ViT(cfg.dino, cfg, rngs=rngs)
         self.fused_featurizer = ViT(cfg.siglip, cfg, rngs=rngs)

@@ -11,38 +11,31 @@ jax.config.update("jax_compilation_cache_dir", os.path.expanduser("~/.cache/mjx_
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 2.0)
 
 
-# --- mjx_cdpr env fixtures (scenes/tasks/env/rendering tests): compiled once per session ---------
+# --- mjx_cdpr env fixtures (test_env.py, test_rendering.py): built and compiled once per session ---
 import pytest  # noqa: E402
 
 ENV_TEST_WORLDS = 4
 
 
 class CompiledEnv:
-    """An env plus its jitted, world-vmapped reset / reset_with / step."""
+    """A CDPREnv, its batched form (make_env's stack) and their jitted functions."""
 
-    def __init__(self, env, batched=None):
+    def __init__(self, env):
+        from mjx_cdpr.env import batch
         self.env = env
-        self.batched = batched
-        self.reset = jax.jit(batched.reset if batched else jax.vmap(env.reset))
-        self.step = jax.jit(batched.step if batched else jax.vmap(env.step))
-        self.reset_with = jax.jit(jax.vmap(env.reset_with))
+        self.batched = batch(env)
+        self.reset = jax.jit(self.batched.reset)
+        self.reset_with = jax.jit(self.batched.reset_with)
+        self.step = jax.jit(self.batched.step)
+        self.reset_to = jax.jit(jax.vmap(env.reset_to))
 
-    def keys(self, seed):
-        return jax.random.split(jax.random.PRNGKey(seed), ENV_TEST_WORLDS)
-
-
-@pytest.fixture(scope="session")
-def jax_batched_env():
-    """impl="jax", state only, all 12 instructions, batched + episode + auto-reset (make_env)."""
-    from mjx_cdpr import EnvConfig, make_env
-    cfg = EnvConfig(impl="jax", render=False, instructions="all", episode_decisions=3)
-    batched = make_env(cfg, num_worlds=ENV_TEST_WORLDS)
-    return CompiledEnv(batched.unwrapped, batched)
+    def keys(self, seed, n=ENV_TEST_WORLDS):
+        return jax.random.split(jax.random.PRNGKey(seed), n)
 
 
 @pytest.fixture(scope="session")
-def warp_render_env():
-    """impl="warp" with 32 px rendering of both cameras, unbatched env vmapped over the worlds."""
+def warp_env():
+    """impl="warp", 48 px rendering of both cameras, all 12 instructions, 3-decision episodes."""
     from mjx_cdpr import CDPREnv, EnvConfig
-    cfg = EnvConfig(impl="warp", render=True, image_size=32, instructions="all", episode_decisions=3)
+    cfg = EnvConfig(impl="warp", render=True, image_size=48, instructions="all", episode_decisions=3)
     return CompiledEnv(CDPREnv(cfg, num_worlds=ENV_TEST_WORLDS))

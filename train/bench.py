@@ -247,19 +247,23 @@ def bench_matmul(res: Results, sizes: Sizes) -> float:
 def bench_baseline(res: Results, sizes: Sizes) -> None:
     """The paper's stack: C MuJoCo worlds stepped one after another from Python, two cameras
     rendered with mujoco.Renderer; and mujoco.rollout over threads (physics only)."""
+    import jax
     import mujoco
     from mujoco import rollout
-    from mjx_cdpr import EnvConfig
-    from mjx_cdpr.env import build_sim
+    from mjx_cdpr import CDPREnv, EnvConfig
 
     config = EnvConfig(impl="jax", render=False)
-    sim = build_sim(config)
-    m = sim.mj_model
-    substeps = sim.substeps
-    worlds = [mujoco.MjData(m) for _ in range(sizes.baseline_worlds)]
-    for d in worlds:
-        mujoco.mj_resetDataKeyframe(m, d, 0) if m.nkey else mujoco.mj_resetData(m, d)
+    env = CDPREnv(config)
+    m = env.mj_model
+    substeps = env.n_substeps
+    starts = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.key(0), sizes.baseline_worlds))
+    worlds = []
+    for i in range(sizes.baseline_worlds):  # the same randomised, cable-taut starts our env uses
+        d = mujoco.MjData(m)
+        d.qpos[:] = np.asarray(starts.pipeline_state.data.qpos[i])
+        d.ctrl[:] = np.asarray(starts.pipeline_state.data.ctrl[i])
         mujoco.mj_forward(m, d)
+        worlds.append(d)
     steps = 0
     t0 = time.perf_counter()
     while time.perf_counter() - t0 < sizes.baseline_seconds:
@@ -341,7 +345,7 @@ def bench_physics(res: Results, sizes: Sizes, impls: tuple[str, ...]) -> None:
             reset_s = time.perf_counter() - t0
             run = _env_rollout_fn(env, sizes.decisions)
             compile_s, seconds, _ = time_call(run, state, jax.random.key(1), repeats=2)
-            substeps = env.unwrapped.substeps
+            substeps = env.unwrapped.n_substeps
             control = n * sizes.decisions * config.chunk / seconds
             res.add("physics", f"{impl} control steps/s @{n}", control, "control steps/s", impl=impl,
                     worlds=n, compile_s=compile_s, reset_s=reset_s)
@@ -351,15 +355,22 @@ def bench_physics(res: Results, sizes: Sizes, impls: tuple[str, ...]) -> None:
 
 def bench_render(res: Results, sizes: Sizes) -> None:
     import jax
-    from mjx_cdpr import EnvConfig, make_env
+    from mjx_cdpr import EnvConfig, make_env, scenes
 
     for size in sizes.image_sizes:
         for n in sizes.render_worlds:
             config = EnvConfig(impl="warp", render=True, image_size=size)
             env = make_env(config, num_worlds=n)
             state = block(jax.jit(env.reset)(jax.random.split(jax.random.key(0), n)))
-            render = jax.jit(env.unwrapped.render_batch)
-            compile_s, seconds, _ = time_call(render, state, repeats=5)
+            inner = env.unwrapped
+            ps = state.pipeline_state
+
+            @jax.jit
+            @jax.vmap
+            def render(visuals, data):  # per-world domain randomisation, as in the env
+                return inner.renderer.render(scenes.apply_visuals(inner.mx, visuals), data)
+
+            compile_s, seconds, _ = time_call(render, ps.scene.visuals, ps.data, repeats=5)
             res.add("render", f"2 cameras @{size}px, {n} worlds", 2 * n / seconds, "camera frames/s",
                     image_size=size, worlds=n, compile_s=compile_s)
             # Simulation + rendering per decision, as the RL loop runs it.

@@ -75,7 +75,7 @@ class Trainer:
                                         None if self.is_grpo else cfg.ppo.value_lr)
         self.trainable, self.frozen = sharding.place_params(trainable, frozen, self.mesh, cfg.mesh.fsdp)
         self.ref_trainable = self.trainable
-        self.opt_state = self.optimizer.init(self.trainable)
+        self.opt_state = sharding.replicate(self.optimizer.init(self.trainable), self.mesh)
         self.base_key = jax.random.PRNGKey(cfg.seed)
         replicated = sharding.replicated(self.mesh)
         self._step = jax.jit(self._grpo_step if self.is_grpo else self._ppo_step, donate_argnums=(0, 1),
@@ -83,8 +83,8 @@ class Trainer:
 
     def set_trainable(self, trainable, opt_state=None, *, as_reference: bool = False):
         self.trainable = sharding.replicate(trainable, self.mesh)
-        self.opt_state = self.optimizer.init(self.trainable) if opt_state is None else \
-            sharding.replicate(opt_state, self.mesh)
+        self.opt_state = sharding.replicate(self.optimizer.init(self.trainable) if opt_state is None else opt_state,
+                                            self.mesh)
         if as_reference:
             self.ref_trainable = self.trainable
 

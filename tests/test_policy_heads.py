@@ -1,0 +1,167 @@
+"""Tanh-Gaussian chunk distribution vs torch.distributions; model output contract; bad inputs; FLOPs."""
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from flax import nnx
+
+from policies import OpenVLAOFT, distribution, get_config, prompts
+from policies.flops import forward_flops_per_sample
+from policies.tokenizer import build_word_tokenizer
+
+torch = pytest.importorskip("torch")
+CFG = get_config("tiny")
+
+
+def torch_tanh_normal(mean, log_std):
+    base = torch.distributions.Normal(torch.tensor(np.asarray(mean), dtype=torch.float64),
+                                      torch.tensor(np.asarray(np.broadcast_to(log_std, mean.shape)),
+                                                   dtype=torch.float64).exp())
+    return torch.distributions.TransformedDistribution(base, [torch.distributions.TanhTransform()])
+
+
+@pytest.fixture(scope="module")
+def params():
+    rng = np.random.default_rng(0)
+    mean = rng.normal(scale=1.5, size=(6, 8, 5)).astype(np.float32)
+    log_std = rng.uniform(-1.5, 0.0, size=(8, 5)).astype(np.float32)
+    return mean, log_std
+
+
+def test_log_prob_matches_torch_transformed_normal(params):
+    mean, log_std = params
+    action = np.tanh(mean + np.exp(log_std) * np.random.default_rng(1).normal(size=mean.shape)) * 0.999
+    ours = distribution.log_prob(jnp.asarray(mean), jnp.asarray(log_std), jnp.asarray(action, jnp.float32))
+    ref = torch_tanh_normal(mean, log_std).log_prob(torch.tensor(action, dtype=torch.float64)).sum((-2, -1))
+    assert ours.shape == (6,)
+    np.testing.assert_allclose(ours, ref.numpy(), rtol=1e-4, atol=1e-3)
+
+
+def test_sample_is_in_open_interval_and_reports_its_log_prob(params):
+    mean, log_std = params
+    mean = mean * 10  # drive tanh into float32 saturation
+    action, logp = distribution.sample(jax.random.key(0), jnp.asarray(mean), jnp.asarray(log_std))
+    assert action.shape == mean.shape and logp.shape == (6,)
+    assert float(jnp.abs(action).max()) < 1.0
+    assert np.all(np.isfinite(logp))
+    np.testing.assert_allclose(logp, distribution.log_prob(jnp.asarray(mean), jnp.asarray(log_std), action))
+    grads = jax.grad(lambda m: distribution.log_prob(m, jnp.asarray(log_std), action).sum())(jnp.asarray(mean))
+    assert np.all(np.isfinite(grads))
+
+
+def test_sample_distribution_matches_torch_moments():
+    mean = jnp.asarray([[[0.3, -1.0]]], jnp.float32)
+    log_std = jnp.asarray([[-0.5, 0.2]], jnp.float32)
+    keys = jax.random.split(jax.random.key(1), 20000)
+    actions, _ = jax.vmap(lambda k: distribution.sample(k, mean, log_std))(keys)
+    ref = torch_tanh_normal(np.asarray(mean), np.asarray(log_std)).sample((200000,)).numpy()
+    np.testing.assert_allclose(np.asarray(actions).mean(0), ref.mean(0), atol=0.02)
+    np.testing.assert_allclose(np.asarray(actions).std(0), ref.std(0), atol=0.02)
+
+
+def test_entropy_matches_monte_carlo(params):
+    mean, log_std = params
+    ours = np.asarray(distribution.entropy(jnp.asarray(mean), jnp.asarray(log_std)))
+    dist = torch_tanh_normal(mean, log_std)
+    torch.manual_seed(0)
+    samples = dist.sample((20000,)).clamp(-1 + 1e-12, 1 - 1e-12)
+    monte_carlo = -dist.log_prob(samples).sum((-2, -1)).mean(0).numpy()
+    np.testing.assert_allclose(ours, monte_carlo, rtol=0.02, atol=0.5)
+    # wider std -> higher entropy while the mean is near 0
+    assert float(distribution.entropy(jnp.zeros((1, 8, 5)), jnp.full((8, 5), -1.0))[0]) > float(
+        distribution.entropy(jnp.zeros((1, 8, 5)), jnp.full((8, 5), -2.0))[0])
+
+
+def test_deterministic_is_tanh_of_mean(params):
+    mean, _ = params
+    np.testing.assert_allclose(distribution.deterministic(jnp.asarray(mean)), np.tanh(mean), rtol=1e-6)
+
+
+@pytest.fixture(scope="module")
+def model():
+    return OpenVLAOFT(CFG, rngs=nnx.Rngs(0))
+
+
+@pytest.fixture(scope="module")
+def inputs():
+    tokens, mask = prompts.tokenize_instructions(build_word_tokenizer(), ["move right", "move to plate"], 20)
+    images = np.zeros((2, CFG.num_images, CFG.input_size, CFG.input_size, 3), np.uint8)
+    return jnp.asarray(images), jnp.asarray(tokens), jnp.asarray(mask), jnp.ones((2, CFG.proprio_dim))
+
+
+@nnx.jit
+def forward(model, *args):
+    return model(*args)
+
+
+def test_model_output_contract(model, inputs):
+    out = forward(model, *inputs)
+    assert out.mean.shape == (2, CFG.chunk, CFG.action_dim)
+    assert out.log_std.shape == (CFG.chunk, CFG.action_dim)
+    np.testing.assert_allclose(out.log_std, -1.2)
+    assert out.value.shape == (2,)
+    assert float(jnp.abs(out.value).max()) > 0
+    no_value = OpenVLAOFT(dataclasses.replace(CFG, value_head=False), rngs=nnx.Rngs(0))
+    assert no_value.value_head is None
+    value = forward(no_value, *inputs).value
+    assert value.shape == (2,) and float(jnp.abs(value).max()) == 0.0
+
+
+@pytest.mark.parametrize("shape,dtype,message", [
+    ((2, 2, 24, 24, 3), np.uint8, "expects 32x32"),
+    ((2, 2, 32, 32, 4), np.uint8, "3 channels"),
+    ((2, 2, 32, 32, 3), np.float32, "uint8"),
+    ((2, 3, 32, 32, 3), np.uint8, "num_images=2"),
+    ((2, 32, 32, 3), np.uint8, "(B, n_images, H, W, 3)"),
+])
+def test_bad_images_raise_clear_errors(model, inputs, shape, dtype, message):
+    _, tokens, mask, proprio = inputs
+    with pytest.raises(ValueError, match=message.replace("(", r"\(").replace(")", r"\)")):
+        jax.eval_shape(lambda im: model(im, tokens, mask, proprio), jax.ShapeDtypeStruct(shape, dtype))
+
+
+def test_bad_proprio_and_mask_raise(model, inputs):
+    images, tokens, mask, _ = inputs
+    with pytest.raises(ValueError, match="proprio"):
+        jax.eval_shape(lambda: model(images, tokens, mask, jnp.ones((2, 7))))
+    with pytest.raises(ValueError, match="token_mask"):
+        jax.eval_shape(lambda: model(images, tokens, mask[:, :5], jnp.ones((2, 5))))
+
+
+def test_prompt_longer_than_context_raises():
+    with pytest.raises(ValueError, match="longer than the context max_len=8"):
+        prompts.tokenize_instructions(build_word_tokenizer(), ["move to baseball"], max_len=8)
+
+
+def test_prompt_format_and_marker():
+    tokenizer = build_word_tokenizer()
+    assert prompts.build_prompt("Move Left") == "In: What action should the robot take to move left?\nOut:"
+    tokens, mask = prompts.tokenize_instructions(tokenizer, ["move left"], 24)
+    ids = tokens[0][mask[0]]
+    assert ids[0] == tokenizer.bos_token_id and ids[-1] == tokenizer.convert_tokens_to_ids("▁")
+    assert tokenizer.decode(ids[1:-1]).split() == "in : what action should the robot take to move left ? out :".split()
+    assert np.all(tokens[0][~mask[0]] == tokenizer.pad_token_id)
+
+
+def test_unknown_config_name_lists_valid_names():
+    with pytest.raises(ValueError, match="valid names: tiny, small, openvla-7b"):
+        get_config("huge")
+    with pytest.raises(ValueError, match="unknown PolicyConfig field"):
+        get_config("tiny", widht=3)
+    assert get_config("tiny", llm={"layers": 3}).llm.layers == 3
+
+
+def test_flops_match_xla_cost_analysis(inputs):
+    cfg = dataclasses.replace(CFG, lora_rank=0)
+    graphdef, state = nnx.split(OpenVLAOFT(cfg, rngs=nnx.Rngs(0)))
+    images, tokens, mask, proprio = (x[:1] for x in inputs)
+    compiled = jax.jit(lambda s, *a: nnx.merge(graphdef, s)(*a)).lower(state, images, tokens, mask, proprio).compile()
+    xla = compiled.cost_analysis()
+    xla = xla[0] if isinstance(xla, (list, tuple)) else xla
+    ours = forward_flops_per_sample(cfg, tokens.shape[1])
+    # XLA also counts elementwise work (norms, softmax, GELU), so it sits a little above the matmul count
+    assert 0.8 < ours / xla["flops"] <= 1.0
+    big = forward_flops_per_sample(get_config("openvla-7b"), 20)
+    assert 7e12 < big < 1e13  # ~2 * 7.5e9 params * ~570 tokens
