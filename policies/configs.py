@@ -101,8 +101,6 @@ class PolicyConfig:
         for name in ("num_images", "action_dim", "chunk", "input_size"):
             if getattr(self, name) < 1:
                 raise ValueError(f"PolicyConfig.{name} must be >= 1, got {getattr(self, name)}")
-        if self.chunk * self.action_dim < self.action_dim:
-            raise ValueError("chunk * action_dim must cover one action")
 
     @property
     def compute_dtype(self):

@@ -34,3 +34,8 @@ def forward_flops_per_sample(cfg: PolicyConfig, prompt_len: int) -> int:
     head = cfg.chunk * 2 * (a * d * h + cfg.head_blocks * h * h + h * a)
     value = 2 * (a * d * h + h) if cfg.value_head else 0
     return int(vision + projector + proprio + language + head + value)
+
+
+def forward_flops(cfg: PolicyConfig, batch: int, prompt_len: int) -> int:
+    """FLOPs of one forward over a batch of `batch` samples."""
+    return batch * forward_flops_per_sample(cfg, prompt_len)

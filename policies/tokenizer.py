@@ -51,7 +51,8 @@ def load_tokenizer(path: str | os.PathLike):
 
 def tokenizer_for(config) -> transformers.PreTrainedTokenizerBase:
     """The built-in tokenizer matching a from-scratch config (tiny/small)."""
-    if config.llm.vocab_size < len(WORD_VOCAB):
-        raise ValueError(f"config {config.name!r} has vocab {config.llm.vocab_size}; it needs a checkpoint "
-                         "tokenizer, use load_tokenizer(<snapshot folder>)")
+    ids = {BOS: config.bos_id, EOS: config.eos_id, PAD: config.pad_id}
+    if config.llm.vocab_size != WORD_VOCAB_SIZE or any(WORD_VOCAB.index(t) != i for t, i in ids.items()):
+        raise ValueError(f"config {config.name!r} (vocab {config.llm.vocab_size}) does not use the built-in "
+                         "word-level tokenizer; use load_tokenizer(<checkpoint folder>)")
     return build_word_tokenizer()

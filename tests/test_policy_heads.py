@@ -9,10 +9,10 @@ from flax import nnx
 
 from policies import OpenVLAOFT, distribution, get_config, prompts
 from policies.flops import forward_flops_per_sample
-from policies.tokenizer import build_word_tokenizer
+from policies.tokenizer import build_word_tokenizer, tokenizer_for
 
 torch = pytest.importorskip("torch")
-CFG = get_config("tiny")
+CFG = get_config("tiny", llm={"layers": 1}, dino={"depth": 2}, siglip={"depth": 2})
 
 
 def torch_tanh_normal(mean, log_std):
@@ -151,6 +151,29 @@ def test_unknown_config_name_lists_valid_names():
     with pytest.raises(ValueError, match="unknown PolicyConfig field"):
         get_config("tiny", widht=3)
     assert get_config("tiny", llm={"layers": 3}).llm.layers == 3
+    with pytest.raises(ValueError, match="dtype='float64'"):
+        get_config("tiny", dtype="float64")
+
+
+def test_tokenizer_for_matches_config():
+    tokenizer = tokenizer_for(get_config("small"))
+    assert tokenizer.bos_token_id == CFG.bos_id and tokenizer.pad_token_id == CFG.pad_id
+    assert max(tokenizer.get_vocab().values()) < CFG.llm.vocab_size
+    with pytest.raises(ValueError, match="load_tokenizer"):
+        tokenizer_for(get_config("openvla-7b"))
+
+
+def test_small_config_forward_shapes_with_three_images():
+    cfg = get_config("small", num_images=3)
+    abstract = nnx.eval_shape(lambda: OpenVLAOFT(cfg, rngs=nnx.Rngs(0)))
+    graphdef, state = nnx.split(abstract)
+    spec = jax.ShapeDtypeStruct
+    out = jax.eval_shape(lambda s, *a: nnx.merge(graphdef, s)(*a), state, spec((3, 3, 64, 64, 3), jnp.uint8),
+                         spec((3, 24), jnp.int32), spec((3, 24), bool), spec((3, 5), jnp.float32))
+    assert out.mean.shape == (3, cfg.chunk, cfg.action_dim)
+    # from scratch: every weight trains
+    assert len(jax.tree.leaves(nnx.state(abstract, abstract.trainable_filter()))) == len(
+        jax.tree.leaves(nnx.state(abstract, nnx.Param)))
 
 
 def test_flops_match_xla_cost_analysis(inputs):

@@ -5,6 +5,7 @@ import os
 import re
 import shutil
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -77,7 +78,7 @@ def test_expected_names_and_shapes_equal_manifest(manifest, suffix, action_dim, 
 
 # ---------------------------------------------------------------------------------- synthetic snapshot
 
-CFG = get_config("tiny")
+CFG = get_config("tiny", llm={"layers": 1}, dino={"depth": 2}, siglip={"depth": 2})
 
 
 @pytest.fixture(scope="module")
@@ -166,7 +167,7 @@ def _copy(snapshot, tmp_path):
 
 def test_missing_key_names_it(snapshot, tmp_path):
     folder, weight_map = _copy(snapshot, tmp_path)
-    victim = "language_model.model.layers.1.mlp.up_proj.weight"
+    victim = "language_model.model.layers.0.mlp.up_proj.weight"
     shard = os.path.join(folder, weight_map[victim])
     tensors = load_file(shard)
     del tensors[victim]
@@ -205,8 +206,8 @@ def test_missing_files_and_config_mismatch(snapshot, tmp_path):
     os.remove(os.path.join(folder, "model-00002-of-00002.safetensors"))
     with pytest.raises(FileNotFoundError, match="model-00002-of-00002.safetensors"):
         load_pretrained(folder, CFG)
-    with pytest.raises(ValueError, match="text_config.num_hidden_layers=2.*has 3"):
-        load_pretrained(snapshot, get_config("tiny", llm={"layers": 3}))
+    with pytest.raises(ValueError, match=f"text_config.num_hidden_layers={CFG.llm.layers}.*has 3"):
+        load_pretrained(snapshot, dataclasses.replace(CFG, llm=dataclasses.replace(CFG.llm, layers=3)))
     with pytest.raises(FileNotFoundError, match="no_such_head.pt"):
         load_pretrained(snapshot, CFG, action_head=os.path.join(snapshot, "no_such_head.pt"))
     with pytest.raises(FileNotFoundError, match="snapshot folder"):
@@ -266,7 +267,21 @@ def test_film_backbone_file_merges_peft_lora(tmp_path, batch):
     loaded = load_pretrained(folder, cfg).model
     got = export_state_dict(loaded)
     for name in ("vision_backbone.featurizer.blocks.0.attn.qkv.weight",
-                 "vision_backbone.fused_featurizer.blocks.1.scale.weight"):
+                 "vision_backbone.fused_featurizer.blocks.0.scale.weight"):
         np.testing.assert_allclose(got[name], state[name], rtol=1e-5, atol=1e-5, err_msg=name)
     with pytest.raises(ValueError, match="use_film=False"):
         load_pretrained(folder, CFG)
+
+
+def test_openvla_7b_forward_shapes_and_trainable_size():
+    """Abstract forward of the exact 7B shapes (bf16 compute, remat); trainable set ~ the paper's 309 M."""
+    cfg = get_config("openvla-7b", train_proprio=False)
+    abstract = nnx.eval_shape(lambda: OpenVLAOFT(cfg, rngs=nnx.Rngs(0)))
+    graphdef, state = nnx.split(abstract)
+    spec = jax.ShapeDtypeStruct
+    out = jax.eval_shape(lambda s, *a: nnx.merge(graphdef, s)(*a), state,
+                         spec((2, cfg.num_images, 224, 224, 3), jnp.uint8), spec((2, 20), jnp.int32),
+                         spec((2, 20), bool), spec((2, cfg.proprio_dim), jnp.float32))
+    assert out.mean.shape == (2, cfg.chunk, cfg.action_dim) and out.value.shape == (2,)
+    trainable = sum(x.size for x in jax.tree.leaves(nnx.state(abstract, abstract.trainable_filter())))
+    assert abs(trainable / 309e6 - 1) < 0.01, trainable

@@ -12,7 +12,8 @@ from policies import LoRAParam, OpenVLAOFT, distribution, get_config, merge_lora
 from policies.tokenizer import build_word_tokenizer
 from policies.weights import export_state_dict, from_state_dict
 
-CFG = get_config("tiny")
+# the trainer tests' policy size (tests/conftest.py): one block per tower, one LLM layer
+CFG = get_config("tiny", llm={"layers": 1}, dino={"depth": 2}, siglip={"depth": 2})
 BASE_CFG = dataclasses.replace(CFG, lora_rank=0)
 
 
@@ -68,9 +69,7 @@ def test_trainable_filter_selects_lora_and_heads_only(lora_model):
 
 
 def test_gradients_reach_only_trainable_state(batch):
-    small = dataclasses.replace(CFG, num_images=1, llm=dataclasses.replace(CFG.llm, layers=1))
-    model = OpenVLAOFT(small, rngs=nnx.Rngs(1))
-    batch = (batch[0][:, :1],) + batch[1:]
+    model = OpenVLAOFT(CFG, rngs=nnx.Rngs(1))
     graphdef, trainable, frozen = nnx.split(model, model.trainable_filter(), ...)
     frozen_before = jax.tree.map(np.asarray, nnx.to_pure_dict(frozen))
 

@@ -1,8 +1,6 @@
 """Float32 parity of the Flax port against transformers' PyTorch DINOv2-reg / SigLIP / Llama at tiny sizes,
 with the PyTorch weights renamed into the openvla checkpoint layout and loaded through from_state_dict."""
-import dataclasses
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -226,7 +224,7 @@ def reference():
 
 @pytest.fixture(scope="module")
 def model(reference):
-    return from_state_dict(reference.state_dict(), dataclasses.replace(CFG, log_std_init=0.0))
+    return from_state_dict(reference.state_dict(), CFG)
 
 
 @pytest.fixture(scope="module")
