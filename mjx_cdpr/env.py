@@ -71,6 +71,7 @@ class CDPREnv(Env):
             self._data_template = mjx.make_data(self.mj_model, impl="jax")
         self.n_substeps = self.index.n_substeps(config.ctrl_dt)
         self.controller_params = cdpr_controller.DEFAULT_PARAMS
+        self.bounds = cdpr_actions.workspace_bounds(self.index)
         self.layout = scenes.layout_from_model(self.mj_model, self.index)
         self.renderer = (BatchRenderer(self.mj_model, num_worlds, config.image_size, CAMERAS, render_devices)
                          if config.render else None)
@@ -111,13 +112,12 @@ class CDPREnv(Env):
 
     def step(self, state: State, action: jax.Array) -> State:
         action = self._chunk_of(action)
-        finite = jnp.all(jnp.isfinite(action), axis=-1)
-        clean = jax.vmap(cdpr_actions.sanitize)(action)
+        clean, nan_count = cdpr_actions.sanitize(action)
         model = self._model_for(state.pipeline_state.scene)
 
         def sub_action(carry, sub):
             ps, succeeded = carry
-            target = cdpr_actions.apply_subaction(ps.target, sub)
+            target = cdpr_actions.apply_subaction(ps.target, sub, self.bounds)
             data, ctrl = cdpr_controller.hold(model, ps.data, ps.controller, target.pos, target.yaw,
                                               target.gripper, self.n_substeps, self.controller_params,
                                               self.index)
@@ -136,7 +136,7 @@ class CDPREnv(Env):
         obs, ps = self._observe(ps, model)
         privileged = self._privileged(ps)
         metrics = dict(terms, success=succeeded, distance=ps.distance,
-                       nan_actions=jnp.sum(~finite).astype(jnp.float32),
+                       nan_actions=nan_count.astype(jnp.float32),
                        success_tight=jnp.max(tight))
         # Keeps later renderer calls (e.g. a reset after this step) ordered after this one.
         obs, reward, succeeded, metrics = jax.lax.optimization_barrier((obs, reward, succeeded, metrics))
@@ -257,7 +257,6 @@ class AutoResetWrapper(Wrapper):
         # The barrier makes the reset (and its renderer calls) wait for this step's observation.
         reset_rng, _ = jax.lax.optimization_barrier((state.info["reset_rng"], state.obs))
         keys = jax.vmap(jax.random.split)(reset_rng)
-        fresh = self.env.reset(keys[:, 0])
         done = state.done > 0
 
         def where_done(new, old):
@@ -265,10 +264,15 @@ class AutoResetWrapper(Wrapper):
                 return old
             return jnp.where(jnp.reshape(done, done.shape + (1,) * (new.ndim - done.ndim)), new, old)
 
-        info = dict(state.info, reset_rng=keys[:, 1])
-        info["privileged"] = jax.tree.map(where_done, fresh.info["privileged"], state.info["privileged"])
-        return state.replace(pipeline_state=jax.tree.map(where_done, fresh.pipeline_state, state.pipeline_state),
-                             obs=jax.tree.map(where_done, fresh.obs, state.obs), info=info)
+        def with_resets():
+            fresh = self.env.reset(keys[:, 0])
+            return jax.tree.map(where_done, (fresh.pipeline_state, fresh.obs, fresh.info["privileged"]),
+                                (state.pipeline_state, state.obs, state.info["privileged"]))
+
+        pipeline_state, obs, privileged = jax.lax.cond(
+            jnp.any(done), with_resets, lambda: (state.pipeline_state, state.obs, state.info["privileged"]))
+        info = dict(state.info, reset_rng=keys[:, 1], privileged=privileged)
+        return state.replace(pipeline_state=pipeline_state, obs=obs, info=info)
 
 
 def batch(env: CDPREnv) -> AutoResetWrapper:

@@ -145,21 +145,24 @@ def test_same_key_same_trajectory(warp_env):
 
 @pytest.mark.slow
 def test_jax_impl_physics():
-    """impl="jax" (state only): the same scripted move goes the commanded way, deterministically."""
+    """impl="jax" (state only): a scripted move goes the commanded way, deterministically."""
     from mjx_cdpr import CDPREnv
     env = CDPREnv(EnvConfig(impl="jax", render=False), num_worlds=2)
-    reset_with = jax.jit(jax.vmap(env.reset_with))
-    step = jax.jit(jax.vmap(env.step))
     instructions = np.array([1, 2])
-    keys = jax.random.split(jax.random.PRNGKey(6), 2)
-    state = reset_with(keys, instructions)
-    assert "pixels/overview" not in state.obs
     action = direction_oracle(instructions)
-    nxt = step(state, action)
+
+    @jax.jit
+    def reset_and_step(keys):  # one compile for both (MJX-JAX compiles slowly on CPU)
+        state = jax.vmap(env.reset_with)(keys, jnp.asarray(instructions))
+        return state, jax.vmap(env.step)(state, action)
+
+    keys = jax.random.split(jax.random.PRNGKey(6), 2)
+    state, nxt = reset_and_step(keys)
+    assert "pixels/overview" not in state.obs and nxt.obs["proprio"].shape == (2, 5)
     moved = np.asarray(nxt.obs["proprio"][:, :2] - state.obs["proprio"][:, :2])
     axes = np.asarray(DIRECTION_AXES)[instructions]
     along = np.sum(moved * axes, axis=-1)
     assert np.all(along > 0.08) and np.all(np.abs(np.sum(moved * axes[:, ::-1], axis=-1)) < 0.02), moved
     assert np.all(np.asarray(nxt.reward) > 0)
-    again = step(reset_with(keys, instructions), action)
+    _, again = reset_and_step(keys)
     np.testing.assert_array_equal(np.asarray(again.obs["proprio"]), np.asarray(nxt.obs["proprio"]))

@@ -43,7 +43,6 @@ def test_wrist_view_changes_when_the_ee_moves(warp_env):
     assert np.all(changed_pixels >= 20), changed_pixels
     # Over the bare table the change is mostly shading; with the EE right above the target object
     # the object fills part of the wrist view.
-    scene = state.pipeline_state.scene
     instructions = jnp.asarray(4 + np.array([1, 2, 5, 7]))
     scene = warp_env.reset_with(warp_env.keys(13), instructions).pipeline_state.scene
     target_xy = scene.object_pos[jnp.arange(N), instructions - 4, :2]

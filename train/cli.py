@@ -24,7 +24,7 @@ import numpy as np
 from train import checkpoint as ckpt
 from train.config import ConfigError, load_config
 from train.metrics_log import MetricsLog
-from train.sharding import maybe_initialize_distributed
+from train.sharding import maybe_initialize_distributed, replicate
 
 TIMING_KEYS = ("sps", "wall_time", "update_time")
 
@@ -53,7 +53,8 @@ def run_eval(trainer, cache: dict):
     n = cfg.eval.episodes_per_instruction
     if "runner" not in cache:
         batch = n * len(trainer.env.instructions)
-        env = BatchedEnv(trainer.env_cfg, batch, split="eval")
+        base = trainer.base_env_factory(trainer.env_cfg, batch) if trainer.base_env_factory else None
+        env = BatchedEnv(trainer.env_cfg, batch, base_env=base, split="eval")
         cache["runner"] = make_episode_runner(env, learned_policy(trainer.agent, trainer.env_cfg.render))
         cache["batch"] = batch
     table = run_protocol(cache["runner"], (trainer.trainable, trainer.frozen), trainer.env.instructions,
@@ -76,6 +77,8 @@ def train(cfg, *, init_from=None, resume: bool = True, mesh=None, base_env_facto
     run_dir = pathlib.Path(cfg.out_dir)
     if not resume and run_dir.exists():
         shutil.rmtree(run_dir)
+    if cfg.stage == "grpo" and init_from is None and not (run_dir / "checkpoints" / "latest").exists():
+        raise ConfigError("stage grpo continues a PPO run: pass --init-from <ppo run dir>")
     run_dir.mkdir(parents=True, exist_ok=True)
     (run_dir / "config.json").write_text(json.dumps(cfg.to_dict(), indent=2))
     trainer = Trainer(cfg, mesh=mesh, base_env_factory=base_env_factory)
@@ -86,12 +89,10 @@ def train(cfg, *, init_from=None, resume: bool = True, mesh=None, base_env_facto
         trainer.set_trainable(trainable, opt_state)
         if cfg.stage == "grpo" and meta.get("reference_from"):
             ref_flat, _ = ckpt.load_params(meta["reference_from"])
-            trainer.ref_trainable = jax.device_put(ckpt.unflat_params(trainer.trainable, ref_flat))
+            trainer.ref_trainable = replicate(ckpt.unflat_params(trainer.trainable, ref_flat), trainer.mesh)
         start = update + 1
     elif init_from is not None:
         init_from_checkpoint(trainer, init_from)
-    elif cfg.stage == "grpo":
-        raise ConfigError("stage grpo continues a PPO run: pass --init-from <ppo run dir>")
     log = MetricsLog(run_dir, cfg.log.tensorboard, resume_from_update=start if restored is not None else None)
     saver = ckpt.Checkpointer(run_dir / "checkpoints", keep=cfg.checkpoint.keep)
     meta = {"stage": cfg.stage, "policy": cfg.policy.name, "policy_seed": cfg.policy.seed,

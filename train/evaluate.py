@@ -190,7 +190,7 @@ def write_videos(out_dir, env_cfg, instructions, agent, params, count: int, seed
 
 
 def evaluate_run(cfg, trainable_flat, out_dir, *, policy_kind="learned", directions=100, per_object=50,
-                 videos=0, batch_size=64, seed=None, metrics_path=None, label=None):
+                 videos=0, batch_size=64, seed=None, metrics_path=None, label=None, base_env_factory=None):
     """Full validator for a run config and its flat trainable params; returns the JSON report."""
     from train.checkpoint import unflat_params
     from train.trainer import build_policy
@@ -200,7 +200,8 @@ def evaluate_run(cfg, trainable_flat, out_dir, *, policy_kind="learned", directi
     if per_object > 0:
         env_cfg = env_cfg.replace(instructions="all")
     batch_size = min(batch_size, len(env_cfg_instructions(env_cfg)) * max(directions, per_object))
-    env = BatchedEnv(env_cfg, batch_size, split="eval")
+    base = base_env_factory(env_cfg, batch_size) if base_env_factory else None
+    env = BatchedEnv(env_cfg, batch_size, base_env=base, split="eval")
     agent, params = None, None
     if policy_kind == "learned":
         agent, trainable, frozen, _ = build_policy(cfg, env_cfg, env.instructions, value_head=cfg.stage == "ppo")

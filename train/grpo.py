@@ -143,7 +143,7 @@ def candidate_log_probs(agent, out, actions):
 def grpo_batch(batch: GroupBatch) -> dict:
     fields = {"obs": batch.obs, "action": batch.action, "log_prob": batch.log_prob,
               "advantages": batch.advantages, "mask": batch.mask}
-    return jax.tree.map(lambda x: x.reshape((-1,) + x.shape[2:]), fields)
+    return jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1).reshape((-1,) + x.shape[2:]), fields)
 
 
 def make_grpo_loss(agent, frozen, ref_trainable, cfg):

@@ -48,7 +48,7 @@ def ppo_batch(transitions: Transition, last_value, cfg) -> dict:
         transitions.bootstrap_value, cfg.gamma, cfg.lam)
     fields = {"obs": transitions.obs, "action": transitions.action, "log_prob": transitions.log_prob,
               "value": transitions.value, "advantages": advantages, "returns": returns}
-    return jax.tree.map(lambda x: x.reshape((-1,) + x.shape[2:]), fields)
+    return jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1).reshape((-1,) + x.shape[2:]), fields)
 
 
 def make_ppo_loss(agent, frozen, cfg):

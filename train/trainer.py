@@ -17,6 +17,7 @@ from train import grpo as grpo_lib
 from train import ppo as ppo_lib
 from train import sharding
 from train.agent import build_agent
+from train.checkpoint import flat_params
 from train.envs import BatchedEnv
 from train.rollout import episode_stats, rollout, world_keys
 from train.update import make_optimizer, sgd_epochs
@@ -59,6 +60,7 @@ class Trainer:
         self.num_devices = self.mesh.devices.size
         sharding.check_divisible(cfg.num_worlds, self.mesh)
         local_worlds = cfg.num_worlds // self.num_devices
+        self.base_env_factory = base_env_factory
         base = base_env_factory(self.env_cfg, local_worlds) if base_env_factory else None
         self.env = BatchedEnv(self.env_cfg, local_worlds, base_env=base)
         self.is_grpo = cfg.stage == "grpo"
@@ -74,7 +76,8 @@ class Trainer:
         self.optimizer = make_optimizer(section.lr, section.max_grad_norm,
                                         None if self.is_grpo else cfg.ppo.value_lr)
         self.trainable, self.frozen = sharding.place_params(trainable, frozen, self.mesh, cfg.mesh.fsdp)
-        self.ref_trainable = self.trainable
+        # The frozen starting policy for GRPO's optional KL (a copy: the live params are donated).
+        self.ref_trainable = jax.tree.map(jnp.copy, self.trainable) if self.is_grpo else None
         self.opt_state = sharding.replicate(self.optimizer.init(self.trainable), self.mesh)
         self.base_key = jax.random.PRNGKey(cfg.seed)
         replicated = sharding.replicated(self.mesh)
@@ -85,8 +88,8 @@ class Trainer:
         self.trainable = sharding.replicate(trainable, self.mesh)
         self.opt_state = sharding.replicate(self.optimizer.init(self.trainable) if opt_state is None else opt_state,
                                             self.mesh)
-        if as_reference:
-            self.ref_trainable = self.trainable
+        if as_reference and self.is_grpo:
+            self.ref_trainable = jax.tree.map(jnp.copy, self.trainable)
 
     @property
     def decisions_per_update(self) -> int:
@@ -134,8 +137,7 @@ class Trainer:
         trainable, opt_state, metrics = self._sgd(loss_fn, trainable, opt_state, batch, sgd_key)
         metrics.update(episode_stats(transitions))
         metrics["value_mean"] = jnp.mean(transitions.value)
-        metrics["log_std_mean"] = jnp.mean(agent.forward((trainable, frozen), jax.tree.map(
-            lambda x: x[0, :1], transitions.obs)).log_std)
+        metrics["log_std_mean"] = jnp.mean(flat_params(trainable)["log_std"])
         return trainable, opt_state, metrics
 
     def _grpo_step(self, trainable, opt_state, frozen, ref_trainable, update):

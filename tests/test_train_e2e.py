@@ -1,0 +1,147 @@
+"""End-to-end trainer tests on the real env (impl="jax", no rendering) and the tiny policy."""
+import json
+import pathlib
+import shutil
+import warnings
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from conftest import TRAIN_ENV_FACTORY, train_test_config
+from train import checkpoint as ckpt
+from train.cli import init_from_checkpoint, main, train
+from train.sharding import make_mesh
+
+TIMING = ("sps", "update_time", "wall_time")
+
+
+def _strip(record):
+    return {k: v for k, v in record.items() if k not in TIMING}
+
+
+def test_ppo_run_improves_mean_return(ppo_run):
+    records = ppo_run["records"]
+    assert len(records) == 4
+    assert all(np.isfinite(r["loss"]) for r in records)
+    first, last = records[0]["episode_return"], np.mean([r["episode_return"] for r in records[-2:]])
+    assert last > first, [r["episode_return"] for r in records]
+    run = pathlib.Path(ppo_run["run_dir"])
+    lines = [json.loads(x) for x in (run / "metrics.jsonl").read_text().splitlines()]
+    assert [x["update"] for x in lines] == [0, 1, 2, 3]
+    assert list((run / "tensorboard").iterdir())
+    assert sorted(int(p.name) for p in (run / "checkpoints" / "latest").iterdir() if p.name.isdigit()) == [2, 3]
+
+
+def test_kill_and_resume_reproduces_the_uninterrupted_run(ppo_run, tmp_path):
+    cfg = train_test_config(tmp_path / "run")
+
+    def kill_after_second_update(update):
+        if update == 1:
+            raise KeyboardInterrupt("simulated kill")
+
+    with pytest.raises(KeyboardInterrupt):
+        train(cfg, resume=False, quiet=True, on_update=kill_after_second_update,
+              base_env_factory=TRAIN_ENV_FACTORY)
+    resumed = train(cfg, resume=True, quiet=True, base_env_factory=TRAIN_ENV_FACTORY)
+    assert resumed["start"] == 2
+    expected = [_strip(r) for r in ppo_run["records"]]
+    got = [_strip(json.loads(x)) for x in (tmp_path / "run" / "metrics.jsonl").read_text().splitlines()]
+    assert [r["update"] for r in got] == [0, 1, 2, 3]
+    for want, have in zip(expected, got):
+        assert want.keys() == have.keys()
+        for key in want:
+            np.testing.assert_allclose(have[key], want[key], rtol=1e-5, atol=1e-6, err_msg=key)
+
+
+def test_half_written_checkpoint_is_skipped_with_a_warning(ppo_run, tmp_path):
+    source = pathlib.Path(ppo_run["run_dir"]) / "checkpoints"
+    shutil.copytree(source, tmp_path / "checkpoints")
+    latest = tmp_path / "checkpoints" / "latest"
+    (latest / "4.orbax-checkpoint-tmp-1234567").mkdir()           # a save killed before its rename
+    (latest / "4.orbax-checkpoint-tmp-1234567" / "partial").write_bytes(b"\0" * 10)
+    for f in (latest / "3").rglob("*"):                             # newest finished save made unreadable
+        if f.is_file() and "state" in f.parts:
+            f.write_bytes(b"garbage")
+    trainer = ppo_run["trainer"]
+    with pytest.warns(RuntimeWarning) as caught:
+        restored = ckpt.restore_latest(tmp_path / "checkpoints", trainer.trainable, trainer.opt_state)
+    messages = " ".join(str(w.message) for w in caught)
+    assert "half-written" in messages and "unreadable" in messages
+    assert restored is not None and restored[0] == 2
+
+
+def test_one_and_four_devices_give_the_same_update(ppo_run, tmp_path):
+    from train.trainer import Trainer
+    cfg = train_test_config(tmp_path / "run")
+    params = {}
+    for n in (1, 4):
+        trainer = Trainer(cfg, mesh=make_mesh(n), base_env_factory=TRAIN_ENV_FACTORY)
+        metrics = trainer.step(0)
+        params[n] = (jax.device_get(ckpt.flat_params(trainer.trainable)), metrics)
+    assert params[1][0].keys() == params[4][0].keys()
+    for name in params[1][0]:
+        np.testing.assert_allclose(params[1][0][name], params[4][0][name], rtol=2e-4, atol=2e-6, err_msg=name)
+    np.testing.assert_allclose(params[1][1]["episode_return"], params[4][1]["episode_return"], rtol=1e-5)
+    # ... and equal to update 0 of the shared 4-device run.
+    np.testing.assert_allclose(params[4][1]["loss"], ppo_run["records"][0]["loss"], rtol=1e-5)
+
+
+def test_grpo_continues_from_the_ppo_checkpoint(ppo_run, tmp_path):
+    from train.trainer import Trainer
+    cfg = train_test_config(tmp_path / "grpo", stage="grpo", num_updates=1,
+                            env={"instructions": "all"}, grpo={"mode": "step"})
+    trainer = Trainer(cfg, base_env_factory=TRAIN_ENV_FACTORY)
+    fresh = jax.device_get(ckpt.flat_params(trainer.trainable))
+    init_from_checkpoint(trainer, ppo_run["run_dir"])
+    loaded = jax.device_get(ckpt.flat_params(trainer.trainable))
+    saved, _ = ckpt.load_params(pathlib.Path(ppo_run["run_dir"]) / "checkpoints")
+    assert not any(k.startswith("value_head") for k in loaded)           # GRPO has no value head
+    assert set(loaded) <= set(saved)
+    for name in loaded:                                                  # nothing re-initialised
+        np.testing.assert_array_equal(loaded[name], np.asarray(saved[name]), err_msg=name)
+    assert any(not np.array_equal(fresh[n], loaded[n]) for n in loaded)
+    metrics = trainer.step(0)
+    assert np.isfinite(metrics["loss"]) and metrics["episodes"] > 0
+    after = jax.device_get(ckpt.flat_params(trainer.trainable))
+    moved = sum(float(np.abs(after[n] - loaded[n]).sum()) for n in loaded)
+    from_fresh = sum(float(np.abs(after[n] - fresh[n]).sum()) for n in loaded)
+    assert 0 < moved < from_fresh
+
+
+def test_step_group_candidates_start_from_bit_identical_states(ppo_run):
+    from train.grpo import branch
+    env = ppo_run["trainer"].env
+    state = jax.jit(env.reset)(jax.random.split(jax.random.PRNGKey(3), env.num_worlds))
+    copies = branch(state, 3)
+    for leaf, copied in zip(jax.tree.leaves(state), jax.tree.leaves(copies)):
+        grouped = np.asarray(copied).reshape((env.num_worlds, 3) + np.shape(leaf)[1:])
+        for g in range(3):
+            np.testing.assert_array_equal(grouped[:, g], np.asarray(leaf))
+    action = jax.random.uniform(jax.random.PRNGKey(4), (env.num_worlds, env.cfg.chunk, 5), minval=-1, maxval=1)
+    stepped = jax.jit(lambda s, a: env.step(branch(s, 3), jnp.repeat(a, 3, axis=0)))(state, action)
+    rewards = np.asarray(stepped.reward).reshape(env.num_worlds, 3)
+    np.testing.assert_array_equal(rewards[:, 0], rewards[:, 1])
+    np.testing.assert_array_equal(rewards[:, 0], rewards[:, 2])
+
+
+def test_episode_groups_share_one_reset(ppo_run):
+    env = ppo_run["trainer"].env
+    keys = jnp.repeat(jax.random.split(jax.random.PRNGKey(5), env.num_worlds // 2), 2, axis=0)
+    instructions = jnp.repeat(jnp.arange(env.num_worlds // 2) % 4, 2)
+    state = jax.jit(env.reset_with)(keys, instructions)
+    for leaf in jax.tree.leaves(state):
+        leaf = np.asarray(leaf)
+        np.testing.assert_array_equal(leaf[0::2], leaf[1::2])
+
+
+def test_cli_fails_fast_on_bad_input(tmp_path, capsys):
+    with pytest.raises(SystemExit, match="--init-from .*no such directory"):
+        main(["cpu", "--init-from", str(tmp_path / "missing")])
+    with pytest.raises(SystemExit, match="ppo.lr"):
+        main(["cpu", "ppo.lr=-1", f"out_dir={tmp_path / 'x'}"])
+    with pytest.raises(SystemExit, match="unknown config key"):
+        main(["cpu", "ppo.nope=1", f"out_dir={tmp_path / 'x'}"])
+    with pytest.raises(SystemExit, match="--init-from"):
+        main(["gpu_grpo", "env.impl=jax", "env.render=false", "env.num_worlds=8", f"out_dir={tmp_path / 'g'}"])
