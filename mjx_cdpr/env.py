@@ -17,23 +17,20 @@ impl="warp" (see rendering.py); `split` picks the train or eval seed stream for 
 """
 from __future__ import annotations
 
-from typing import Any
-
 from mjx_cdpr.rendering import CAMERAS, BatchRenderer  # first: it quiets Warp before MJX loads it
 
-import jax
-import jax.numpy as jnp
-import mujoco
-import numpy as np
-from brax.envs.base import Env, State, Wrapper
-from brax.envs.wrappers.training import EpisodeWrapper, VmapWrapper
-from flax import struct
-from mujoco import mjx
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+from brax.envs.base import Env, State, Wrapper  # noqa: E402
+from brax.envs.wrappers.training import EpisodeWrapper, VmapWrapper  # noqa: E402
+from flax import struct  # noqa: E402
+from mujoco import mjx  # noqa: E402
 
-from mjx_cdpr import actions as cdpr_actions
-from mjx_cdpr import controller as cdpr_controller
-from mjx_cdpr import rewards, robot, scenes, tasks
-from mjx_cdpr.config import ACTION_DIM, OBJECT_NAMES, EnvConfig
+from mjx_cdpr import actions as cdpr_actions  # noqa: E402
+from mjx_cdpr import controller as cdpr_controller  # noqa: E402
+from mjx_cdpr import rewards, robot, scenes, tasks  # noqa: E402
+from mjx_cdpr.config import ACTION_DIM, EnvConfig  # noqa: E402
 
 SPLITS = ("train", "eval")
 
@@ -41,8 +38,8 @@ SPLITS = ("train", "eval")
 @struct.dataclass
 class EnvState:
     data: mjx.Data
-    controller: Any
-    target: Any
+    controller: cdpr_controller.ControllerState
+    target: cdpr_actions.TargetState
     scene: scenes.Scene
     instruction: jax.Array  # int32
     start_pos: jax.Array  # (3,) EE position at reset
@@ -190,7 +187,8 @@ class CDPREnv(Env):
         ee = self._ee_pos(data)
         ps = EnvState(
             data=data,
-            controller=cdpr_controller.init_controller_state(self.controller_params, self.index, scene.ee_start, data),
+            controller=cdpr_controller.init_controller_state(self.controller_params, self.index,
+                                                             scene.ee_start, data),
             target=cdpr_actions.init_target(scene.ee_start),
             scene=scene,
             instruction=jnp.asarray(instruction, jnp.int32),

@@ -47,7 +47,8 @@ class SceneLayout:
     def __post_init__(self):
         for name in ("footprint_radius", "rest_z"):
             if np.shape(getattr(self, name)) != (NUM_OBJECTS,):
-                raise ValueError(f"SceneLayout.{name} must have shape ({NUM_OBJECTS},), got {np.shape(getattr(self, name))}")
+                raise ValueError(f"SceneLayout.{name} must have shape ({NUM_OBJECTS},), "
+                                 f"got {np.shape(getattr(self, name))}")
         if np.shape(self.park_pos) != (NUM_OBJECTS, 3):
             raise ValueError(f"SceneLayout.park_pos must have shape ({NUM_OBJECTS}, 3), got {np.shape(self.park_pos)}")
 
@@ -161,7 +162,8 @@ def _sample_visuals(key, config: EnvConfig, layout: SceneLayout) -> Visuals:
     k_color, k_light, k_dir, k_cpos, k_crot = jax.random.split(key, 5)
     group = jnp.asarray(layout.jitter_group)
     n_groups = int(np.max(layout.jitter_group, initial=-1)) + 1
-    offsets = jax.random.uniform(k_color, (max(n_groups, 1), 3), minval=-config.color_jitter, maxval=config.color_jitter)
+    offsets = jax.random.uniform(k_color, (max(n_groups, 1), 3), minval=-config.color_jitter,
+                                 maxval=config.color_jitter)
     geom_offset = jnp.where((group >= 0)[:, None], offsets[jnp.clip(group, 0)], 0.0)
     rgb = jnp.clip(base.geom_rgba[:, :3] + geom_offset, 0.0, 1.0)
     nlight, ncam = base.light_dir.shape[0], base.cam_pos.shape[0]

@@ -90,6 +90,7 @@ def sample_instruction(key, instruction_count: int, present: jax.Array) -> jax.A
     """
     valid = jnp.arange(instruction_count) < NUM_DIRECTIONS
     if instruction_count > NUM_DIRECTIONS:
-        valid = valid | jnp.concatenate([jnp.zeros(NUM_DIRECTIONS, bool), present[: instruction_count - NUM_DIRECTIONS]])
+        objects = present[: instruction_count - NUM_DIRECTIONS]
+        valid = valid | jnp.concatenate([jnp.zeros(NUM_DIRECTIONS, bool), objects])
     logits = jnp.where(valid, 0.0, -jnp.inf)
     return jax.random.categorical(key, logits).astype(jnp.int32)

@@ -62,7 +62,8 @@ def test_parked_objects_invisible_and_placed_objects_visible(warp_env):
     park = jnp.asarray(env.layout.park_pos)
     # 1) Moving every parked object 40 m further away changes no pixel of either camera.
     present = scene.present[..., None]
-    farther = scene.replace(object_pos=jnp.where(present, scene.object_pos, scene.object_pos + jnp.array([0, -40.0, 0])))
+    farther_pos = jnp.where(present, scene.object_pos, scene.object_pos + jnp.array([0, -40.0, 0]))
+    farther = scene.replace(object_pos=farther_pos)
     base = warp_env.reset_to(scene, jnp.asarray(instructions))
     far = warp_env.reset_to(farther, jnp.asarray(instructions))
     for cam in ("overview", "wrist"):
@@ -97,3 +98,20 @@ def test_renderer_rejects_jax_impl_and_unknown_camera(warp_env):
     renderer = BatchRenderer(m, 1, 16, ("overview",))
     with pytest.raises(ValueError, match="Warp-impl model"):
         renderer.render(mjx.put_model(m, impl="jax"), None)
+
+
+def test_video_rollout_writes_side_by_side_mp4(tmp_path):
+    import imageio.v2 as imageio
+
+    from mjx_cdpr import video
+    cfg = EnvConfig(impl="warp", render=True, image_size=32, episode_decisions=1)
+    actions = np.zeros((1, 8, 5), np.float32)
+    actions[:, :, 0] = -0.9
+    path = tmp_path / "rollout.mp4"
+    info = video.render_rollout(path, cfg, jax.random.PRNGKey(0), actions=actions, instruction="move left")
+    assert info["frames"] == 1 + 8 and len(info["decision_rewards"]) == 1 and info["decision_rewards"][0] > 0
+    frames = [frame for frame in imageio.get_reader(str(path))]
+    assert len(frames) == 9 and frames[0].shape == (32, 64, 3)
+    assert np.abs(frames[-1].astype(int) - frames[0].astype(int)).max() > 8  # the robot moved
+    with pytest.raises(ValueError, match="exactly one of policy= or actions="):
+        video.rollout_frames(cfg, jax.random.PRNGKey(0))
