@@ -17,7 +17,8 @@ Public API:
 The law, every substep (cable lengths are the EE-side lengths of ``robot.cable_lengths``):
 
 1. Reference: p* moves towards the commanded target through a critically damped second-order filter
-   (``ref_omega``), its acceleration scaled down where needed so that the tension split for
+   (``ref_omega``, speed limited to ``max_speed``), its acceleration scaled down where needed so that
+   the tension split for
    m (g + a) keeps every cable above ``min_tension`` (a suspended CDPR can pull down-and-outward only
    as hard as gravity lets it; without this a step at a workspace corner slackens the far cables).
 2. IK: l*_i = L_i(p* + attach offset), the exact MuJoCo wrap over the top pulley (to first order
@@ -55,6 +56,7 @@ class ControllerParams:
     integral_limit: float = 5e-4      # |int e dt| clamp, m s (Ki * limit = 1 cm of slider command)
     slack_gain: float = 4.0           # reel-in per m of slack
     ref_omega: float = 30.0           # reference filter natural frequency, rad/s (critically damped)
+    max_speed: float = 0.5            # reference speed limit, m/s (policy steps command <= 0.3 m/s)
     min_tension: float = 1.0          # N; reference accelerations keep every cable at least this tight
     feasibility_iters: int = 8        # bisection steps of the acceleration scaling
     dynamic_feedforward: bool = True  # tension / velocity / acceleration terms of the feed-forward
@@ -118,9 +120,12 @@ def _reference_step(params: ControllerParams, index: ModelIndex, state: Controll
     full_ok = min_tension(1.0) >= floor
     lo, _ = jax.lax.fori_loop(0, params.feasibility_iters, bisect, (jnp.zeros(()), jnp.ones(())))
     acc = acc * jnp.where(full_ok, 1.0, lo)
-    v = v + dt * acc
-    r = r + dt * v
-    return r, v, acc, u
+    v_new = v + dt * acc
+    speed = jnp.linalg.norm(v_new)
+    v_new = v_new * jnp.minimum(1.0, params.max_speed / jnp.maximum(speed, 1e-9))
+    acc = (v_new - v) / dt
+    r = r + dt * v_new
+    return r, v_new, acc, u
 
 
 def control(params: ControllerParams, index: ModelIndex, state: ControllerState, data: Any,

@@ -83,3 +83,139 @@ def ppo_run(tmp_path_factory):
     result = train(cfg, resume=False, quiet=True, base_env_factory=TRAIN_ENV_FACTORY)
     result["cfg"] = cfg
     return result
+
+
+# ---------------------------------------------------------------------------------------------
+# CDPR model / controller fixtures (tests/test_physics.py, test_controller.py, test_actions.py).
+# One jitted, vmapped rollout program per (impl, worlds, sub-actions): every test that steps MJX
+# shares it, so each impl compiles once per session.
+# ---------------------------------------------------------------------------------------------
+CDPR_SUBSTEPS = 5            # physics substeps per 0.05 s sub-action at the default 0.01 s timestep
+CDPR_WARP_CONTACTS = 48      # per world
+CDPR_WARP_CONSTRAINTS = 256  # per world
+
+
+class CDPRRollout:
+    """Batched closed-loop (or open-loop replay) rollouts of the robot under the cable-space PID.
+
+    ``run(ee_pos (n, 3), targets (n, T, 3), ...)`` resets ``n`` worlds with ``robot.reset_qpos`` and
+    holds each sub-action target for ``CDPR_SUBSTEPS`` physics steps, the controller running every
+    step; ``ctrl`` (n, T, substeps, nu) with ``open_loop`` (n,) replays given controls instead.
+    Returns numpy traces per physics step: ``ee`` (n, K, 3), ``ten`` (n, K, 4), ``qpos`` (n, K, nq),
+    ``ctrl`` (n, K, nu), ``ref`` (n, K, 3) with K = T * substeps, and ``t`` (K,) the time after each step.
+    With ``use_hold`` each sub-action is one ``controller.hold`` call instead (no open-loop replay;
+    traces hold the state after each sub-action, K = T, ``ctrl``/``ref`` omitted).
+    """
+
+    def __init__(self, model, index, impl, n_worlds, n_subactions, params=None, use_hold=False):
+        import warnings
+        import jax.numpy as jnp
+        import warp
+        from mujoco import mjx
+        from mjx_cdpr import controller, robot
+
+        warp.config.quiet = True
+        self.model, self.index, self.impl = model, index, impl
+        self.n_worlds, self.n_subactions, self.use_hold = n_worlds, n_subactions, use_hold
+        self.params = params or controller.DEFAULT_PARAMS
+        self.mx = mjx.put_model(model, impl=impl)
+        kw = ({"naconmax": n_worlds * CDPR_WARP_CONTACTS, "njmax": CDPR_WARP_CONSTRAINTS}
+              if impl == "warp" else {})
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", DeprecationWarning)
+            d0 = mjx.make_data(model, impl=impl, **kw)
+        limit = jnp.asarray(index.cable_max_length, jnp.float32)
+        params, mx = self.params, self.mx
+
+        def reset(ee_pos, yaw, object_pos):
+            qpos, ctrl = robot.reset_qpos(index, ee_pos, yaw, object_pos)
+            # reset_qpos puts every tendon exactly at its limit; the first mjx.step recomputes the rest
+            d = d0.replace(qpos=qpos, ctrl=ctrl, ten_length=limit)
+            return d, controller.init_controller_state(params, index, ee_pos)
+
+        def run_hold(d, s, tpos, tyaw, tgrip, ctrl_seq, open_loop):
+            del ctrl_seq, open_loop
+
+            def sub_action(carry, x):
+                tp, ty, tg = x
+                d, s = controller.hold(mx, *carry, tp, ty, tg, CDPR_SUBSTEPS, params, index)
+                out = {"ee": d.xpos[index.ee_body_id], "ten": d.ten_length[index.tendon_ids], "qpos": d.qpos}
+                return (d, s), out
+
+            return jax.lax.scan(sub_action, (d, s), (tpos, tyaw, tgrip))[1]
+
+        def run(d, s, tpos, tyaw, tgrip, ctrl_seq, open_loop):
+            def sub_action(carry, x):
+                tp, ty, tg, cs = x
+
+                def physics_step(carry, c_given):
+                    d, s = carry
+                    ctrl, s = controller.control(params, index, s, d, tp, ty, tg)
+                    ctrl = jnp.where(open_loop, c_given, ctrl)
+                    d = mjx.step(mx, d.replace(ctrl=ctrl))
+                    out = {"ee": d.xpos[index.ee_body_id], "ten": d.ten_length[index.tendon_ids],
+                           "qpos": d.qpos, "ctrl": ctrl, "ref": s.ref_pos}
+                    return (d, s), out
+
+                return jax.lax.scan(physics_step, carry, cs)
+
+            (d, s), trace = jax.lax.scan(sub_action, (d, s), (tpos, tyaw, tgrip, ctrl_seq))
+            return trace
+
+        self._reset = jax.jit(jax.vmap(reset))
+        self._run = jax.jit(jax.vmap(run_hold if use_hold else run))
+
+    def run(self, ee_pos, targets, yaw=None, gripper=None, object_pos=None, start_yaw=None,
+            ctrl=None, open_loop=None):
+        import numpy as np
+        idx, T, S = self.index, self.n_subactions, CDPR_SUBSTEPS
+        ee_pos = np.asarray(ee_pos, np.float32)
+        n = len(ee_pos)
+        if n > self.n_worlds:
+            raise ValueError(f"{n} worlds requested, the program has {self.n_worlds}")
+        targets = np.asarray(targets, np.float32)
+        assert targets.shape == (n, T, 3), targets.shape
+        yaw = np.zeros((n, T), np.float32) if yaw is None else np.asarray(yaw, np.float32)
+        gripper = np.zeros((n, T), np.float32) if gripper is None else np.asarray(gripper, np.float32)
+        if object_pos is None:
+            object_pos = np.broadcast_to(idx.park_positions, (n,) + idx.park_positions.shape)
+        start_yaw = np.zeros(n, np.float32) if start_yaw is None else np.asarray(start_yaw, np.float32)
+        if self.use_hold and (ctrl is not None or open_loop is not None):
+            raise ValueError("open-loop replay needs use_hold=False")
+        ctrl = np.zeros((n, T, S, idx.nu), np.float32) if ctrl is None else np.asarray(ctrl, np.float32)
+        open_loop = np.zeros(n, bool) if open_loop is None else np.asarray(open_loop, bool)
+
+        def pad(x):  # fill unused worlds with copies of world 0
+            x = np.asarray(x)
+            return np.concatenate([x, np.repeat(x[:1], self.n_worlds - n, 0)]) if n < self.n_worlds else x
+
+        d, s = self._reset(pad(ee_pos), pad(start_yaw), pad(np.asarray(object_pos, np.float32)))
+        trace = self._run(d, s, pad(targets), pad(yaw), pad(gripper), pad(ctrl), pad(open_loop))
+        steps = 1 if self.use_hold else S
+        out = {k: np.asarray(v)[:n].reshape((n, T * steps) + v.shape[2 + (not self.use_hold):])
+               for k, v in trace.items()}
+        out["t"] = (np.arange(T * steps) + 1) * idx.timestep * (S // steps)
+        return out
+
+
+@pytest.fixture(scope="session")
+def cdpr_model():
+    """(mujoco.MjModel, robot.ModelIndex) of the default model (all eight objects, parked)."""
+    from mjx_cdpr import robot
+    return robot.build_model()
+
+
+_CDPR_ROLLOUTS = {}
+
+
+@pytest.fixture(scope="session")
+def cdpr_rollout(cdpr_model):
+    """cdpr_rollout(impl, n_worlds, n_subactions, use_hold=False) -> a CDPRRollout, one per session per key."""
+
+    def get(impl, n_worlds, n_subactions, use_hold=False):
+        key = (impl, n_worlds, n_subactions, use_hold)
+        if key not in _CDPR_ROLLOUTS:
+            _CDPR_ROLLOUTS[key] = CDPRRollout(*cdpr_model, impl, n_worlds, n_subactions, use_hold=use_hold)
+        return _CDPR_ROLLOUTS[key]
+
+    return get

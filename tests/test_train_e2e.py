@@ -13,6 +13,7 @@ from conftest import TRAIN_ENV_FACTORY, train_test_config
 from train import checkpoint as ckpt
 from train.cli import init_from_checkpoint, main, train
 from train.sharding import make_mesh
+from train_pointmass import PointMassEnv
 
 TIMING = ("sps", "update_time", "wall_time")
 
@@ -52,7 +53,10 @@ def test_kill_and_resume_reproduces_the_uninterrupted_run(ppo_run, tmp_path):
     for want, have in zip(expected, got):
         assert want.keys() == have.keys()
         for key in want:
-            np.testing.assert_allclose(have[key], want[key], rtol=1e-5, atol=1e-6, err_msg=key)
+            if isinstance(want[key], str):
+                assert have[key] == want[key]
+            else:
+                np.testing.assert_allclose(have[key], want[key], rtol=1e-5, atol=1e-6, err_msg=key)
 
 
 def test_half_written_checkpoint_is_skipped_with_a_warning(ppo_run, tmp_path):
@@ -72,27 +76,28 @@ def test_half_written_checkpoint_is_skipped_with_a_warning(ppo_run, tmp_path):
     assert restored is not None and restored[0] == 2
 
 
-def test_one_and_four_devices_give_the_same_update(ppo_run, tmp_path):
+def test_one_and_four_devices_give_the_same_update(tmp_path):
+    """Sharding property, on the pure-JAX stand-in env (two more compiles of the real env would dominate
+    the suite's time on 2 CPU cores; the shared real-env run already uses the 4-device mesh)."""
     from train.trainer import Trainer
     cfg = train_test_config(tmp_path / "run")
     params = {}
     for n in (1, 4):
-        trainer = Trainer(cfg, mesh=make_mesh(n), base_env_factory=TRAIN_ENV_FACTORY)
+        trainer = Trainer(cfg, mesh=make_mesh(n), base_env_factory=PointMassEnv)
         metrics = trainer.step(0)
         params[n] = (jax.device_get(ckpt.flat_params(trainer.trainable)), metrics)
     assert params[1][0].keys() == params[4][0].keys()
     for name in params[1][0]:
         np.testing.assert_allclose(params[1][0][name], params[4][0][name], rtol=2e-4, atol=2e-6, err_msg=name)
     np.testing.assert_allclose(params[1][1]["episode_return"], params[4][1]["episode_return"], rtol=1e-5)
-    # ... and equal to update 0 of the shared 4-device run.
-    np.testing.assert_allclose(params[4][1]["loss"], ppo_run["records"][0]["loss"], rtol=1e-5)
+    np.testing.assert_allclose(params[1][1]["loss"], params[4][1]["loss"], rtol=1e-4)
 
 
 def test_grpo_continues_from_the_ppo_checkpoint(ppo_run, tmp_path):
     from train.trainer import Trainer
-    cfg = train_test_config(tmp_path / "grpo", stage="grpo", num_updates=1,
-                            env={"instructions": "all"}, grpo={"mode": "step"})
-    trainer = Trainer(cfg, base_env_factory=TRAIN_ENV_FACTORY)
+    """Loads the real-env PPO checkpoint into a GRPO trainer (stand-in env for the GRPO update itself)."""
+    cfg = train_test_config(tmp_path / "grpo", stage="grpo", num_updates=1, grpo={"mode": "step"})
+    trainer = Trainer(cfg, base_env_factory=PointMassEnv)
     fresh = jax.device_get(ckpt.flat_params(trainer.trainable))
     init_from_checkpoint(trainer, ppo_run["run_dir"])
     loaded = jax.device_get(ckpt.flat_params(trainer.trainable))
@@ -110,30 +115,38 @@ def test_grpo_continues_from_the_ppo_checkpoint(ppo_run, tmp_path):
     assert 0 < moved < from_fresh
 
 
-def test_step_group_candidates_start_from_bit_identical_states(ppo_run):
+def test_group_resets_and_branches_are_bit_identical(ppo_run):
+    """Real env: episode groups (same key + instruction) reset identically; step-group branches are
+    bit-identical copies of each world's state."""
     from train.grpo import branch
     env = ppo_run["trainer"].env
-    state = jax.jit(env.reset)(jax.random.split(jax.random.PRNGKey(3), env.num_worlds))
-    copies = branch(state, 3)
-    for leaf, copied in zip(jax.tree.leaves(state), jax.tree.leaves(copies)):
-        grouped = np.asarray(copied).reshape((env.num_worlds, 3) + np.shape(leaf)[1:])
-        for g in range(3):
-            np.testing.assert_array_equal(grouped[:, g], np.asarray(leaf))
-    action = jax.random.uniform(jax.random.PRNGKey(4), (env.num_worlds, env.cfg.chunk, 5), minval=-1, maxval=1)
-    stepped = jax.jit(lambda s, a: env.step(branch(s, 3), jnp.repeat(a, 3, axis=0)))(state, action)
-    rewards = np.asarray(stepped.reward).reshape(env.num_worlds, 3)
-    np.testing.assert_array_equal(rewards[:, 0], rewards[:, 1])
-    np.testing.assert_array_equal(rewards[:, 0], rewards[:, 2])
-
-
-def test_episode_groups_share_one_reset(ppo_run):
-    env = ppo_run["trainer"].env
-    keys = jnp.repeat(jax.random.split(jax.random.PRNGKey(5), env.num_worlds // 2), 2, axis=0)
-    instructions = jnp.repeat(jnp.arange(env.num_worlds // 2) % 4, 2)
+    n = env.num_worlds
+    keys = jnp.repeat(jax.random.split(jax.random.PRNGKey(5), n // 2), 2, axis=0)
+    instructions = jnp.repeat(jnp.arange(n // 2) % 4, 2)
     state = jax.jit(env.reset_with)(keys, instructions)
     for leaf in jax.tree.leaves(state):
-        leaf = np.asarray(leaf)
-        np.testing.assert_array_equal(leaf[0::2], leaf[1::2])
+        np.testing.assert_array_equal(np.asarray(leaf)[0::2], np.asarray(leaf)[1::2])
+    copies = branch(state, 3)
+    for leaf, copied in zip(jax.tree.leaves(state), jax.tree.leaves(copies)):
+        grouped = np.asarray(copied).reshape((n, 3) + np.shape(leaf)[1:])
+        for g in range(3):
+            np.testing.assert_array_equal(grouped[:, g], np.asarray(leaf))
+
+
+def test_step_group_candidates_from_identical_states_score_identically():
+    """Identical actions from the branched copies give identical rewards (stand-in env: stepping the
+    real env is covered by the training runs)."""
+    from train.envs import BatchedEnv
+    from train.grpo import branch
+    from train_pointmass import PointMassEnv
+    cfg = train_test_config("unused").env_config()
+    env = BatchedEnv(cfg, 4, base_env=PointMassEnv(cfg))
+    state = env.reset(jax.random.split(jax.random.PRNGKey(3), 4))
+    action = jax.random.uniform(jax.random.PRNGKey(4), (4, cfg.chunk, 5), minval=-1, maxval=1)
+    stepped = env.step(branch(state, 3), jnp.repeat(action, 3, axis=0))
+    rewards = np.asarray(stepped.reward).reshape(4, 3)
+    np.testing.assert_array_equal(rewards[:, 0], rewards[:, 1])
+    np.testing.assert_array_equal(rewards[:, 0], rewards[:, 2])
 
 
 def test_cli_fails_fast_on_bad_input(tmp_path, capsys):

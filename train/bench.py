@@ -141,7 +141,7 @@ class Results:
     def add(self, part: str, name: str, value: float, unit: str, **extra) -> dict:
         row = {"part": part, "name": name, "value": float(value), "unit": unit, **extra}
         self.rows.append(row)
-        print(f"[bench] {part:9s} {name:48s} {value:14,.1f} {unit}  "
+        print(f"[bench] {part:9s} {name:48s} {value:14,.4g} {unit}  "
               + " ".join(f"{k}={v}" for k, v in extra.items()), flush=True)
         self.flush()
         return row
@@ -213,7 +213,7 @@ class Results:
             ratio = f"{r['ratio_vs_sequential']:.1f}x" if "ratio_vs_sequential" in r else ""
             details = ", ".join(f"{k}={v:.3g}" if isinstance(v, float) else f"{k}={v}" for k, v in r.items()
                                 if k not in ("part", "name", "value", "unit", "ratio_vs_sequential"))
-            lines.append(f"| {r['part']} | {r['name']} | {r['value']:,.1f} | {r['unit']} | {ratio} | {details} |")
+            lines.append(f"| {r['part']} | {r['name']} | {r['value']:,.4g} | {r['unit']} | {ratio} | {details} |")
         if self.targets:
             lines += ["", "## Targets (issue 5, one H100)", "", "| target | required | achieved | met |",
                       "|---|---:|---:|---|"]
@@ -426,6 +426,100 @@ def bench_policy(res: Results, sizes: Sizes, matmul_rate: float | None) -> None:
         del state
 
 
+def _train_config(policy: str, num_worlds: int, image_size: int, stage: str = "ppo", extra=()):
+    from train.config import load_config
+    overrides = [f"env.num_worlds={num_worlds}", f"policy.name={policy}", f"stage={stage}",
+                 "env.impl=warp", "env.render=true", f"env.image_size={image_size}", *extra]
+    return load_config("gpu", overrides)
+
+
+def _synthetic_batch(pcfg, env_cfg, batch: int, candidates: int, stage: str):
+    """A training minibatch of the shapes the rollout stores (uint8 images, ids, proprio, actions)."""
+    import jax.numpy as jnp
+    size = env_cfg.image_size
+    obs = {f"pixels/{cam}": jnp.full((batch, size, size, 3), 127, jnp.uint8) for cam in ("overview", "wrist")}
+    obs.update(proprio=jnp.zeros((batch, 5), jnp.float32), instruction=jnp.zeros((batch,), jnp.int32))
+    zeros = jnp.zeros((batch,), jnp.float32)
+    if stage == "ppo":
+        return {"obs": obs, "action": jnp.zeros((batch, env_cfg.chunk, 5), jnp.float32), "log_prob": zeros,
+                "value": zeros, "advantages": jnp.linspace(-1, 1, batch), "returns": zeros}
+    shape = (batch, candidates)
+    return {"obs": obs, "action": jnp.zeros(shape + (env_cfg.chunk, 5), jnp.float32),
+            "log_prob": jnp.zeros(shape), "advantages": jnp.ones(shape), "mask": jnp.ones(shape)}
+
+
+def bench_update(res: Results, sizes: Sizes, matmul_rate: float | None) -> None:
+    """PPO and GRPO gradient updates (one minibatch step, forward + backward + AdamW) in samples/s."""
+    import jax
+    from mjx_cdpr import tasks
+    from policies.flops import forward_flops
+    from train import grpo as grpo_lib
+    from train import ppo as ppo_lib
+    from train.trainer import build_policy
+    from train.update import make_optimizer, sgd_epochs
+
+    for name in [p for p in sizes.policies if p != "tiny"] or list(sizes.policies):
+        size = 224 if name == "openvla-7b" else 128
+        extra = ("policy.overrides.dtype=bfloat16",) if name == "small" else ()
+        for stage in ("ppo", "grpo"):
+            cfg = _train_config(name, 8, size if sizes.matmul_n > 2048 else sizes.image_sizes[0], stage, extra)
+            env_cfg = cfg.env_config()
+            instructions = tasks.instruction_set(env_cfg.instructions)
+            try:
+                agent, trainable, frozen, pcfg = build_policy(cfg, env_cfg, instructions, value_head=stage == "ppo")
+            except Exception as err:
+                res.note(f"update {name}/{stage}: could not build the policy: {type(err).__name__}: {err}")
+                break
+            section = cfg.ppo if stage == "ppo" else cfg.grpo
+            optimizer = make_optimizer(section.lr, section.max_grad_norm, cfg.ppo.value_lr if stage == "ppo" else None)
+            loss_fn = (ppo_lib.make_ppo_loss(agent, frozen, cfg.ppo) if stage == "ppo"
+                       else grpo_lib.make_grpo_loss(agent, frozen, trainable, cfg.grpo))
+            opt_state = optimizer.init(trainable)
+
+            @jax.jit
+            def update(trainable, opt_state, batch, key):
+                return sgd_epochs(loss_fn, optimizer, trainable, opt_state, batch, key, epochs=1, minibatches=1,
+                                  accum=1)
+
+            for batch in sizes.batch_sizes:
+                data = _synthetic_batch(pcfg, env_cfg, batch, cfg.grpo.group_size, stage)
+                try:
+                    compile_s, seconds, _ = time_call(update, trainable, opt_state, data, jax.random.key(0), repeats=3)
+                except Exception as err:  # out of memory at this batch
+                    res.note(f"update {name}/{stage} batch {batch}: {type(err).__name__}: {str(err)[:200]}")
+                    break
+                # Convention: forward + backward = 3x the forward's model FLOPs.
+                flops = 3 * forward_flops(pcfg, batch, agent.token_table.shape[1])
+                mfu = flops / seconds / matmul_rate if matmul_rate else None
+                res.add("update", f"{name} {stage} update samples/s @batch {batch}", batch / seconds, "samples/s",
+                        policy=name, stage=stage, batch=batch, compile_s=compile_s, mfu=mfu,
+                        peak_memory_gb=_peak_memory_gb())
+
+
+def bench_iteration(res: Results, sizes: Sizes, matmul_rate: float | None) -> None:
+    """The whole jitted RL iteration (reset, render + policy + env rollout, GAE, PPO epochs)."""
+    from train.trainer import Trainer
+    on_gpu = sizes.matmul_n > 2048
+    size = 128 if on_gpu else sizes.image_sizes[0]
+    policy = "small" if on_gpu else "tiny"
+    for n in sizes.render_worlds:
+        cfg = _train_config(policy, n, size, "ppo", ("decisions_per_update=8",))
+        trainer = Trainer(cfg)
+        t0 = time.perf_counter()
+        trainer.step(0)
+        compile_s = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        repeats = 2
+        for u in range(1, repeats + 1):
+            trainer.step(u)
+        seconds = (time.perf_counter() - t0) / repeats
+        control = trainer.env_steps_per_update * cfg.env_config().chunk / seconds
+        res.add("iteration", f"{policy} PPO iteration @{size}px, {n} worlds", control, "control steps/s",
+                policy=policy, image_size=size, worlds=n, compile_s=compile_s, seconds_per_update=seconds,
+                peak_memory_gb=_peak_memory_gb())
+        del trainer
+
+
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     import jax
@@ -440,25 +534,33 @@ def main(argv: list[str] | None = None) -> int:
     res = Results(args.out, device_name(), args.tag)
     print(f"[bench] {res.meta['device']}: parts {','.join(args.parts)}; writing {res.json_path}", flush=True)
     matmul_rate = None
+    failed: list[str] = []
     for part in args.parts:
         t0 = time.perf_counter()
-        if part == "matmul":
-            matmul_rate = bench_matmul(res, sizes)
-        elif part == "baseline":
-            bench_baseline(res, sizes)
-        elif part == "physics":
-            bench_physics(res, sizes, args.impls)
-        elif part == "render":
-            bench_render(res, sizes)
-        elif part == "policy":
-            bench_policy(res, sizes, matmul_rate)
-        elif part in ("update", "iteration"):
-            from train import throughput
-            getattr(throughput, f"bench_{part}")(res, sizes, matmul_rate)
+        try:
+            if part == "matmul":
+                matmul_rate = bench_matmul(res, sizes)
+            elif part == "baseline":
+                bench_baseline(res, sizes)
+            elif part == "physics":
+                bench_physics(res, sizes, args.impls)
+            elif part == "render":
+                bench_render(res, sizes)
+            elif part == "policy":
+                bench_policy(res, sizes, matmul_rate)
+            elif part == "update":
+                bench_update(res, sizes, matmul_rate)
+            elif part == "iteration":
+                bench_iteration(res, sizes, matmul_rate)
+        except Exception as err:  # keep the other parts' figures; say what broke
+            res.note(f"part {part} failed: {type(err).__name__}: {str(err)[:400]}")
+            failed.append(part)
         print(f"[bench] part {part} took {time.perf_counter() - t0:.1f} s", flush=True)
     res.finalize()
     print(f"[bench] wrote {res.json_path} and {res.md_path}")
-    return 0
+    if failed:
+        print(f"[bench] parts that failed: {', '.join(failed)}", file=sys.stderr)
+    return 1 if failed else 0
 
 
 if __name__ == "__main__":

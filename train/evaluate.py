@@ -29,23 +29,24 @@ PAPER = {  # spec cdpr.md section 7 (percent)
 SUB_ACTION_STEP = 0.015  # m per full-scale sub-action (spec cdpr.md section 3)
 
 
-def oracle_policy(chunk: int):
+def oracle_actions(state, chunk: int):
     """Scripted policy from privileged state: head straight for the target in XY, gripper untouched."""
+    priv = state.info["privileged"]
+    delta = priv["target_pos"][:, :2] - priv["ee_pos"][:, :2]
+    xy = jnp.clip(delta / (SUB_ACTION_STEP * chunk), -0.9, 0.9)
+    action = jnp.concatenate([xy, jnp.zeros((xy.shape[0], 3))], axis=-1)
+    return jnp.broadcast_to(action[:, None, :], (xy.shape[0], chunk, 5))
+
+
+def scripted_policy(chunk: int):
+    """params = 1.0: the oracle; 0.0: uniform random actions. One compiled runner serves both."""
     def act(params, state, key):
-        del params, key
-        priv = state.info["privileged"]
-        delta = priv["target_pos"][:, :2] - priv["ee_pos"][:, :2]
-        xy = jnp.clip(delta / (SUB_ACTION_STEP * chunk), -0.9, 0.9)
-        action = jnp.concatenate([xy, jnp.zeros((xy.shape[0], 3))], axis=-1)
-        return jnp.broadcast_to(action[:, None, :], (xy.shape[0], chunk, 5))
+        noise = jax.random.uniform(key, (state.reward.shape[0], chunk, 5), minval=-1.0, maxval=1.0)
+        return jnp.where(params > 0.5, oracle_actions(state, chunk), noise)
     return act
 
 
-def random_policy(chunk: int):
-    def act(params, state, key):
-        del params
-        return jax.random.uniform(key, (state.reward.shape[0], chunk, 5), minval=-1.0, maxval=1.0)
-    return act
+SCRIPTED = {"oracle": 1.0, "random": 0.0}
 
 
 def learned_policy(agent, use_pixels: bool = True):
@@ -207,10 +208,8 @@ def evaluate_run(cfg, trainable_flat, out_dir, *, policy_kind="learned", directi
         agent, trainable, frozen, _ = build_policy(cfg, env_cfg, env.instructions, value_head=cfg.stage == "ppo")
         params = (unflat_params(trainable, trainable_flat), frozen)
         policy = learned_policy(agent, use_pixels=env_cfg.render)
-    elif policy_kind == "oracle":
-        policy = oracle_policy(env_cfg.chunk)
-    elif policy_kind == "random":
-        policy = random_policy(env_cfg.chunk)
+    elif policy_kind in SCRIPTED:
+        policy, params = scripted_policy(env_cfg.chunk), jnp.float32(SCRIPTED[policy_kind])
     else:
         raise ValueError(f"--policy {policy_kind!r} must be one of learned, oracle, random")
     runner = make_episode_runner(env, policy)
