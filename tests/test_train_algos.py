@@ -142,3 +142,19 @@ def test_bad_config_values_fail_fast():
         apply_overrides({}, ["ppo.lr"])
     cfg = load_config("cpu", ["ppo.lr=3e-4", "env.num_worlds=64"])
     assert cfg.ppo.lr == 3e-4 and cfg.num_worlds == 64 and isinstance(cfg, TrainConfig)
+
+
+def test_gradient_accumulation_equals_the_full_batch_gradient():
+    from train.update import accumulated_grads
+    w = {"a": jnp.array([0.5, -1.0]), "b": jnp.array(2.0)}
+    batch = {"x": jnp.arange(8.0).reshape(4, 2), "y": jnp.array([1.0, -2.0, 0.5, 3.0])}
+
+    def loss_fn(params, mb):
+        err = mb["x"] @ params["a"] + params["b"] - mb["y"]
+        return jnp.mean(err ** 2), {"err": jnp.mean(err)}
+
+    full_loss, _, full_grads = accumulated_grads(loss_fn, w, batch, 1)
+    acc_loss, _, acc_grads = accumulated_grads(loss_fn, w, batch, 2)
+    np.testing.assert_allclose(acc_loss, full_loss, rtol=1e-6)
+    for k in w:
+        np.testing.assert_allclose(acc_grads[k], full_grads[k], rtol=1e-6)

@@ -36,16 +36,20 @@ def test_ppo_run_improves_mean_return(ppo_run):
 
 
 def test_kill_and_resume_reproduces_the_uninterrupted_run(ppo_run, tmp_path):
+    """Killed after update 1, resumed from its checkpoint: updates 2-3 match the uninterrupted run.
+    Reuses the shared run's compiled Trainer; its in-memory params are scrambled before resuming, so
+    only the checkpoint can carry the state over."""
     cfg = train_test_config(tmp_path / "run")
+    trainer = ppo_run["trainer"]
 
     def kill_after_second_update(update):
         if update == 1:
             raise KeyboardInterrupt("simulated kill")
 
     with pytest.raises(KeyboardInterrupt):
-        train(cfg, resume=False, quiet=True, on_update=kill_after_second_update,
-              base_env_factory=TRAIN_ENV_FACTORY)
-    resumed = train(cfg, resume=True, quiet=True, base_env_factory=TRAIN_ENV_FACTORY)
+        train(cfg, resume=False, quiet=True, on_update=kill_after_second_update, trainer=trainer)
+    trainer.set_trainable(jax.tree.map(lambda x: x + 1.0, trainer.trainable))
+    resumed = train(cfg, resume=True, quiet=True, trainer=trainer)
     assert resumed["start"] == 2
     expected = [_strip(r) for r in ppo_run["records"]]
     got = [_strip(json.loads(x)) for x in (tmp_path / "run" / "metrics.jsonl").read_text().splitlines()]

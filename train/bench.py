@@ -156,14 +156,22 @@ class Results:
 
     def finalize(self) -> None:
         """Ratios to the sequential baseline and target checks."""
-        base_phys = self.get("baseline", "sequential physics steps/s")
+        base = {"physics steps/s": self.get("baseline", "sequential physics steps/s"),
+                "control steps/s": self.get("baseline", "sequential control steps/s")}
         for r in self.rows:
-            if base_phys and r["unit"] == "physics steps/s" and r["part"] != "baseline":
-                r["ratio_vs_sequential"] = r["value"] / base_phys["value"]
+            if r["part"] == "baseline":
+                continue
             size = r.get("image_size")
-            base_frames = size and self.get("baseline", f"sequential camera frames/s@{size}")
-            if base_frames and r["unit"] == "camera frames/s" and r["part"] != "baseline":
-                r["ratio_vs_sequential"] = r["value"] / base_frames["value"]
+            if size is None:
+                ref = base.get(r["unit"])
+            elif r["unit"] == "camera frames/s":
+                ref = self.get("baseline", f"sequential camera frames/s@{size}")
+            elif r["unit"] == "control steps/s":
+                ref = self.get("baseline", f"sequential sim+render control steps/s@{size}")
+            else:
+                ref = None
+            if ref:
+                r["ratio_vs_sequential"] = r["value"] / ref["value"]
         self.targets = []
         for key, target in TARGETS.items():
             achieved = self._achieved(key)
@@ -250,18 +258,24 @@ def bench_baseline(res: Results, sizes: Sizes) -> None:
     import jax
     import mujoco
     from mujoco import rollout
-    from mjx_cdpr import CDPREnv, EnvConfig
+    from mjx_cdpr import CDPREnv, EnvConfig, robot, scenes
 
-    config = EnvConfig(impl="jax", render=False)
+    config = EnvConfig(impl="warp", render=False)
     env = CDPREnv(config)
     m = env.mj_model
     substeps = env.n_substeps
-    starts = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.key(0), sizes.baseline_worlds))
+
+    @jax.jit
+    @jax.vmap
+    def start(key):  # the same randomised, cable-taut starts the env uses (no MJX compile)
+        scene = scenes.sample_scene(key, config, env.layout)
+        return robot.reset_qpos(env.index, scene.ee_start, 0.0, scene.object_pos)
+
+    qpos, ctrl = start(jax.random.split(jax.random.PRNGKey(0), sizes.baseline_worlds))
     worlds = []
-    for i in range(sizes.baseline_worlds):  # the same randomised, cable-taut starts our env uses
+    for i in range(sizes.baseline_worlds):
         d = mujoco.MjData(m)
-        d.qpos[:] = np.asarray(starts.pipeline_state.data.qpos[i])
-        d.ctrl[:] = np.asarray(starts.pipeline_state.data.ctrl[i])
+        d.qpos[:], d.ctrl[:] = np.asarray(qpos[i]), np.asarray(ctrl[i])
         mujoco.mj_forward(m, d)
         worlds.append(d)
     steps = 0
@@ -341,7 +355,7 @@ def bench_physics(res: Results, sizes: Sizes, impls: tuple[str, ...]) -> None:
             config = EnvConfig(impl=impl, render=False)
             env = make_env(config, num_worlds=n)
             t0 = time.perf_counter()
-            state = block(jax.jit(env.reset)(jax.random.split(jax.random.key(0), n)))
+            state = block(jax.jit(env.reset)(jax.random.split(jax.random.PRNGKey(0), n)))
             reset_s = time.perf_counter() - t0
             run = _env_rollout_fn(env, sizes.decisions)
             compile_s, seconds, _ = time_call(run, state, jax.random.key(1), repeats=2)
@@ -361,7 +375,7 @@ def bench_render(res: Results, sizes: Sizes) -> None:
         for n in sizes.render_worlds:
             config = EnvConfig(impl="warp", render=True, image_size=size)
             env = make_env(config, num_worlds=n)
-            state = block(jax.jit(env.reset)(jax.random.split(jax.random.key(0), n)))
+            state = block(jax.jit(env.reset)(jax.random.split(jax.random.PRNGKey(0), n)))
             inner = env.unwrapped
             ps = state.pipeline_state
 

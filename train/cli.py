@@ -69,8 +69,11 @@ def run_eval(trainer, cache: dict):
 
 
 def train(cfg, *, init_from=None, resume: bool = True, mesh=None, base_env_factory=None, on_update=None,
-          quiet: bool = False):
-    """Runs cfg.num_updates updates (resuming when possible); returns {"run_dir", "records", ...}."""
+          quiet: bool = False, trainer=None):
+    """Runs cfg.num_updates updates (resuming when possible); returns {"run_dir", "records", ...}.
+
+    `trainer`: an already built (and compiled) Trainer for the same config to reuse; its parameters are
+    re-initialised or restored from the checkpoint exactly as a fresh one's would be."""
     from train.trainer import Trainer
     if init_from is not None and not pathlib.Path(init_from).exists():
         raise FileNotFoundError(f"--init-from {init_from}: no such directory")
@@ -81,7 +84,10 @@ def train(cfg, *, init_from=None, resume: bool = True, mesh=None, base_env_facto
         raise ConfigError("stage grpo continues a PPO run: pass --init-from <ppo run dir>")
     run_dir.mkdir(parents=True, exist_ok=True)
     (run_dir / "config.json").write_text(json.dumps(cfg.to_dict(), indent=2))
-    trainer = Trainer(cfg, mesh=mesh, base_env_factory=base_env_factory)
+    if trainer is None:
+        trainer = Trainer(cfg, mesh=mesh, base_env_factory=base_env_factory)
+    else:
+        trainer.reinitialize()
     start = 0
     restored = ckpt.restore_latest(run_dir / "checkpoints", trainer.trainable, trainer.opt_state) if resume else None
     if restored is not None:
@@ -139,6 +145,14 @@ def _jsonable(record):
     return {k: v for k, v in record.items() if isinstance(v, (int, float, str))}
 
 
+def enable_compile_cache():
+    """Persistent XLA cache, so re-running a command (e.g. to resume) skips the multi-minute CPU compile."""
+    import os
+    if not jax.config.jax_compilation_cache_dir:
+        jax.config.update("jax_compilation_cache_dir", os.path.expanduser("~/.cache/mjx_cdpr_jax"))
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 2.0)
+
+
 def default_plan():
     """(config name, stage list) for a bare `mjx-cdpr-train`: GPU recipe or the CPU demo."""
     on_gpu = any(d.platform == "gpu" for d in jax.devices())
@@ -166,6 +180,7 @@ def main(argv=None):
     if args.init_from is not None and not pathlib.Path(args.init_from).exists():
         raise SystemExit(f"error: --init-from {args.init_from}: no such directory")
     maybe_initialize_distributed()
+    enable_compile_cache()
     plan = names or default_plan()
     init_from = args.init_from
     try:

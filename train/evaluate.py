@@ -57,6 +57,16 @@ def learned_policy(agent, use_pixels: bool = True):
     return act
 
 
+_RUNNERS: dict = {}
+
+
+def cached_runner(key, build):
+    """One compiled episode runner per (env config, batch, policy kind) in this process."""
+    if key not in _RUNNERS:
+        _RUNNERS[key] = build()
+    return _RUNNERS[key]
+
+
 def make_episode_runner(env: BatchedEnv, policy):
     """jit(run(params, keys (N, 2), instructions (N,), policy_key)) -> per-world success/return/distance."""
     def run(params, keys, instructions, policy_key):
@@ -203,16 +213,18 @@ def evaluate_run(cfg, trainable_flat, out_dir, *, policy_kind="learned", directi
     batch_size = min(batch_size, len(env_cfg_instructions(env_cfg)) * max(directions, per_object))
     base = base_env_factory(env_cfg, batch_size) if base_env_factory else None
     env = BatchedEnv(env_cfg, batch_size, base_env=base, split="eval")
-    agent, params = None, None
+    agent, params, runner = None, None, None
     if policy_kind == "learned":
         agent, trainable, frozen, _ = build_policy(cfg, env_cfg, env.instructions, value_head=cfg.stage == "ppo")
         params = (unflat_params(trainable, trainable_flat), frozen)
         policy = learned_policy(agent, use_pixels=env_cfg.render)
     elif policy_kind in SCRIPTED:
-        policy, params = scripted_policy(env_cfg.chunk), jnp.float32(SCRIPTED[policy_kind])
+        params = jnp.float32(SCRIPTED[policy_kind])
+        runner = cached_runner(("scripted", env_cfg, batch_size, base_env_factory),
+                               lambda: make_episode_runner(env, scripted_policy(env_cfg.chunk)))
     else:
         raise ValueError(f"--policy {policy_kind!r} must be one of learned, oracle, random")
-    runner = make_episode_runner(env, policy)
+    runner = runner or make_episode_runner(env, policy)
     seed = cfg.eval.seed if seed is None else seed
     table = run_protocol(runner, params, env.instructions, directions=directions, per_object=per_object,
                          batch_size=batch_size, seed=seed)
@@ -254,8 +266,10 @@ def parse_args(argv):
 
 def main(argv=None):
     from train.checkpoint import load_params
+    from train.cli import enable_compile_cache
     from train.config import TrainConfig, apply_overrides
     args = parse_args(sys.argv[1:] if argv is None else argv)
+    enable_compile_cache()
     if args.directions < 0 or args.per_object < 0 or args.batch_size < 1:
         raise SystemExit("--directions and --per-object must be >= 0 and --batch-size >= 1")
     run = pathlib.Path(args.run) if args.run else _newest_run()

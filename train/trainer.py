@@ -71,6 +71,7 @@ class Trainer:
                                  f"multiple of the device count ({self.num_devices})")
         self.agent, trainable, frozen, self.policy_cfg = build_policy(
             cfg, self.env_cfg, self.env.instructions, value_head=not self.is_grpo)
+        self._initial_trainable = jax.device_get(trainable)
         section = cfg.grpo if self.is_grpo else cfg.ppo
         self.section = section
         self.optimizer = make_optimizer(section.lr, section.max_grad_norm,
@@ -83,6 +84,10 @@ class Trainer:
         replicated = sharding.replicated(self.mesh)
         self._step = jax.jit(self._grpo_step if self.is_grpo else self._ppo_step, donate_argnums=(0, 1),
                              out_shardings=(replicated, replicated, replicated))
+
+    def reinitialize(self):
+        """Back to the freshly initialised trainable params and optimiser state (as after __init__)."""
+        self.set_trainable(self._initial_trainable, as_reference=True)
 
     def set_trainable(self, trainable, opt_state=None, *, as_reference: bool = False):
         self.trainable = sharding.replicate(trainable, self.mesh)
