@@ -40,7 +40,9 @@
       <position kp="2400" kv="300" ctrlrange="-4.5 4.5"/>
     </default>
     <default class="cable">
-      <tendon limited="true" range="0 4.235" width="0.002" rgba="0.1 0.1 0.1 1"/>
+      <!-- The margin makes the limit active at the limit itself (not only past it), so a cable reset
+           exactly taut carries its load from the first step. -->
+      <tendon limited="true" range="0 4.235" margin="1e-5" width="0.002" rgba="0.1 0.1 0.1 1"/>
     </default>
     <default class="ee">
       <geom rgba="0.25 0.25 0.28 1"/>
@@ -135,7 +137,9 @@
       </body>
     </frame>
 
-    <!-- End-effector: free base hanging from `topcenter` -> yaw hinge -> ball stabiliser -> platform. -->
+    <!-- End-effector: free base hanging from `topcenter` -> yaw hinge -> ball stabiliser -> platform.
+         The wrist camera sits beside the base housing at the stabilised platform's level + 0.07 m, so
+         it looks down past the housing and yaw disc and sees the palm and fingers below it. -->
     <body name="ee" pos="0 0 0.4" childclass="ee">
       <joint name="ee_free" type="free" damping="3" armature="0.002"/>
       <inertial pos="0 0 0.015" mass="1.2" diaginertia="0.0011 0.0011 0.0012"/>
@@ -145,33 +149,34 @@
       <geom name="ee_eye" type="sphere" size="0.01" pos="0 0 0.08"/>
       <body name="ee_yaw" pos="0 0 -0.018">
         <joint name="ee_yaw" type="hinge" axis="0 0 1" range="-180 180" damping="0.4"/>
-        <inertial pos="0 0 0" mass="0.15" diaginertia="6e-5 6e-5 1.2e-4"/>
+        <inertial pos="0 0 -0.01" mass="0.15" diaginertia="8e-5 8e-5 1.2e-4"/>
         <geom name="ee_yaw_disc" type="cylinder" size="0.035 0.006"/>
         <geom name="ee_yaw_mark" type="box" size="0.01 0.004 0.0062" pos="0.03 0 0" rgba="0.92 0.45 0.1 1"/>
-        <body name="ee_platform" pos="0 0 -0.014">
+        <geom name="ee_stem" type="capsule" fromto="0 0 -0.004 0 0 -0.048" size="0.007"/>
+        <body name="ee_platform" pos="0 0 -0.052">
           <joint name="ee_stabiliser" type="ball" stiffness="80" damping="6"/>
-          <inertial pos="0 0 -0.025" mass="0.35" diaginertia="2.5e-4 2.5e-4 3e-4"/>
+          <inertial pos="0 0 -0.02" mass="0.35" diaginertia="2.5e-4 2.5e-4 3e-4"/>
           <camera name="wrist" pos="0.05 0 0.07" xyaxes="1 0 0 0 1 0" fovy="60"/>
-          <geom name="ee_plate" type="box" size="0.03 0.03 0.005" pos="0 0 -0.006"/>
-          <geom name="ee_palm" type="box" size="0.014 0.042 0.01" pos="0 0 -0.021" rgba="0.35 0.35 0.38 1"/>
-          <geom name="ee_palm_collision" class="gripper_proxy" type="capsule" size="0.012 0.032"
-                pos="0 0 -0.021" zaxis="0 1 0"/>
-          <site name="gripper_center" pos="0 0 -0.058" size="0.005"/>
-          <body name="finger_right" pos="0 0.007 -0.031">
+          <geom name="ee_plate" type="box" size="0.018 0.018 0.004" pos="0 0 -0.004"/>
+          <geom name="ee_palm" type="box" size="0.01 0.042 0.008" pos="0 0 -0.014" rgba="0.35 0.35 0.38 1"/>
+          <geom name="ee_palm_collision" class="gripper_proxy" type="capsule" size="0.008 0.032"
+                pos="0 0 -0.014" zaxis="0 1 0"/>
+          <site name="gripper_center" pos="0 0 -0.045" size="0.005"/>
+          <body name="finger_right" pos="0 0.007 -0.022">
             <joint name="finger_right" type="slide" axis="0 1 0" range="0 0.03" damping="4" armature="0.002"/>
-            <inertial pos="0 0 -0.027" mass="0.02" diaginertia="5e-6 5e-6 2e-6"/>
-            <geom name="finger_right" type="box" size="0.011 0.005 0.027" pos="0 0 -0.027"
+            <inertial pos="0 0 -0.022" mass="0.02" diaginertia="4e-6 4e-6 2e-6"/>
+            <geom name="finger_right" type="box" size="0.008 0.005 0.022" pos="0 0 -0.022"
                   rgba="0.85 0.85 0.88 1"/>
-            <geom name="finger_right_collision" class="gripper_proxy" type="capsule" size="0.0055 0.021"
-                  pos="0 0 -0.027"/>
+            <geom name="finger_right_collision" class="gripper_proxy" type="capsule" size="0.0055 0.0165"
+                  pos="0 0 -0.022"/>
           </body>
-          <body name="finger_left" pos="0 -0.007 -0.031">
+          <body name="finger_left" pos="0 -0.007 -0.022">
             <joint name="finger_left" type="slide" axis="0 -1 0" range="0 0.03" damping="4" armature="0.002"/>
-            <inertial pos="0 0 -0.027" mass="0.02" diaginertia="5e-6 5e-6 2e-6"/>
-            <geom name="finger_left" type="box" size="0.011 0.005 0.027" pos="0 0 -0.027"
+            <inertial pos="0 0 -0.022" mass="0.02" diaginertia="4e-6 4e-6 2e-6"/>
+            <geom name="finger_left" type="box" size="0.008 0.005 0.022" pos="0 0 -0.022"
                   rgba="0.85 0.85 0.88 1"/>
-            <geom name="finger_left_collision" class="gripper_proxy" type="capsule" size="0.0055 0.021"
-                  pos="0 0 -0.027"/>
+            <geom name="finger_left_collision" class="gripper_proxy" type="capsule" size="0.0055 0.0165"
+                  pos="0 0 -0.022"/>
           </body>
         </body>
       </body>

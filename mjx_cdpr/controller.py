@@ -57,6 +57,7 @@ class ControllerParams:
     slack_gain: float = 4.0           # reel-in per m of slack
     ref_omega: float = 30.0           # reference filter natural frequency, rad/s (critically damped)
     max_speed: float = 0.5            # reference speed limit, m/s (policy steps command <= 0.3 m/s)
+    max_accel: float = 1e9            # reference acceleration limit, m/s^2
     min_tension: float = 1.0          # N; reference accelerations keep every cable at least this tight
     feasibility_iters: int = 8        # bisection steps of the acceleration scaling
     dynamic_feedforward: bool = True  # tension / velocity / acceleration terms of the feed-forward
@@ -96,6 +97,8 @@ def _reference_step(params: ControllerParams, index: ModelIndex, state: Controll
     w = params.ref_omega
     r, v = state.ref_pos, state.ref_vel
     acc = w * w * (target_pos - r) - 2.0 * w * v
+    norm = jnp.linalg.norm(acc)
+    acc = acc * jnp.minimum(1.0, params.max_accel / jnp.maximum(norm, 1e-9))
     u = robot.cable_directions(index, r + index.attach_offset)           # (4, 3)
     m = index.ee_mass
     base = jnp.array([0.0, 0.0, m * index.gravity]) + index.ee_damping * v

@@ -96,18 +96,20 @@ def test_objects_are_distinct_and_sized(cdpr_model):
     m, idx = cdpr_model
     d = mujoco.MjData(m)
     mujoco.mj_forward(m, d)
-    colours = []
+    signature = []
     for k, name in enumerate(idx.object_names):
         main = idx.object_main_geom_ids[k]
         assert main in idx.object_geom_ids[k] and m.geom_group[main] == 2
-        colours.append(m.geom_rgba[main, :3])
         # 5-12 cm objects: extent of the visual geoms
         lo = np.min([robot._geom_world_aabb(m, d, g)[0] for g in idx.object_geom_ids[k]], 0)
         hi = np.max([robot._geom_world_aabb(m, d, g)[1] for g in idx.object_geom_ids[k]], 0)
-        assert 0.05 <= np.max(hi - lo) <= 0.125, (name, hi - lo)
-    colours = np.array(colours)
-    gaps = np.linalg.norm(colours[:, None] - colours[None], axis=-1) + np.eye(8)
-    assert gaps.min() > 0.15  # every category has its own main colour
+        size = hi - lo
+        assert 0.05 <= np.max(size) <= 0.125, (name, size)
+        # what tells them apart: main colour and silhouette (height / width)
+        signature.append(np.concatenate([m.geom_rgba[main, :3], [size[2] / max(size[0], size[1])]]))
+    signature = np.array(signature)
+    gaps = np.linalg.norm(signature[:, None] - signature[None], axis=-1) + np.eye(8)
+    assert gaps.min() > 0.15, gaps
     assert m.nmesh >= 8
 
 
@@ -267,12 +269,15 @@ def test_timestep_and_integrator_are_stable(cdpr_model):
     np.testing.assert_allclose(traces[0][0], traces[1][0], atol=1e-3)
     np.testing.assert_allclose(traces[0][1], traces[1][1], atol=0.01)
 
-    # a long hold does not drift
+    # a long hold does not drift: the cables take up the load within 0.2 s of a reset (< 0.6 mm sag),
+    # then the EE stays within 0.1 mm for 10 s
     T = 200
     _, q, ten, ee_trace = sc.c_closed_loop(m, idx, ee, idx.park_positions, np.tile(ee, (T, 1)), np.zeros(T),
                                            np.zeros(T), substeps)
-    assert np.max(np.linalg.norm(ee_trace - ee, axis=1)) < 2e-4
-    assert np.max(np.abs(q[-1] - q[0])) < 1e-3
+    err = np.linalg.norm(ee_trace - ee, axis=1)
+    assert err.max() < 6e-4 and err[20:].max() < 1e-4, (err.max(), err[20:].max())
+    assert np.max(np.abs(q[-1] - q[20])) < 1e-4
+    assert np.max(idx.cable_max_length - ten) < 1e-4
 
 
 def test_integrator_option_and_errors():
