@@ -50,16 +50,18 @@ class Sizes:
     decisions: int
     baseline_worlds: int
     baseline_seconds: float
+    iteration_worlds: tuple[int, ...]
 
 
 def default_sizes(on_gpu: bool) -> Sizes:
     if on_gpu:
         return Sizes(worlds=(256, 1024, 4096, 8192, 16384), render_worlds=(1024, 4096),
                      image_sizes=(64, 128, 224), policies=POLICIES, batch_sizes=(16, 64, 256),
-                     matmul_n=8192, decisions=8, baseline_worlds=12, baseline_seconds=10.0)
+                     matmul_n=8192, decisions=8, baseline_worlds=12, baseline_seconds=6.0,
+                     iteration_worlds=(1024,))
     return Sizes(worlds=(16, 64), render_worlds=(8,), image_sizes=(32, 64), policies=("tiny",),
                  batch_sizes=(4, 16), matmul_n=1024, decisions=2, baseline_worlds=4,
-                 baseline_seconds=3.0)
+                 baseline_seconds=3.0, iteration_worlds=(8,))
 
 
 def _ints(text: str) -> tuple[int, ...]:
@@ -95,6 +97,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--decisions", type=_ints, help="decisions per timed call (scan length)")
     p.add_argument("--out", type=Path, default=Path("bench/results"), help="output folder")
     p.add_argument("--tag", default="", help="suffix for the output file names")
+    p.add_argument("--no-baseline-render", action="store_true",
+                   help="baseline: step C MuJoCo only, skip the mujoco.Renderer (OpenGL) frames")
     return p.parse_args(argv)
 
 
@@ -252,7 +256,7 @@ def bench_matmul(res: Results, sizes: Sizes) -> float:
     return rate
 
 
-def bench_baseline(res: Results, sizes: Sizes) -> None:
+def bench_baseline(res: Results, sizes: Sizes, render: bool = True) -> None:
     """The paper's stack: C MuJoCo worlds stepped one after another from Python, two cameras
     rendered with mujoco.Renderer; and mujoco.rollout over threads (physics only)."""
     import jax
@@ -306,7 +310,7 @@ def bench_baseline(res: Results, sizes: Sizes) -> None:
     res.add("baseline", "mujoco.rollout physics steps/s", thr_rate, "physics steps/s",
             worlds=n_rollout, threads=nthread)
 
-    for size in sizes.image_sizes:
+    for size in sizes.image_sizes if render else ():
         try:
             renderer = mujoco.Renderer(m, height=size, width=size)
         except Exception as err:  # no OpenGL context on this machine
@@ -516,7 +520,7 @@ def bench_iteration(res: Results, sizes: Sizes, matmul_rate: float | None) -> No
     on_gpu = sizes.matmul_n > 2048
     size = 128 if on_gpu else sizes.image_sizes[0]
     policy = "small" if on_gpu else "tiny"
-    for n in sizes.render_worlds:
+    for n in sizes.iteration_worlds:
         cfg = _train_config(policy, n, size, "ppo", ("decisions_per_update=8",))
         trainer = Trainer(cfg)
         t0 = time.perf_counter()
@@ -555,7 +559,7 @@ def main(argv: list[str] | None = None) -> int:
             if part == "matmul":
                 matmul_rate = bench_matmul(res, sizes)
             elif part == "baseline":
-                bench_baseline(res, sizes)
+                bench_baseline(res, sizes, render=not args.no_baseline_render)
             elif part == "physics":
                 bench_physics(res, sizes, args.impls)
             elif part == "render":
