@@ -4,10 +4,11 @@ Public API:
 
 - ``ControllerParams``: frozen dataclass of gains (hashable; pass it as a static/closure constant).
 - ``DEFAULT_PARAMS``: the tuned gains for the default model (timestep 0.01 s, implicitfast).
-- ``ControllerState``: pytree (integral (4,), prev_error (4,), ref_pos (3,), ref_vel (3,)); batch it
-  with ``jax.vmap``.
-- ``init_controller_state(params, index, ee_pos, data=None) -> ControllerState``: at rest at ``ee_pos``
-  (the EE start position of ``robot.reset_qpos``); with ``data`` the previous error is the current one.
+- ``ControllerState``: pytree (integral (4,), prev_error (4,), ref_pos (3,), ref_vel (3,), ref_yaw ());
+  batch it with ``jax.vmap``.
+- ``init_controller_state(params, index, ee_pos, data=None, ee_yaw=None) -> ControllerState``: at rest
+  at ``ee_pos`` (the EE start position of ``robot.reset_qpos``); with ``data`` the previous error is the
+  current one. The yaw reference starts at ``ee_yaw``, else at the hinge angle in ``data``, else 0.
 - ``control(params, index, state, data, target_pos, target_yaw, gripper) -> (ctrl, state)``: one
   controller update; ``data`` is an MJX ``Data`` (jax or warp impl), a ``mujoco.MjData`` or anything with
   ``ten_length`` and ``qpos``; ``gripper`` >= 0.5 means closed.
@@ -30,7 +31,9 @@ The law, every substep (cable lengths are the EE-side lengths of ``robot.cable_l
    acceleration the reference needs. ``slack_i`` = max(0, limit - tendon length) takes up slack (the
    PID alone would pay a slack cable out further, since its geometric length is short). The integral
    is clamped (anti-windup) and frozen while the command saturates; u is clipped to the servo range.
-4. Yaw: target yaw to the yaw servo, clipped to the joint range. Gripper: binary open 0.03 / closed 0.
+4. Yaw: target yaw, clipped to the joint range, to the yaw servo through a slew-rate limit
+   (``max_yaw_rate``; the policy commands at most 0.08 rad per 0.05 s = 1.6 rad/s, but a jump of the
+   target would otherwise spin the light tool at ~400 rad/s). Gripper: binary open 0.03 / closed 0.
 """
 from __future__ import annotations
 
@@ -50,14 +53,16 @@ from mjx_cdpr.robot import ModelIndex
 class ControllerParams:
     """Gains. Errors are in m of cable, commands in m of slider travel."""
 
-    kp: float = 2.0                   # slider m per m of cable error
+    kp: float = 1.0                   # slider m per m of cable error
     ki: float = 20.0                  # 1/s
     kd: float = 0.0                   # s
     integral_limit: float = 5e-4      # |int e dt| clamp, m s (Ki * limit = 1 cm of slider command)
-    slack_gain: float = 4.0           # reel-in per m of slack
+    slack_gain: float = 10.0          # reel-in per m of slack
     ref_omega: float = 30.0           # reference filter natural frequency, rad/s (critically damped)
     max_speed: float = 0.5            # reference speed limit, m/s (policy steps command <= 0.3 m/s)
-    max_accel: float = 1e9            # reference acceleration limit, m/s^2
+    max_yaw_rate: float = 6.0         # rad/s slew limit of the yaw servo target
+    max_accel: float = 6.0            # reference acceleration limit, m/s^2 (< g: braking an upward move
+                                      # needs downward acceleration, which only gravity provides)
     min_tension: float = 1.0          # N; reference accelerations keep every cable at least this tight
     feasibility_iters: int = 8        # bisection steps of the acceleration scaling
     dynamic_feedforward: bool = True  # tension / velocity / acceleration terms of the feed-forward
@@ -72,6 +77,7 @@ class ControllerState:
     prev_error: jax.Array  # (4,) cable error at the previous update, m
     ref_pos: jax.Array     # (3,) reference EE position p*
     ref_vel: jax.Array     # (3,) reference EE velocity
+    ref_yaw: jax.Array     # () yaw servo target after the slew limit
 
 
 def cable_error(index: ModelIndex, data: Any, ref_pos: jax.Array) -> jax.Array:
@@ -81,13 +87,15 @@ def cable_error(index: ModelIndex, data: Any, ref_pos: jax.Array) -> jax.Array:
 
 
 def init_controller_state(params: ControllerParams, index: ModelIndex, ee_pos: jax.Array,
-                          data: Any = None) -> ControllerState:
+                          data: Any = None, ee_yaw: Any = None) -> ControllerState:
     del params  # same state layout for every gain set
     ee_pos = jnp.asarray(ee_pos, jnp.float32)
     zeros = jnp.zeros(robot.NUM_CABLES, jnp.float32)
     prev = zeros if data is None else cable_error(index, data, ee_pos).astype(jnp.float32)
+    if ee_yaw is None:
+        ee_yaw = 0.0 if data is None else jnp.asarray(data.qpos)[index.yaw_qpos_adr]
     return ControllerState(integral=zeros, prev_error=prev, ref_pos=ee_pos,
-                           ref_vel=jnp.zeros(3, jnp.float32))
+                           ref_vel=jnp.zeros(3, jnp.float32), ref_yaw=jnp.asarray(ee_yaw, jnp.float32))
 
 
 def _reference_step(params: ControllerParams, index: ModelIndex, state: ControllerState,
@@ -154,22 +162,26 @@ def control(params: ControllerParams, index: ModelIndex, state: ControllerState,
         q_ff = q_ff + servo / index.slider_kp
     ten = jnp.asarray(data.ten_length)[index.tendon_ids]
     slack = jnp.maximum(index.cable_max_length - ten, 0.0)
-    integral = jnp.clip(state.integral + e * dt, -params.integral_limit, params.integral_limit)
+    clamp = lambda x: jnp.clip(x, -params.integral_limit, params.integral_limit)  # noqa: E731
+    integral = clamp(state.integral + e * dt)
     de = (e - state.prev_error) / dt
     u = q_ff + (params.kp * e + params.ki * integral + params.kd * de + params.slack_gain * slack) / dl_dq
     lo, hi = index.slider_ctrl_range[:, 0], index.slider_ctrl_range[:, 1]
     saturated = (u <= lo) | (u >= hi)
-    integral = jnp.where(saturated, state.integral, integral)  # conditional integration
+    integral = jnp.where(saturated, clamp(state.integral), integral)  # conditional integration
     u = jnp.clip(u, lo, hi)
 
     ctrl = jnp.zeros(index.nu, jnp.float32)
     ctrl = ctrl.at[index.slider_act_ids].set(u)
     yaw = jnp.clip(target_yaw, index.yaw_range[0], index.yaw_range[1])
+    max_turn = params.max_yaw_rate * dt
+    yaw = state.ref_yaw + jnp.clip(yaw - state.ref_yaw, -max_turn, max_turn)
     ctrl = ctrl.at[index.yaw_act_id].set(yaw)
     grip = jnp.where(jnp.asarray(gripper) >= 0.5, index.gripper_closed, index.gripper_open)
     ctrl = ctrl.at[index.gripper_act_id].set(grip)
     new_state = ControllerState(integral=integral.astype(jnp.float32), prev_error=e.astype(jnp.float32),
-                                ref_pos=r.astype(jnp.float32), ref_vel=v.astype(jnp.float32))
+                                ref_pos=r.astype(jnp.float32), ref_vel=v.astype(jnp.float32),
+                                ref_yaw=jnp.asarray(yaw, jnp.float32))
     return ctrl, new_state
 
 

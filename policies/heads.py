@@ -7,6 +7,10 @@ from flax import nnx
 from policies.configs import PolicyConfig
 from policies.lora import DENSE_INIT
 
+# RL policy output layer: small init so the pre-tanh mean starts near 0 (unsaturated, high entropy) whatever
+# the instruction; pretrained OFT weights loaded over it (from_state_dict) are unaffected.
+ACTION_OUT_INIT = nnx.initializers.variance_scaling(1e-4, "fan_in", "normal")  # std 0.01x DENSE_INIT's
+
 
 class MLPResNetBlock(nnx.Module):
     """x + ReLU(Linear(LayerNorm(x))); checkpoint names ffn.0 (LayerNorm), ffn.1 (Linear)."""
@@ -30,7 +34,7 @@ class L1ActionHead(nnx.Module):
         self.fc1 = nnx.Linear(in_dim, cfg.head_hidden, **dense)
         self.blocks = nnx.List([MLPResNetBlock(cfg.head_hidden, **kw) for _ in range(cfg.head_blocks)])
         self.layer_norm2 = nnx.LayerNorm(cfg.head_hidden, epsilon=1e-5, **kw)
-        self.fc2 = nnx.Linear(cfg.head_hidden, cfg.action_dim, **dense)
+        self.fc2 = nnx.Linear(cfg.head_hidden, cfg.action_dim, **kw, kernel_init=ACTION_OUT_INIT)
 
     def __call__(self, action_states):
         """(B, chunk, action_dim * D) -> (B, chunk, action_dim)."""

@@ -131,7 +131,7 @@ class CDPRRollout:
             qpos, ctrl = robot.reset_qpos(index, ee_pos, yaw, object_pos)
             # reset_qpos puts every tendon exactly at its limit; the first mjx.step recomputes the rest
             d = d0.replace(qpos=qpos, ctrl=ctrl, ten_length=limit)
-            return d, controller.init_controller_state(params, index, ee_pos)
+            return d, controller.init_controller_state(params, index, ee_pos, ee_yaw=yaw)
 
         def run_hold(d, s, tpos, tyaw, tgrip, ctrl_seq, open_loop):
             del ctrl_seq, open_loop

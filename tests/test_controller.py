@@ -8,7 +8,7 @@ Requirements tested (tolerances stated here):
 - no NaN over 2048 random targets and 128 random-action episodes (vmapped, MJX-Warp) and over 10^4
   random controller inputs.
 """
-import types
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -17,6 +17,12 @@ import pytest
 
 import cdpr_scenarios as sc
 from mjx_cdpr import actions, controller, robot
+
+class Data(NamedTuple):
+    """The two fields the controller reads (a pytree, so it can cross jit)."""
+    ten_length: jax.Array
+    qpos: jax.Array
+
 
 SLACK_TOL = 1.5e-3        # m, during motion
 REST_SLACK_TOL = 5e-5     # m, at rest
@@ -112,7 +118,7 @@ def test_no_nan_random_targets_and_action_episodes(cdpr_rollout, cdpr_model):
     ee = out["ee"]
     assert np.all(ee >= lo - 0.05) and np.all(ee <= hi + 0.05)   # never leaves the workspace box
     slack = idx.cable_max_length - out["ten"]
-    assert slack.max() < 0.01, slack.max()                        # even violent jumps stay within 1 cm
+    assert slack.max() < 5e-3, slack.max()                        # even violent jumps stay within 5 mm
     sliders = out["qpos"][..., idx.slider_qpos_adr]
     assert np.all(np.abs(sliders) < 4.5)
     # episodes: the EE follows the policy's target (it moves <= 1.5 cm per 0.05 s)
@@ -127,7 +133,7 @@ def test_controller_outputs_are_finite_and_bounded(cdpr_model):
     m, idx = cdpr_model
     params = controller.DEFAULT_PARAMS
     n = 10_000
-    key = iter(jax.random.split(jax.random.PRNGKey(3), 10))
+    key = iter(jax.random.split(jax.random.PRNGKey(3), 16))
     u = lambda k, shape, a, b: jax.random.uniform(next(key), shape, minval=a, maxval=b)
     ee = u(0, (n, 3), jnp.array([-0.8, -0.8, 0.0]), jnp.array([0.8, 0.8, 1.2]))
     qpos = jnp.tile(jnp.asarray(m.qpos0, jnp.float32), (n, 1))
@@ -135,21 +141,25 @@ def test_controller_outputs_are_finite_and_bounded(cdpr_model):
     qpos = qpos.at[:, idx.slider_qpos_adr].set(u(0, (n, 4), -4.0, 4.0))
     ten = idx.cable_max_length + u(0, (n, 4), -0.2, 0.01)
     state = controller.ControllerState(integral=u(0, (n, 4), -1.0, 1.0), prev_error=u(0, (n, 4), -1.0, 1.0),
-                                       ref_pos=ee + u(0, (n, 3), -0.3, 0.3), ref_vel=u(0, (n, 3), -2.0, 2.0))
+                                       ref_pos=ee + u(0, (n, 3), -0.3, 0.3), ref_vel=u(0, (n, 3), -2.0, 2.0),
+                                       ref_yaw=u(0, (n,), -4.0, 4.0))
     target = u(0, (n, 3), jnp.array([-1.0, -1.0, -0.2]), jnp.array([1.0, 1.0, 1.5]))
     yaw = u(0, (n,), -10.0, 10.0)
     grip = u(0, (n,), -1.0, 2.0)
 
     def one(s, t, q, tp, ty, tg):
-        return controller.control(params, idx, s, types.SimpleNamespace(ten_length=t, qpos=q), tp, ty, tg)
+        return controller.control(params, idx, s, Data(ten_length=t, qpos=q), tp, ty, tg)
 
     ctrl, new = jax.jit(jax.vmap(one))(state, ten, qpos, target, yaw, grip)
     ctrl, new = np.asarray(ctrl), jax.tree.map(np.asarray, new)
     assert np.all(np.isfinite(ctrl)) and all(np.all(np.isfinite(x)) for x in jax.tree.leaves(new))
     lo, hi = idx.slider_ctrl_range[:, 0], idx.slider_ctrl_range[:, 1]
     assert np.all((ctrl[:, idx.slider_act_ids] >= lo) & (ctrl[:, idx.slider_act_ids] <= hi))
-    assert np.all(np.abs(ctrl[:, idx.yaw_act_id]) <= np.pi + 1e-6)
-    assert set(np.unique(ctrl[:, idx.gripper_act_id])) <= {idx.gripper_open, idx.gripper_closed}
+    assert np.all(np.abs(ctrl[:, idx.yaw_act_id]) <= np.pi + params.max_yaw_rate * idx.timestep + 1e-6)
+    assert np.all(np.abs(ctrl[:, idx.yaw_act_id] - np.asarray(state.ref_yaw))
+                  <= params.max_yaw_rate * idx.timestep + 1e-6)
+    grip_cmd = ctrl[:, idx.gripper_act_id]
+    assert np.all(np.isclose(grip_cmd, idx.gripper_open) | np.isclose(grip_cmd, idx.gripper_closed))
     assert np.all(np.abs(new.integral) <= params.integral_limit + 1e-9)
     assert np.all(np.linalg.norm(new.ref_vel, axis=1) <= params.max_speed + 1e-5)
 
@@ -162,7 +172,7 @@ def test_control_law_pieces(cdpr_model):
     p = jnp.array([0.1, -0.2, 0.45])
     qpos, _ = robot.reset_qpos(idx, p, 0.0, idx.park_positions)
     ten = jnp.asarray(idx.cable_max_length, jnp.float32)
-    data = types.SimpleNamespace(ten_length=ten, qpos=qpos)
+    data = Data(ten_length=ten, qpos=qpos)
     state = controller.init_controller_state(params, idx, p, data)
     np.testing.assert_allclose(state.prev_error, 0.0, atol=2e-6)
     f = jax.jit(lambda s, d, tp: controller.control(params, idx, s, d, tp, 0.3, 1.0))
@@ -170,21 +180,23 @@ def test_control_law_pieces(cdpr_model):
     q = np.asarray(qpos[idx.slider_qpos_adr])
     lag = np.asarray(robot.static_tensions(idx, p)) / idx.slider_kp
     np.testing.assert_allclose(np.asarray(ctrl[idx.slider_act_ids]), q + lag, atol=2e-5)
-    assert float(ctrl[idx.yaw_act_id]) == pytest.approx(0.3) and float(ctrl[idx.gripper_act_id]) == 0.0
+    # yaw: towards 0.3 rad at the slew limit; gripper closed
+    assert float(ctrl[idx.yaw_act_id]) == pytest.approx(params.max_yaw_rate * idx.timestep)
+    assert float(ctrl[idx.gripper_act_id]) == 0.0
     np.testing.assert_allclose(new.ref_pos, p, atol=1e-6)   # target == reference: it stays put
     # a 1 mm error on cable 0 only (its tendon 1 mm longer, still taut)
-    data2 = types.SimpleNamespace(ten_length=ten.at[0].add(1e-3), qpos=qpos)
+    data2 = Data(ten_length=ten.at[0].add(1e-3), qpos=qpos)
     ctrl2, _ = f(state, data2, p)
     du = np.asarray(ctrl2[idx.slider_act_ids] - ctrl[idx.slider_act_ids])
     expect = (params.kp + params.ki * idx.timestep) * 1e-3 + params.kd * 1e-3 / idx.timestep
     np.testing.assert_allclose(du, [expect, 0, 0, 0], atol=2e-6)
     # 1 mm of slack on cable 1: reel in by (slack_gain - kp - ki dt) * 1 mm relative to taut
-    data3 = types.SimpleNamespace(ten_length=ten.at[1].add(-1e-3), qpos=qpos)
+    data3 = Data(ten_length=ten.at[1].add(-1e-3), qpos=qpos)
     ctrl3, _ = f(state, data3, p)
     du = np.asarray(ctrl3[idx.slider_act_ids] - ctrl[idx.slider_act_ids])
     assert du[1] == pytest.approx((params.slack_gain - params.kp - params.ki * idx.timestep) * 1e-3, abs=2e-6)
     # a huge error saturates at the servo range, and the integral does not wind up while saturated
-    data4 = types.SimpleNamespace(ten_length=ten + 3.0, qpos=qpos)
+    data4 = Data(ten_length=ten + 10.0, qpos=qpos)
     ctrl4, new4 = f(state, data4, p)
     np.testing.assert_allclose(np.asarray(ctrl4[idx.slider_act_ids]), idx.slider_ctrl_range[:, 1])
     np.testing.assert_allclose(new4.integral, state.integral)
@@ -196,7 +208,7 @@ def test_reference_respects_cable_tension_limits(cdpr_model):
     m, idx = cdpr_model
     params = controller.DEFAULT_PARAMS
     qpos, _ = robot.reset_qpos(idx, jnp.zeros(3), 0.0, idx.park_positions)
-    data = types.SimpleNamespace(ten_length=jnp.asarray(idx.cable_max_length, jnp.float32), qpos=qpos)
+    data = Data(ten_length=jnp.asarray(idx.cable_max_length, jnp.float32), qpos=qpos)
     f = jax.jit(lambda s, tp: controller.control(params, idx, s, data, tp, 0.0, 0.0)[1])
     for start, goal, limited in [((0.45, 0.45, 0.336), (-0.45, -0.45, 0.6), True),
                                  ((0.0, 0.0, 0.45), (0.0, 0.0, 0.4499), False)]:

@@ -145,6 +145,14 @@ def _jsonable(record):
     return {k: v for k, v in record.items() if isinstance(v, (int, float, str))}
 
 
+def _eval_line(report: dict) -> str:
+    """'direction mean 62.5% (left 50, right 75, ...)' from an evaluate_run report."""
+    rates = ", ".join(f"{k} {v['rate']:.0f}" for k, v in report["per_instruction"].items())
+    mean = report.get("direction_mean")
+    head = f"direction mean {mean:.1f}%" if mean is not None else "success"
+    return f"{head} ({rates})"
+
+
 def enable_compile_cache():
     """Persistent XLA cache, so re-running a command (e.g. to resume) skips the multi-minute CPU compile."""
     import os
@@ -197,10 +205,13 @@ def main(argv=None):
             result = train(cfg, init_from=init_from,
                            resume=not args.no_resume)
             records = result["records"]
+            summary = None
             if records:
                 first, last = records[0], records[-1]
-                print(f"[mjx-cdpr-train] {name}: train success {first['success']:.2f} -> {last['success']:.2f}, "
-                      f"return {first['episode_return']:.2f} -> {last['episode_return']:.2f}")
+                summary = (f"[mjx-cdpr-train] {name}: train success {first['success']:.2f} -> {last['success']:.2f} "
+                           f"(updates {first['update']}..{last['update']}), "
+                           f"return {first['episode_return']:.2f} -> {last['episode_return']:.2f}")
+                print(summary, flush=True)
             if not args.no_eval:
                 from train.evaluate import evaluate_run
                 flat, _ = ckpt.load_params(pathlib.Path(cfg.out_dir) / "checkpoints")
@@ -209,7 +220,8 @@ def main(argv=None):
                                       per_object=n if cfg.env_config().instructions == "all" else 0, videos=0,
                                       metrics_path=pathlib.Path(cfg.out_dir) / "metrics.jsonl")
                 print((pathlib.Path(cfg.out_dir) / "eval" / "eval.md").read_text())
-                del report
+                if summary is not None:
+                    print(f"{summary}; held-out eval {_eval_line(report)}")
             print(f"[mjx-cdpr-train] outputs: {pathlib.Path(cfg.out_dir).absolute()} "
                   f"(metrics.jsonl, tensorboard/, checkpoints/, eval/)")
             init_from = cfg.out_dir
