@@ -100,7 +100,10 @@ def init_controller_state(params: ControllerParams, index: ModelIndex, ee_pos: j
 
 def _reference_step(params: ControllerParams, index: ModelIndex, state: ControllerState,
                     target_pos: jax.Array):
-    """Advance the reference one substep. Returns (pos, vel, acc, cable directions at pos)."""
+    """Advance the reference one substep.
+
+    Returns (pos, vel, acc, cable directions at the old reference, cable tensions for that motion).
+    """
     dt = index.timestep
     w = params.ref_omega
     r, v = state.ref_pos, state.ref_vel
@@ -108,14 +111,12 @@ def _reference_step(params: ControllerParams, index: ModelIndex, state: Controll
     norm = jnp.linalg.norm(acc)
     acc = acc * jnp.minimum(1.0, params.max_accel / jnp.maximum(norm, 1e-9))
     u = robot.cable_directions(index, r + index.attach_offset)           # (4, 3)
+    pinv, null = robot.tension_basis(u)
     m = index.ee_mass
-    base = jnp.array([0.0, 0.0, m * index.gravity]) + index.ee_damping * v
-    utu = u.T @ u
-    pinv = u @ jnp.linalg.inv(utu)                                       # (4, 3): t0 = pinv @ force
-    null = robot._null_vector(u)
+    weight = jnp.array([0.0, 0.0, m * index.gravity])
 
     def min_tension(scale):
-        return jnp.min(robot._max_min_along(pinv @ (base + scale * m * acc), null))
+        return jnp.min(robot.split_force(pinv, null, weight + index.ee_damping * v + scale * m * acc))
 
     # largest scale in [0, 1] with min tension >= floor (concave in scale: bisection). The floor gives
     # way where even standing still is looser than min_tension (outside the workspace), so the
@@ -136,7 +137,8 @@ def _reference_step(params: ControllerParams, index: ModelIndex, state: Controll
     v_new = v_new * jnp.minimum(1.0, params.max_speed / jnp.maximum(speed, 1e-9))
     acc = (v_new - v) / dt
     r = r + dt * v_new
-    return r, v_new, acc, u
+    tension = robot.split_force(pinv, null, weight + m * acc + index.ee_damping * v_new)
+    return r, v_new, acc, u, tension
 
 
 def control(params: ControllerParams, index: ModelIndex, state: ControllerState, data: Any,
@@ -145,16 +147,14 @@ def control(params: ControllerParams, index: ModelIndex, state: ControllerState,
     """One controller update -> (ctrl (nu,), new state). See the module docstring for the law."""
     dt = index.timestep
     target_pos = jnp.asarray(target_pos, jnp.float32)
-    r, v, acc, u_dir = _reference_step(params, index, state, target_pos)
+    r, v, acc, u_dir, tension = _reference_step(params, index, state, target_pos)
 
     target_len = robot.cable_lengths(index, r + index.attach_offset)
     e = robot.measured_cable_lengths(index, data) - target_len
     dl_dq = index.slider_dl_dq
     q_ff = (index.cable_max_length - index.cable_const - target_len) / dl_dq
     if params.dynamic_feedforward:
-        force = (jnp.array([0.0, 0.0, index.ee_mass * index.gravity]) + index.ee_mass * acc
-                 + index.ee_damping * v)
-        tension = jnp.maximum(robot.tension_split(u_dir, force), 0.0)
+        tension = jnp.maximum(tension, 0.0)
         q_dot = (u_dir @ v) / dl_dq      # reeling in as the EE moves towards the pulley
         q_ddot = (u_dir @ acc) / dl_dq
         servo = (tension + (index.slider_kv + index.slider_damping) * q_dot
@@ -173,9 +173,9 @@ def control(params: ControllerParams, index: ModelIndex, state: ControllerState,
 
     ctrl = jnp.zeros(index.nu, jnp.float32)
     ctrl = ctrl.at[index.slider_act_ids].set(u)
-    yaw = jnp.clip(target_yaw, index.yaw_range[0], index.yaw_range[1])
+    clip_yaw = lambda y: jnp.clip(y, index.yaw_range[0], index.yaw_range[1])  # noqa: E731
     max_turn = params.max_yaw_rate * dt
-    yaw = state.ref_yaw + jnp.clip(yaw - state.ref_yaw, -max_turn, max_turn)
+    yaw = clip_yaw(state.ref_yaw + jnp.clip(clip_yaw(target_yaw) - state.ref_yaw, -max_turn, max_turn))
     ctrl = ctrl.at[index.yaw_act_id].set(yaw)
     grip = jnp.where(jnp.asarray(gripper) >= 0.5, index.gripper_closed, index.gripper_open)
     ctrl = ctrl.at[index.gripper_act_id].set(grip)

@@ -17,12 +17,20 @@ Public API (names are stable; part B builds on them):
 - ``measured_cable_lengths(index, data)``: the same quantity read off ``data.ten_length`` and the
   slider positions (works for ``mujoco.MjData`` and MJX ``Data`` of either impl).
 - ``taut_slider_positions(index, ee_pos)``: slider positions that put every tendon at its length limit.
-- ``static_tensions(index, ee_pos)``: static cable tensions (N) holding the EE at rest (max-min split).
+- ``cable_directions(index, attach_pos)``: unit vectors from the attach point along each cable.
+- ``tension_split(directions, force)``: cable tensions producing a net force, the slackest maximal
+  (``tension_basis`` + ``split_force`` when one geometry serves several forces).
+- ``static_tensions(index, ee_pos)``: static cable tensions (N) holding the EE at rest (> 2 N each
+  anywhere in the workspace).
 - ``reset_qpos(index, ee_pos, ee_yaw, object_pos) -> (qpos, ctrl)``: pure JAX reset: EE base at
   ``ee_pos`` (upright, tool yaw ``ee_yaw``, gripper open), objects at ``object_pos`` (body origins, (8, 3);
   use ``index.object_rest_z`` for "on the table" heights or ``PARK_POSITIONS``), sliders pre-loaded so each
   cable sits exactly at its length limit.
 - ``ee_yaw(index, qpos)``: tool yaw (base yaw + hinge angle) from ``qpos``.
+
+Contacts: every object rests on the table or the floor at all times, about 20 contacts per world
+(a box proxy makes 4, a sphere 1) plus the gripper's; 48 contacts / 256 constraint rows per world are
+ample for MJX-Warp's buffers.
 
 Conventions: the "EE position" is the EE base body origin; the cables attach ``index.attach_offset``
 (0.08 m) above it at the site ``topcenter``. The gripper opening is the finger joint position
@@ -456,39 +464,41 @@ def taut_slider_positions(index: ModelIndex, ee_pos: jax.Array) -> jax.Array:
     return (index.cable_max_length - index.cable_const - cable_lengths(index, attach)) / index.slider_dl_dq
 
 
-def tension_split(directions: jax.Array, force: jax.Array) -> jax.Array:
-    """Cable tensions (..., 4) with sum_i t_i * directions_i == force, the smallest tension maximal.
+def tension_basis(directions: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """(pinv (..., 4, 3), null (..., 4)) of the cable direction matrix u (..., 4, 3).
 
-    ``directions`` (..., 4, 3) are unit vectors from the attach point along each cable, ``force`` (..., 3)
-    the net force the cables must apply. Four cables on one point leave a one-parameter family
-    t = t_min_norm + a * n (n spans the null space of the 3x4 direction matrix); ``a`` maximises
-    min_i t_i. A negative result means no all-pulling split exists (the cables cannot produce ``force``).
+    Every split of a net force f over four cables on one point is pinv @ f + a * null: the
+    minimum-norm solution plus a multiple of the unit null vector of u^T.
     """
     u = directions
-    utu = jnp.einsum("...ci,...cj->...ij", u, u)
-    y = jnp.linalg.solve(utu, jnp.broadcast_to(force, utu.shape[:-1])[..., None])[..., 0]
-    t0 = jnp.einsum("...ci,...i->...c", u, y)  # minimum-norm solution
-    return _max_min_along(t0, _null_vector(u))
-
-
-def _null_vector(u: jax.Array) -> jax.Array:
-    """Unit null vector n (..., 4) of u^T for u (..., 4, 3): signed 3x3 minors."""
+    pinv = jnp.einsum("...ci,...ij->...cj", u, jnp.linalg.inv(jnp.einsum("...ci,...cj->...ij", u, u)))
     cols = [[j for j in range(NUM_CABLES) if j != i] for i in range(NUM_CABLES)]
     n = jnp.stack([(-1.0) ** i * jnp.linalg.det(u[..., cols[i], :]) for i in range(NUM_CABLES)], -1)
-    return n / jnp.linalg.norm(n, axis=-1, keepdims=True)
+    return pinv, n / jnp.linalg.norm(n, axis=-1, keepdims=True)
 
 
-def _max_min_along(t0: jax.Array, n: jax.Array) -> jax.Array:
-    """t0 + a n with a maximising min_i: the optimum is where a rising and a falling line cross."""
+def split_force(pinv: jax.Array, null: jax.Array, force: jax.Array) -> jax.Array:
+    """The split of ``force`` (..., 3) whose smallest tension is largest (see ``tension_basis``)."""
+    t0 = jnp.einsum("...cj,...j->...c", pinv, force)
+    # maximise min_i (t0_i + a n_i): the optimum is where a rising and a falling line cross
     num = t0[..., None, :] - t0[..., :, None]           # [i, j] = t0_j - t0_i
-    den = n[..., :, None] - n[..., None, :]             # [i, j] = n_i - n_j
+    den = null[..., :, None] - null[..., None, :]       # [i, j] = n_i - n_j
     ok = jnp.abs(den) > 1e-9
     a = jnp.where(ok, num / jnp.where(ok, den, 1.0), 0.0)
     a = a.reshape(a.shape[:-2] + (-1,))
     a = jnp.concatenate([a, jnp.zeros(a.shape[:-1] + (1,))], -1)
-    t_all = t0[..., None, :] + a[..., :, None] * n[..., None, :]   # (..., candidates, 4)
+    t_all = t0[..., None, :] + a[..., :, None] * null[..., None, :]   # (..., candidates, 4)
     best = jnp.argmax(jnp.min(t_all, -1), -1)
     return jnp.take_along_axis(t_all, best[..., None, None], -2)[..., 0, :]
+
+
+def tension_split(directions: jax.Array, force: jax.Array) -> jax.Array:
+    """Cable tensions (..., 4) with sum_i t_i * directions_i == force, the smallest tension maximal.
+
+    ``directions`` (..., 4, 3) are unit vectors from the attach point along each cable, ``force`` (..., 3)
+    the net force the cables must apply. A negative result means no all-pulling split exists.
+    """
+    return split_force(*tension_basis(directions), force)
 
 
 def static_tensions(index: ModelIndex, ee_pos: jax.Array) -> jax.Array:

@@ -155,8 +155,8 @@ def test_controller_outputs_are_finite_and_bounded(cdpr_model):
     assert np.all(np.isfinite(ctrl)) and all(np.all(np.isfinite(x)) for x in jax.tree.leaves(new))
     lo, hi = idx.slider_ctrl_range[:, 0], idx.slider_ctrl_range[:, 1]
     assert np.all((ctrl[:, idx.slider_act_ids] >= lo) & (ctrl[:, idx.slider_act_ids] <= hi))
-    assert np.all(np.abs(ctrl[:, idx.yaw_act_id]) <= np.pi + params.max_yaw_rate * idx.timestep + 1e-6)
-    assert np.all(np.abs(ctrl[:, idx.yaw_act_id] - np.asarray(state.ref_yaw))
+    assert np.all(np.abs(ctrl[:, idx.yaw_act_id]) <= np.pi + 1e-6)
+    assert np.all(np.abs(ctrl[:, idx.yaw_act_id] - np.clip(np.asarray(state.ref_yaw), -np.pi, np.pi))
                   <= params.max_yaw_rate * idx.timestep + 1e-6)
     grip_cmd = ctrl[:, idx.gripper_act_id]
     assert np.all(np.isclose(grip_cmd, idx.gripper_open) | np.isclose(grip_cmd, idx.gripper_closed))

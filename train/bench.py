@@ -97,6 +97,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--decisions", type=_ints, help="decisions per timed call (scan length)")
     p.add_argument("--out", type=Path, default=Path("bench/results"), help="output folder")
     p.add_argument("--tag", default="", help="suffix for the output file names")
+    p.add_argument("--combine", type=Path, nargs="+", metavar="JSON",
+                   help="merge saved result files of one device (e.g. a run and its baseline) into one table")
     p.add_argument("--no-baseline-render", action="store_true",
                    help="baseline: step C MuJoCo only, skip the mujoco.Renderer (OpenGL) frames")
     return p.parse_args(argv)
@@ -538,8 +540,27 @@ def bench_iteration(res: Results, sizes: Sizes, matmul_rate: float | None) -> No
         del trainer
 
 
+def combine(paths: list[Path], out_dir: Path, tag: str) -> Results:
+    """One table (with ratios and targets) from result files written by earlier runs on one device."""
+    payloads = [json.loads(p.read_text()) for p in paths]
+    devices = {pl["meta"]["device"] for pl in payloads}
+    if len(devices) != 1:
+        raise SystemExit(f"--combine: files come from different devices {sorted(devices)}")
+    res = Results(out_dir, devices.pop(), tag)
+    res.meta = dict(payloads[0]["meta"], combined_from=[p.name for p in paths])
+    for pl in payloads:
+        res.rows += pl["results"]
+        res.notes += pl["notes"]
+    res.finalize()
+    return res
+
+
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
+    if args.combine:
+        res = combine(args.combine, args.out, args.tag)
+        print(f"[bench] wrote {res.json_path} and {res.md_path}")
+        return 0
     import jax
     import warp
     warp.config.quiet = True

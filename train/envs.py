@@ -9,19 +9,20 @@ gets a fresh scene.
 from __future__ import annotations
 
 import jax
+import jax.numpy as jnp
 from brax.envs.base import Wrapper
-from brax.envs.wrappers.training import EpisodeWrapper
+from brax.envs.wrappers.training import EpisodeWrapper, VmapWrapper
 
 
 class _ResetWith(Wrapper):
-    """Makes `reset(key)` mean `reset_with(key, instruction)` so EpisodeWrapper can add its fields."""
+    """Makes batched `reset(keys)` mean `reset_with(keys, instructions)` so EpisodeWrapper adds its fields."""
 
-    def __init__(self, env, instruction):
+    def __init__(self, env, instructions):
         super().__init__(env)
-        self._instruction = instruction
+        self._instructions = instructions
 
     def reset(self, rng):
-        return self.env.reset_with(rng, self._instruction)
+        return jax.vmap(self.env.reset_with)(rng, self._instructions)
 
 
 class BatchedEnv:
@@ -34,20 +35,62 @@ class BatchedEnv:
         self.cfg = env_cfg
         self.num_worlds = num_worlds
         self.base = base_env
+        self.split = split
         self.episode_length = env_cfg.episode_decisions
-        self._episodes = EpisodeWrapper(base_env, self.episode_length, 1)
+        self._bases = {num_worlds: base_env}
+
+    def _base_for(self, batch: int):
+        """The base env for a batch of `batch` worlds. MJX-Warp's data buffers and the batch renderer are
+        sized for a world count, so stepping another count (GRPO's G candidates per world) needs its own."""
+        if batch not in self._bases:
+            if not self.cfg.render and self.cfg.impl == "jax":
+                self._bases[batch] = self.base
+            else:
+                from mjx_cdpr import CDPREnv
+                self._bases[batch] = CDPREnv(self.cfg, num_worlds=batch, split=self.split)
+        return self._bases[batch]
+
+    def _episodes(self, batch: int):
+        # vmap innermost: the batch renderer must see the whole world batch, not one world inside a scan.
+        return EpisodeWrapper(VmapWrapper(self._base_for(batch)), self.episode_length, 1)
 
     @property
     def instructions(self) -> tuple[str, ...]:
         return tuple(self.base.instructions)
 
     def reset(self, keys):
-        return jax.vmap(self._episodes.reset)(keys)
+        return self._episodes(keys.shape[0]).reset(keys)
 
     def reset_with(self, keys, instructions):
-        def one(key, instruction):
-            return EpisodeWrapper(_ResetWith(self.base, instruction), self.episode_length, 1).reset(key)
-        return jax.vmap(one)(keys, instructions)
+        base = self._base_for(keys.shape[0])
+        return EpisodeWrapper(_ResetWith(base, instructions), self.episode_length, 1).reset(keys)
 
     def step(self, state, actions):
-        return jax.vmap(self._episodes.step)(state, actions)
+        return self._episodes(actions.shape[0]).step(state, actions)
+
+    def _resize_shared(self, state, batch: int, per_world):
+        """Applies `per_world` to every per-world leaf; leaves shared by all worlds (MJX-Warp scratch
+        buffers: same shape as in the unbatched template) are replaced by those sized for `batch` worlds."""
+        old = self._base_for(state.reward.shape[0])._data_template
+        new = self._base_for(batch)._data_template
+        ps = state.pipeline_state
+
+        # The templates' pytree metadata records the buffer sizes, so the result takes `new`'s structure.
+        new_leaves, new_def = jax.tree.flatten(new)
+        leaves = [t_new if x.shape == t_old.shape else per_world(x)
+                  for x, t_old, t_new in zip(jax.tree.leaves(ps.data), jax.tree.leaves(old), new_leaves)]
+        data = jax.tree.unflatten(new_def, leaves)
+        rest = jax.tree.map(per_world, state.replace(pipeline_state=ps.replace(data=None)))
+        return rest.replace(pipeline_state=rest.pipeline_state.replace(data=data))
+
+    def branch(self, state, group_size: int):
+        """(B, ...) -> (B * G, ...): G adjacent copies of every world (GRPO step groups)."""
+        return self._resize_shared(state, state.reward.shape[0] * group_size,
+                                   lambda x: jnp.repeat(x, group_size, axis=0))
+
+    def pick_branch(self, state, group_size: int, choice):
+        """(B * G, ...) -> (B, ...) keeping candidate choice[b] of world b."""
+        def take(x):
+            grouped = x.reshape((x.shape[0] // group_size, group_size) + x.shape[1:])
+            return grouped[jnp.arange(grouped.shape[0]), choice]
+        return self._resize_shared(state, state.reward.shape[0] // group_size, take)

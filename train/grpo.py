@@ -36,7 +36,7 @@ def branch(state, group_size: int):
 def pick_branch(state, group_size: int, choice):
     """(B * G, ...) -> (B, ...) keeping candidate choice[b] of world b."""
     def take(x):
-        grouped = x.reshape((-1, group_size) + x.shape[1:])
+        grouped = x.reshape((x.shape[0] // group_size, group_size) + x.shape[1:])
         return grouped[jnp.arange(grouped.shape[0]), choice]
     return jax.tree.map(take, state)
 
@@ -64,14 +64,15 @@ def step_group_rollout(env, agent, params, state, candidate_keys, choice_keys, r
         sample = jax.vmap(jax.vmap(lambda k, m: agent.sample_fn(k, m[None], out.log_std), (0, None)))
         action, log_prob = sample(cand_key, out.mean)
         action, log_prob = action[:, :, 0], log_prob[:, :, 0]                    # (B, G, ...), (B, G)
-        stepped = env.step(branch(state, group), action.reshape((-1,) + action.shape[2:]))
+        branch_fn = getattr(env, "branch", branch)  # envs with shared buffers (MJX-Warp) resize them
+        stepped = env.step(branch_fn(state, group), action.reshape((-1,) + action.shape[2:]))
         rewards = stepped.reward.reshape(-1, group)
         advantages = group_advantages(rewards, cfg.adv_clip)
         if cfg.continue_with == "best":
             choice = jnp.argmax(rewards, axis=-1)
         else:
             choice = jax.vmap(lambda k: jax.random.randint(k, (), 0, group))(choice_key)
-        next_state = pick_branch(stepped, group, choice)
+        next_state = getattr(env, "pick_branch", pick_branch)(stepped, group, choice)
         done = next_state.done.astype(jnp.float32)
         running_return = running_return + next_state.reward
         record = GroupBatch(
