@@ -9,7 +9,9 @@ Public API (names are stable; part B builds on them):
 - ``build_model(config=None, *, timestep=..., integrator=..., iterations=..., ls_iterations=...,
   object_collisions=True, assets_dir=None) -> (mujoco.MjModel, ModelIndex)``: robot + table +
   cameras + lights + all eight objects (each a free body, parked). ``config`` may be any object with
-  some of those names as attributes (e.g. part B's EnvConfig); explicit keywords win.
+  some of the attributes ``timestep``, ``integrator``, ``solver_iterations``, ``ls_iterations``,
+  ``object_collisions`` (e.g. part B's EnvConfig); explicit keywords win. ``object_collisions=False``
+  drops object-object contacts (objects still touch the table, the floor and the gripper).
 - ``ModelIndex``: frozen dataclass of python ints / floats / numpy arrays (ids, qpos/qvel addresses,
   cable geometry, workspace facts). Hashable by identity, so it can be a static jit argument.
 - ``cable_lengths(index, attach_pos)``: the EE-side length of each cable (attach point -> over the top

@@ -212,7 +212,7 @@ def test_objects_rest_on_the_table(cdpr_model):
 @pytest.mark.parametrize("impl", ["jax", "warp"])
 def test_mjx_matches_c_mujoco(cdpr_rollout, cdpr_model, impl):
     """Same control inputs (recorded from a C closed-loop run with contacts, yaw and gripper motion),
-    1 s: the MJX rollout (float32) tracks mj_step (float64) within 0.05 mm / 0.1 mrad. The model compiling
+    1 s: the MJX rollout (float32) tracks mj_step (float64) within 0.01 mm / 0.1 mrad. The model compiling
     and stepping under jit + vmap in both impls is part of this test."""
     m, idx = cdpr_model
     out, qpos_c, _ = sc.core_run(cdpr_rollout, m, idx, impl)
@@ -220,12 +220,12 @@ def test_mjx_matches_c_mujoco(cdpr_rollout, cdpr_model, impl):
         q = out["qpos"][w]
         assert np.all(np.isfinite(q))
         a = idx.ee_qpos_adr
-        np.testing.assert_allclose(q[:, a:a + 3], qpos_c[:, a:a + 3], atol=5e-5)
-        np.testing.assert_allclose(q[:, idx.slider_qpos_adr], qpos_c[:, idx.slider_qpos_adr], atol=5e-5)
+        np.testing.assert_allclose(q[:, a:a + 3], qpos_c[:, a:a + 3], atol=1e-5)
+        np.testing.assert_allclose(q[:, idx.slider_qpos_adr], qpos_c[:, idx.slider_qpos_adr], atol=1e-5)
         np.testing.assert_allclose(q[:, idx.yaw_qpos_adr], qpos_c[:, idx.yaw_qpos_adr], atol=1e-4)
-        np.testing.assert_allclose(q[:, idx.gripper_qpos_adr], qpos_c[:, idx.gripper_qpos_adr], atol=5e-5)
+        np.testing.assert_allclose(q[:, idx.gripper_qpos_adr], qpos_c[:, idx.gripper_qpos_adr], atol=1e-5)
         for b in idx.object_qpos_adr:
-            np.testing.assert_allclose(q[:, b:b + 3], qpos_c[:, b:b + 3], atol=5e-5)
+            np.testing.assert_allclose(q[:, b:b + 3], qpos_c[:, b:b + 3], atol=1e-5)
     # the scenario really moved things: yaw reached, gripper closed, EE moved ~5 cm
     assert qpos_c[-1, idx.yaw_qpos_adr] == pytest.approx(0.6, abs=0.01)
     assert np.all(qpos_c[-1, idx.gripper_qpos_adr] < 0.002)
