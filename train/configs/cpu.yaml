@@ -7,7 +7,7 @@ decisions_per_update: 8
 out_dir: runs/cpu
 env:
   num_worlds: 16
-  impl: jax
+  impl: warp
   render: false
   instructions: directions
   domain_randomization: false
