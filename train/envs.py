@@ -9,9 +9,10 @@ gets a fresh scene.
 from __future__ import annotations
 
 import jax
-import jax.numpy as jnp
 from brax.envs.base import Wrapper
 from brax.envs.wrappers.training import EpisodeWrapper, VmapWrapper
+
+from train.grpo import branch_leaf, pick_leaf
 
 
 class _ResetWith(Wrapper):
@@ -86,11 +87,9 @@ class BatchedEnv:
     def branch(self, state, group_size: int):
         """(B, ...) -> (B * G, ...): G adjacent copies of every world (GRPO step groups)."""
         return self._resize_shared(state, state.reward.shape[0] * group_size,
-                                   lambda x: jnp.repeat(x, group_size, axis=0))
+                                   lambda x: branch_leaf(x, group_size))
 
     def pick_branch(self, state, group_size: int, choice):
         """(B * G, ...) -> (B, ...) keeping candidate choice[b] of world b."""
-        def take(x):
-            grouped = x.reshape((x.shape[0] // group_size, group_size) + x.shape[1:])
-            return grouped[jnp.arange(grouped.shape[0]), choice]
-        return self._resize_shared(state, state.reward.shape[0] // group_size, take)
+        return self._resize_shared(state, state.reward.shape[0] // group_size,
+                                   lambda x: pick_leaf(x, group_size, choice))

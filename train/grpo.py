@@ -28,17 +28,25 @@ def group_advantages(scores, clip: float = 6.0):
     return jnp.clip((scores - mean) / jnp.maximum(std, STD_FLOOR), -clip, clip)
 
 
+def branch_leaf(x, group_size: int):
+    """(B, ...) -> (B * G, ...): G adjacent copies of every world's row."""
+    return jnp.repeat(x, group_size, axis=0)
+
+
+def pick_leaf(x, group_size: int, choice):
+    """(B * G, ...) -> (B, ...) keeping row choice[b] of world b's G candidates."""
+    grouped = x.reshape((x.shape[0] // group_size, group_size) + x.shape[1:])
+    return grouped[jnp.arange(grouped.shape[0]), choice]
+
+
 def branch(state, group_size: int):
     """Copies every world's state G times: (B, ...) -> (B * G, ...), copies of a world adjacent."""
-    return jax.tree.map(lambda x: jnp.repeat(x, group_size, axis=0), state)
+    return jax.tree.map(lambda x: branch_leaf(x, group_size), state)
 
 
 def pick_branch(state, group_size: int, choice):
     """(B * G, ...) -> (B, ...) keeping candidate choice[b] of world b."""
-    def take(x):
-        grouped = x.reshape((x.shape[0] // group_size, group_size) + x.shape[1:])
-        return grouped[jnp.arange(grouped.shape[0]), choice]
-    return jax.tree.map(take, state)
+    return jax.tree.map(lambda x: pick_leaf(x, group_size, choice), state)
 
 
 class GroupBatch(NamedTuple):
