@@ -30,6 +30,7 @@ class BatchedEnv:
     """reset(keys (N, 2)), reset_with(keys, instructions (N,)), step(state, actions (N, chunk, 5))."""
 
     def __init__(self, env_cfg, num_worlds: int, base_env=None, split: str = "train"):
+        self._resizable = base_env is None  # an injected base env serves every world count itself
         if base_env is None:
             from mjx_cdpr import CDPREnv
             base_env = CDPREnv(env_cfg, num_worlds=num_worlds, split=split)
@@ -44,7 +45,7 @@ class BatchedEnv:
         """The base env for a batch of `batch` worlds. MJX-Warp's data buffers and the batch renderer are
         sized for a world count, so stepping another count (GRPO's G candidates per world) needs its own."""
         if batch not in self._bases:
-            if not self.cfg.render and self.cfg.impl == "jax":
+            if not self._resizable or (not self.cfg.render and self.cfg.impl == "jax"):
                 self._bases[batch] = self.base
             else:
                 from mjx_cdpr import CDPREnv
@@ -72,8 +73,10 @@ class BatchedEnv:
     def _resize_shared(self, state, batch: int, per_world):
         """Applies `per_world` to every per-world leaf; leaves shared by all worlds (MJX-Warp scratch
         buffers: same shape as in the unbatched template) are replaced by those sized for `batch` worlds."""
-        old = self._base_for(state.reward.shape[0])._data_template
-        new = self._base_for(batch)._data_template
+        old = getattr(self._base_for(state.reward.shape[0]), "_data_template", None)
+        new = getattr(self._base_for(batch), "_data_template", None)
+        if old is None or new is None:  # no MJX data (e.g. a test env): every leaf is per world
+            return jax.tree.map(per_world, state)
         ps = state.pipeline_state
 
         # The templates' pytree metadata records the buffer sizes, so the result takes `new`'s structure.
