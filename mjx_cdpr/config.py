@@ -24,7 +24,7 @@ class EnvConfig:
     impl: str = "warp"
     render: bool = True
     image_size: int = 224
-    # MJX-Warp preallocates contact/constraint buffers (measured here: <= 20 contacts, 87 rows).
+    # MJX-Warp preallocates contact/constraint buffers (measured here: 13-41 constraint rows per world).
     warp_contacts_per_world: int = 48
     warp_constraints_per_world: int = 256
     # Decision / control timing.

@@ -153,7 +153,9 @@ class CDPREnv(Env):
         return action
 
     def _model_for(self, scene: scenes.Scene) -> mjx.Model:
-        return scenes.apply_visuals(self.mx, scene.visuals) if self.config.render else self.mx
+        """The scene's model: its active objects under gravity (parked ones held), its visuals."""
+        mx = self.mx.replace(body_gravcomp=robot.object_gravcomp(self.index, self.mx.body_gravcomp, scene.present))
+        return scenes.apply_visuals(mx, scene.visuals) if self.config.render else mx
 
     def _ee_pos(self, data: mjx.Data) -> jax.Array:
         return data.xpos[self.index.ee_body_id]

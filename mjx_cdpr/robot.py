@@ -3,8 +3,10 @@
 Public API (names are stable; part B builds on them):
 
 - ``OBJECT_NAMES``: the eight object categories, in order (apple .. plate).
-- ``PARK_POSITIONS``: float (8, 3) body-origin positions where inactive objects rest, on the floor
-  behind the overview camera (y = -6), outside every camera's view.
+- ``PARK_POSITIONS``: float (8, 3) body-origin positions where inactive objects hover (gravity-
+  compensated, touching nothing) behind the overview camera (y = -6), outside every camera's view.
+- ``object_gravcomp(index, body_gravcomp, present)``: the model's ``body_gravcomp`` with compensation
+  off for the objects a scene uses (they fall and rest on the table) and on for the parked ones.
 - ``DEFAULT_TIMESTEP`` (0.01 s, ``implicitfast``): 5 physics substeps per 0.05 s control tick.
 - ``build_model(config=None, *, timestep=..., integrator=..., iterations=..., ls_iterations=...,
   object_collisions=True, assets_dir=None) -> (mujoco.MjModel, ModelIndex)``: robot + table +
@@ -30,9 +32,9 @@ Public API (names are stable; part B builds on them):
   cable sits exactly at its length limit.
 - ``ee_yaw(index, qpos)``: tool yaw (base yaw + hinge angle) from ``qpos``.
 
-Contacts: every object rests on the table or the floor at all times, about 20 contacts per world
-(a box proxy makes 4, a sphere 1) plus the gripper's; 48 contacts / 256 constraint rows per world are
-ample for MJX-Warp's buffers.
+Contacts: only a scene's active objects touch anything (the table, each other, the gripper): at most
+about 12 contacts per world (a box proxy makes 4, a sphere 1) plus the gripper's; 48 contacts / 256
+constraint rows per world are ample for MJX-Warp's buffers.
 
 Conventions: the "EE position" is the EE base body origin; the cables attach ``index.attach_offset``
 (0.08 m) above it at the site ``topcenter``. The gripper opening is the finger joint position
@@ -62,9 +64,12 @@ DEFAULT_INTEGRATOR = "implicitfast"
 GRIPPER_OPEN = 0.03
 GRIPPER_CLOSED = 0.0
 
-# Inactive objects rest on the floor 6 m behind the overview camera (which sits at y = -1.3 looking
-# towards +y), 0.5 m apart so they never touch. Body origins are the objects' resting bottoms.
-PARK_POSITIONS = np.array([[-1.75 + 0.5 * i, -6.0, 0.0] for i in range(len(OBJECT_NAMES))])
+# Inactive objects hover 0.3 m above the floor 6 m behind the overview camera (which sits at y = -1.3
+# looking towards +y), 0.5 m apart. Every object body is gravity-compensated in the model, so a parked one
+# stays put without touching anything (no contacts, no constraint rows); the env switches compensation
+# off for a scene's active objects (`object_gravcomp`). Body origins are the objects' resting bottoms.
+PARK_HEIGHT = 0.3
+PARK_POSITIONS = np.array([[-1.75 + 0.5 * i, -6.0, PARK_HEIGHT] for i in range(len(OBJECT_NAMES))])
 
 _INTEGRATORS = {
     "euler": mujoco.mjtIntegrator.mjINT_EULER,
@@ -194,6 +199,9 @@ def build_spec(assets_dir: Optional[os.PathLike] = None, object_collisions: bool
             for geom in child.geoms:
                 if geom.contype & 2:
                     geom.conaffinity = geom.conaffinity & ~2
+        for body in child.bodies:
+            if body.name != "world":
+                body.gravcomp = 1.0  # parked by default; see PARK_POSITIONS
         frame = spec.worldbody.add_frame(pos=park)
         spec.attach(child, frame=frame, prefix=OBJECT_PREFIX)
     return spec
@@ -507,6 +515,12 @@ def static_tensions(index: ModelIndex, ee_pos: jax.Array) -> jax.Array:
     """Cable tensions (..., 4) in N holding the EE at rest at ``ee_pos`` (see ``tension_split``)."""
     u = cable_directions(index, jnp.asarray(ee_pos) + index.attach_offset)
     return tension_split(u, jnp.array([0.0, 0.0, index.ee_mass * index.gravity]))
+
+
+def object_gravcomp(index: ModelIndex, body_gravcomp: jax.Array, present: jax.Array) -> jax.Array:
+    """body_gravcomp (nbody,) with the present objects (bool (8,)) under gravity and the parked ones held."""
+    held = 1.0 - jnp.asarray(present, jnp.asarray(body_gravcomp).dtype)
+    return jnp.asarray(body_gravcomp).at[jnp.asarray(index.object_body_ids)].set(held)
 
 
 def reset_qpos(index: ModelIndex, ee_pos: jax.Array, ee_yaw: jax.Array,

@@ -71,6 +71,7 @@ class PolicyConfig:
     head_blocks: int = 2
     use_film: bool = False
     value_head: bool = True
+    value_detach: bool = True      # value head on stop-gradient features (its loss leaves LoRA alone)
     lora_rank: int = 32            # 0: no LoRA adapters
     lora_alpha: float = 16.0
     train_proprio: bool = True

@@ -85,6 +85,8 @@ class OpenVLAOFT(nnx.Module):
 
         if self.value_head is not None:
             value_states = hidden[:, first_placeholder:first_placeholder + cfg.action_dim]
+            if cfg.value_detach:  # the value loss trains the value head only, not the shared LoRA trunk
+                value_states = jax.lax.stop_gradient(value_states)
             value = self.value_head(value_states.reshape(batch, -1)).astype(jnp.float32)
         else:
             value = jnp.zeros((batch,), jnp.float32)

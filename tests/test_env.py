@@ -166,3 +166,26 @@ def test_jax_impl_physics():
     assert np.all(np.asarray(nxt.reward) > 0)
     _, again = reset_and_step(keys)
     np.testing.assert_array_equal(np.asarray(again.obs["proprio"]), np.asarray(nxt.obs["proprio"]))
+
+
+def test_parked_objects_hover_untouched_and_placed_objects_fall(warp_env):
+    """Parked objects are gravity-compensated (no contacts, they never move); a scene's objects are not:
+    lifted 2 cm above the table they drop back onto it."""
+    env = warp_env.env
+    idx = env.index
+    state = warp_env.reset(warp_env.keys(11))
+    scene = state.pipeline_state.scene
+    lifted = scene.object_pos.at[..., 2].add(jnp.where(scene.present, 0.02, 0.0))
+    state = warp_env.reset_to(scene.replace(object_pos=lifted), state.obs["instruction"])
+    step = jax.jit(jax.vmap(env.step))
+    for _ in range(2):
+        state = step(state, jnp.zeros((N, env.config.chunk, 5)))
+    data = state.pipeline_state.data
+    pos = np.asarray(data.xpos[:, idx.object_body_ids])
+    present = np.asarray(scene.present)
+    assert present.sum(axis=1).min() >= 2 and (~present).sum(axis=1).min() >= 5
+    park = np.broadcast_to(idx.park_positions.astype(pos.dtype), pos.shape)
+    np.testing.assert_array_equal(pos[~present], park[~present])
+    rest_z = np.broadcast_to(idx.object_rest_z, present.shape)
+    np.testing.assert_allclose(pos[..., 2][present], rest_z[present], atol=4e-3)
+    np.testing.assert_allclose(pos[..., :2][present], np.asarray(lifted)[..., :2][present], atol=5e-3)

@@ -131,3 +131,19 @@ def test_remat_and_bf16_compute_keep_outputs(lora_model, batch):
     bf16 = forward(bf16_model, *batch)
     assert bf16.mean.dtype == jnp.float32
     assert np.abs(bf16.mean - ref.mean).max() < 0.1 * (np.abs(ref.mean).max() + 1)
+
+
+@pytest.mark.parametrize("detach", [True, False])
+def test_value_loss_trains_the_trunk_only_when_not_detached(batch, detach):
+    cfg = dataclasses.replace(CFG, value_detach=detach)
+    model = OpenVLAOFT(cfg, rngs=nnx.Rngs(4))
+    graphdef, trainable, frozen = nnx.split(model, model.trainable_filter(), ...)
+
+    def value_loss(trainable):
+        return jnp.mean(nnx.merge(graphdef, trainable, frozen)(*batch).value ** 2)
+
+    grads = dict(jax.tree_util.tree_flatten_with_path(nnx.to_pure_dict(jax.grad(value_loss)(trainable)))[0])
+    norms = {jax.tree_util.keystr(k): float(jnp.abs(v).max()) for k, v in grads.items()}
+    assert norms["['value_head']['fc2']['kernel']"] > 0
+    trunk = norms["['language_model']['layers'][0]['v_proj']['lora_b']"]
+    assert (trunk == 0) if detach else (trunk > 0)

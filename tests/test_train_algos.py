@@ -158,3 +158,39 @@ def test_gradient_accumulation_equals_the_full_batch_gradient():
     np.testing.assert_allclose(acc_loss, full_loss, rtol=1e-6)
     for k in w:
         np.testing.assert_allclose(acc_grads[k], full_grads[k], rtol=1e-6)
+
+
+def test_value_gradients_do_not_shrink_the_policy_step():
+    """Policy and value-head gradients are clipped by their own norms (make_optimizer)."""
+    from train.update import make_optimizer
+    params = {"action_head": jnp.ones(3), "value_head": jnp.ones(2)}
+    opt = make_optimizer(1e-2, max_grad_norm=1.0, value_lr=1e-2)
+    policy_grad = jnp.array([0.3, -0.2, 0.1])
+
+    def policy_update(value_grad, steps=3):
+        state, p = opt.init(params), params
+        for _ in range(steps):  # Adam's moments see the clipped gradients: several steps tell them apart
+            updates, state = opt.update({"action_head": policy_grad * (1 + 0.5 * _), "value_head": value_grad},
+                                        state, p)
+            p = jax.tree.map(jnp.add, p, updates)
+        return p["action_head"]
+
+    small, huge = policy_update(jnp.zeros(2)), policy_update(jnp.array([1e4, -1e4]))
+    np.testing.assert_allclose(huge, small, rtol=0, atol=1e-7)
+    assert np.abs(np.asarray(small) - 1).min() > 1e-3
+
+
+def test_truncation_bootstrap_can_be_turned_off():
+    """ppo.bootstrap_truncation=false: a truncated step's return stops there, like a termination."""
+    from train.rollout import Transition
+    T, B = 3, 1
+    ones = jnp.ones((T, B))
+    trunc = jnp.array([[0.0], [1.0], [0.0]])
+    tr = Transition(obs={"proprio": jnp.zeros((T, B, 5))}, action=jnp.zeros((T, B, 8, 5)), log_prob=jnp.zeros((T, B)),
+                    value=0.5 * ones, reward=ones, done=trunc, truncation=trunc, success=0 * ones,
+                    bootstrap_value=10.0 * trunc, episode_return=0 * ones)
+    last = jnp.zeros(B)
+    on = ppo.ppo_batch(tr, last, PPOSection(gamma=0.9, lam=1.0))
+    off = ppo.ppo_batch(tr, last, PPOSection(gamma=0.9, lam=1.0, bootstrap_truncation=False))
+    np.testing.assert_allclose(on["returns"], [1 + 0.9 * (1 + 0.9 * 10), 1 + 0.9 * 10, 1], rtol=1e-6)
+    np.testing.assert_allclose(off["returns"], [1 + 0.9, 1, 1], rtol=1e-6)

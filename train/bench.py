@@ -411,17 +411,42 @@ def _peak_memory_gb() -> float | None:
     return None if peak is None else peak / 2**30
 
 
+def random_model(pcfg, seed: int = 0):
+    """The policy with uniform random weights drawn on device in one jitted call.
+
+    Timing does not depend on the weights' values; this skips the per-initialiser threefry graphs that
+    made the 7B random init take minutes."""
+    import jax
+    import jax.numpy as jnp
+    from flax import nnx
+    from policies import OpenVLAOFT
+
+    graphdef, abstract = nnx.split(nnx.eval_shape(lambda: OpenVLAOFT(pcfg, rngs=nnx.Rngs(seed))))
+    leaves, treedef = jax.tree.flatten(abstract)
+
+    @jax.jit
+    def draw():
+        keys = jax.random.split(jax.random.key(seed, impl="rbg"), len(leaves))
+        return [jax.random.uniform(k, x.shape, jnp.float32, -0.02, 0.02).astype(x.dtype)
+                if jnp.issubdtype(x.dtype, jnp.floating) else jnp.zeros(x.shape, x.dtype)
+                for k, x in zip(keys, leaves)]
+
+    return nnx.merge(graphdef, jax.tree.unflatten(treedef, draw()))
+
+
 def bench_policy(res: Results, sizes: Sizes, matmul_rate: float | None) -> None:
     import jax
     import jax.numpy as jnp
     from flax import nnx
-    from policies import OpenVLAOFT, get_config
+    from policies import get_config
     from policies.flops import forward_flops
 
     for name in sizes.policies:
         pcfg = get_config(name, dtype="bfloat16") if name != "tiny" else get_config(name)
-        graphdef, _ = nnx.split(nnx.eval_shape(lambda: OpenVLAOFT(pcfg, rngs=nnx.Rngs(0))))
-        state = jax.jit(lambda: nnx.state(OpenVLAOFT(pcfg, rngs=nnx.Rngs(0))))()  # random init on device
+        t0 = time.perf_counter()
+        graphdef, state = nnx.split(random_model(pcfg))
+        block(state)
+        print(f"[bench] policy {name}: random init {time.perf_counter() - t0:.1f} s", flush=True)
 
         @jax.jit
         def forward(state, images, tokens, mask, proprio):
@@ -486,7 +511,8 @@ def bench_update(res: Results, sizes: Sizes, matmul_rate: float | None) -> None:
             env_cfg = cfg.env_config()
             instructions = tasks.instruction_set(env_cfg.instructions)
             try:
-                agent, trainable, frozen, pcfg = build_policy(cfg, env_cfg, instructions, value_head=stage == "ppo")
+                agent, trainable, frozen, pcfg = build_policy(cfg, env_cfg, instructions, value_head=stage == "ppo",
+                                                              make_model=random_model)
             except Exception as err:
                 res.note(f"update {name}/{stage}: could not build the policy: {type(err).__name__}: {err}")
                 break
@@ -534,10 +560,31 @@ def bench_iteration(res: Results, sizes: Sizes, matmul_rate: float | None) -> No
             trainer.step(u)
         seconds = (time.perf_counter() - t0) / repeats
         control = trainer.env_steps_per_update * cfg.env_config().chunk / seconds
+        rollout_s = _rollout_seconds(trainer)
         res.add("iteration", f"{policy} PPO iteration @{size}px, {n} worlds", control, "control steps/s",
                 policy=policy, image_size=size, worlds=n, compile_s=compile_s, seconds_per_update=seconds,
+                rollout_seconds=rollout_s, update_seconds=seconds - rollout_s, rollout_share=rollout_s / seconds,
                 peak_memory_gb=_peak_memory_gb())
         del trainer
+
+
+def _rollout_seconds(trainer) -> float:
+    """Seconds of the iteration's rollout alone (reset, render + policy + env) for one device's worlds."""
+    import jax
+    from train.rollout import rollout, world_keys
+    t = trainer.decisions_per_update
+    env, agent = trainer.env, trainer.agent
+
+    @jax.jit
+    def run(params, key):
+        init_key, sample_key, reset_key = jax.random.split(key, 3)
+        _, transitions, last_value = rollout(env, agent, params, env.reset(jax.random.split(init_key, env.num_worlds)),
+                                             world_keys(sample_key, t, env.num_worlds),
+                                             world_keys(reset_key, t, env.num_worlds))
+        return transitions.reward, last_value
+
+    _, seconds, _ = time_call(run, (trainer.trainable, trainer.frozen), jax.random.PRNGKey(1), repeats=2)
+    return seconds
 
 
 def combine(paths: list[Path], out_dir: Path, tag: str) -> Results:

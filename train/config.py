@@ -67,6 +67,10 @@ class PPOSection:
     minibatches: int = 4
     grad_accum: int = 1
     normalize_advantages: bool = True
+    # False: a time-limit truncation ends the return like a termination. For policies that do not see
+    # the episode's start or clock, a truncated state looks like a fresh one, and bootstrapping from it
+    # drives V towards R / (1 - gamma^T) (measured: value mean 0 -> 7.7 in 45 CPU updates).
+    bootstrap_truncation: bool = True
 
 
 @dataclasses.dataclass(frozen=True)

@@ -43,8 +43,9 @@ def ppo_loss_terms(log_prob, entropy, values, batch, cfg):
 
 def ppo_batch(transitions: Transition, last_value, cfg) -> dict:
     """Flattens a (T, B) rollout into per-sample training arrays with GAE targets."""
+    truncation = transitions.truncation if cfg.bootstrap_truncation else jnp.zeros_like(transitions.truncation)
     advantages, returns = compute_gae(
-        transitions.reward, transitions.value, last_value, transitions.done, transitions.truncation,
+        transitions.reward, transitions.value, last_value, transitions.done, truncation,
         transitions.bootstrap_value, cfg.gamma, cfg.lam)
     fields = {"obs": transitions.obs, "action": transitions.action, "log_prob": transitions.log_prob,
               "value": transitions.value, "advantages": advantages, "returns": returns}

@@ -40,11 +40,13 @@ def policy_config(cfg, env_cfg, value_head: bool):
         raise ConfigError(f"config policy: {err}") from None
 
 
-def build_policy(cfg, env_cfg, instructions, value_head: bool = True):
-    """(agent, trainable, frozen, policy config) for the run's policy, tokenised over `instructions`."""
+def build_policy(cfg, env_cfg, instructions, value_head: bool = True, make_model=None):
+    """(agent, trainable, frozen, policy config) for the run's policy, tokenised over `instructions`.
+
+    `make_model(policy_config)`: builds the model instead of the default random init (the benchmark's fast init)."""
     from policies import OpenVLAOFT, distribution, prompts, tokenizer_for
     pcfg = policy_config(cfg, env_cfg, value_head)
-    model = OpenVLAOFT(pcfg, rngs=nnx.Rngs(cfg.policy.seed))
+    model = make_model(pcfg) if make_model else OpenVLAOFT(pcfg, rngs=nnx.Rngs(cfg.policy.seed))
     tokenizer = tokenizer_for(pcfg)
     agent, trainable, frozen = build_agent(
         model, instructions, lambda ins: prompts.tokenize_instructions(tokenizer, ins, cfg.policy.max_prompt_len),

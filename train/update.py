@@ -11,14 +11,14 @@ from train.agent import param_labels
 
 
 def make_optimizer(lr: float, max_grad_norm: float, value_lr: float | None = None):
-    """AdamW (eps 1e-5, no weight decay) after global-norm clipping; value head gets `value_lr`."""
-    def adamw(rate):
-        return optax.adamw(rate, eps=1e-5, weight_decay=0.0)
+    """AdamW (eps 1e-5, no weight decay); the value head gets `value_lr`.
+
+    Policy (LoRA, action head, log-std) and value-head gradients are clipped to `max_grad_norm` each,
+    by their own global norms, so a growing value loss cannot scale the policy step down."""
+    def clipped_adamw(rate):
+        return optax.chain(optax.clip_by_global_norm(max_grad_norm), optax.adamw(rate, eps=1e-5, weight_decay=0.0))
     value_lr = lr if value_lr is None else value_lr
-    return optax.chain(
-        optax.clip_by_global_norm(max_grad_norm),
-        optax.multi_transform({"policy": adamw(lr), "value": adamw(value_lr)}, param_labels),
-    )
+    return optax.multi_transform({"policy": clipped_adamw(lr), "value": clipped_adamw(value_lr)}, param_labels)
 
 
 def _split_leading(tree, parts: int):

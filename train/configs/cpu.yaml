@@ -1,12 +1,13 @@
 # CPU demo (`make train` without a GPU): tiny policy, PPO on the four directions, physics-only
 # observations (render off: proprio + instruction, blank images), sized for a 2-core machine.
+# 64 worlds cost 2x the time of 16 per step on MJX-Warp's CPU backend (4x the data).
 stage: ppo
 seed: 0
-num_updates: 45
-decisions_per_update: 8
+num_updates: 36
+decisions_per_update: 4      # one 4-decision episode per world per update
 out_dir: runs/cpu
 env:
-  num_worlds: 16
+  num_worlds: 64
   impl: warp
   render: false
   instructions: directions
@@ -14,14 +15,17 @@ env:
 policy:
   name: tiny
   seed: 0
+  overrides:
+    log_std_init: -0.5      # std 0.6: PPO's clip bounds the mean's step per update in units of std
 ppo:
-  lr: 1.0e-3            # LoRA + heads, from a near-zero action-head init
+  lr: 5.0e-4            # LoRA + heads, from a near-zero action-head init
   ent_coef: 0.0         # the squashed-Gaussian entropy bonus pulls the mean back to 0 (away from success)
   value_lr: 1.0e-3
-  epochs: 8            # SGD is cheap next to the rollout on CPU
+  epochs: 4
   minibatches: 4
+  bootstrap_truncation: false   # the policy sees neither the episode start nor the clock (see PPOSection)
 checkpoint:
-  every: 5
+  every: 6
   keep: 3
 eval:
   every: 0

@@ -19,7 +19,8 @@ ppo:
   lr: 1.0e-4
   value_lr: 3.0e-4
   epochs: 4
-  minibatches: 8
+  minibatches: 16       # 1024 samples per minibatch,
+  grad_accum: 4         # in micro-batches of 256 (~13 GB of activations; 2048 at once needed 101 GB)
 checkpoint:
   every: 10
   keep: 3

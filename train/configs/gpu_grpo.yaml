@@ -13,7 +13,8 @@ grpo:
   ent_coef: 0.01
   kl_coef: 0.0
   epochs: 4
-  minibatches: 8
+  minibatches: 16       # 1024 step groups (2048 candidate chunks) per minibatch,
+  grad_accum: 4         # in micro-batches of 512 chunks
 eval:
   every: 20
   episodes_per_instruction: 50
