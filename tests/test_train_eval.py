@@ -31,8 +31,10 @@ def test_validator_counts_oracle_and_random(ppo_run, tmp_path):
 
 def test_validator_cli_writes_its_outputs(ppo_run, tmp_path):
     out = tmp_path / "eval"
-    report = eval_main(["--run", ppo_run["run_dir"], "--policy", "oracle", "--directions", "4", "--per-object", "1",
+    status = eval_main(["--run", ppo_run["run_dir"], "--policy", "oracle", "--directions", "4", "--per-object", "1",
                         "--videos", "0", "--batch-size", "12", "--out", str(out)])
+    assert status == 0  # console scripts exit with main()'s return value
+    report = json.loads((out / "eval.json").read_text())
     assert sum(v["episodes"] for v in report["per_instruction"].values()) == 24
     for name in ("eval.md", "eval.json", "learning_curve.png"):
         assert (out / name).exists(), name

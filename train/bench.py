@@ -518,19 +518,22 @@ def bench_update(res: Results, sizes: Sizes, matmul_rate: float | None) -> None:
                 break
             section = cfg.ppo if stage == "ppo" else cfg.grpo
             optimizer = make_optimizer(section.lr, section.max_grad_norm, cfg.ppo.value_lr if stage == "ppo" else None)
-            loss_fn = (ppo_lib.make_ppo_loss(agent, frozen, cfg.ppo) if stage == "ppo"
-                       else grpo_lib.make_grpo_loss(agent, frozen, trainable, cfg.grpo))
             opt_state = optimizer.init(trainable)
 
+            # The weights are arguments, as in the trainer's step: a closure would bake them into the
+            # program as constants (14 GB for the 7B base).
             @jax.jit
-            def update(trainable, opt_state, batch, key):
+            def update(trainable, frozen, opt_state, batch, key, stage=stage, section=section):
+                loss_fn = (ppo_lib.make_ppo_loss(agent, frozen, section) if stage == "ppo"
+                           else grpo_lib.make_grpo_loss(agent, frozen, trainable, section))
                 return sgd_epochs(loss_fn, optimizer, trainable, opt_state, batch, key, epochs=1, minibatches=1,
                                   accum=1)
 
             for batch in sizes.batch_sizes:
                 data = _synthetic_batch(pcfg, env_cfg, batch, cfg.grpo.group_size, stage)
                 try:
-                    compile_s, seconds, _ = time_call(update, trainable, opt_state, data, jax.random.key(0), repeats=3)
+                    compile_s, seconds, _ = time_call(update, trainable, frozen, opt_state, data, jax.random.key(0),
+                                                      repeats=3)
                 except Exception as err:  # out of memory at this batch
                     res.note(f"update {name}/{stage} batch {batch}: {type(err).__name__}: {str(err)[:200]}")
                     break

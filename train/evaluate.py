@@ -291,7 +291,7 @@ def main(argv=None):
                           metrics_path=run / "metrics.jsonl")
     print((out / "eval.md").read_text())
     print(f"eval outputs: {out}")
-    return report
+    return 0  # the console script's exit status
 
 
 def _newest_run():

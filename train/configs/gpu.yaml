@@ -21,6 +21,7 @@ ppo:
   epochs: 4
   minibatches: 16       # 1024 samples per minibatch,
   grad_accum: 4         # in micro-batches of 256 (~13 GB of activations; 2048 at once needed 101 GB)
+  bootstrap_truncation: false   # the views show neither the episode start nor the clock (see PPOSection)
 checkpoint:
   every: 10
   keep: 3
