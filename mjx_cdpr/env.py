@@ -61,6 +61,7 @@ class CDPREnv(Env):
         self.mj_model, self.index = robot.build_model(config)
         self.mx = mjx.put_model(self.mj_model, impl=config.impl)
         if config.impl == "warp":
+            self.mx = _quiet_linesearch(self.mx)
             self._data_template = mjx.make_data(self.mj_model, impl="warp",
                                                 naconmax=num_worlds * config.warp_contacts_per_world,
                                                 njmax=config.warp_constraints_per_world)
@@ -221,6 +222,16 @@ class CDPREnv(Env):
         object_pos = jnp.where((ps.scene.object_ids >= 0)[:, None], self._object_pos(ps.data)[slots], 0.0)
         return {"ee_pos": self._ee_pos(ps.data), "start_pos": ps.start_pos, "target_pos": self._target_pos(ps),
                 "object_pos": object_pos, "object_ids": ps.scene.object_ids, "instruction": ps.instruction}
+
+
+def _quiet_linesearch(mx: mjx.Model) -> mjx.Model:
+    """MJX-Warp prints a line per step when the solver's line search uses all its iterations (here:
+    now and then in a few worlds of thousands, each step still improves the solution), burying the
+    trainer's progress. Buffer-overflow warnings stay on: those mean dropped contacts/constraints."""
+    from mujoco.mjx.third_party.mujoco_warp._src.types import OverflowType
+    impl = mx.opt._impl
+    quiet = impl.replace(warn_overflow=int(impl.warn_overflow) & ~int(OverflowType.LS_ITERATIONS))
+    return mx.replace(opt=mx.opt.replace(_impl=quiet))
 
 
 class AutoResetWrapper(Wrapper):

@@ -189,3 +189,11 @@ def test_parked_objects_hover_untouched_and_placed_objects_fall(warp_env):
     rest_z = np.broadcast_to(idx.object_rest_z, present.shape)
     np.testing.assert_allclose(pos[..., 2][present], rest_z[present], atol=4e-3)
     np.testing.assert_allclose(pos[..., :2][present], np.asarray(lifted)[..., :2][present], atol=5e-3)
+
+
+def test_warp_linesearch_notice_off_overflow_warnings_on(warp_env):
+    from mujoco.mjx.third_party.mujoco_warp._src.types import OverflowType
+    flags = OverflowType(int(warp_env.env.mx.opt._impl.warn_overflow))
+    assert OverflowType.LS_ITERATIONS not in flags
+    for kept in (OverflowType.NEFC, OverflowType.NARROWPHASE, OverflowType.BROADPHASE):
+        assert kept in flags
