@@ -194,3 +194,11 @@ def test_truncation_bootstrap_can_be_turned_off():
     off = ppo.ppo_batch(tr, last, PPOSection(gamma=0.9, lam=1.0, bootstrap_truncation=False))
     np.testing.assert_allclose(on["returns"], [1 + 0.9 * (1 + 0.9 * 10), 1 + 0.9 * 10, 1], rtol=1e-6)
     np.testing.assert_allclose(off["returns"], [1 + 0.9, 1, 1], rtol=1e-6)
+
+
+@pytest.mark.parametrize("name", ["cpu", "gpu", "gpu_grpo"])
+def test_shipped_configs_validate(name):
+    cfg = load_config(name)
+    per_update = cfg.num_worlds * cfg.decisions_per_update
+    section = cfg.grpo if cfg.stage == "grpo" else cfg.ppo
+    assert per_update % (section.minibatches * section.grad_accum) == 0
