@@ -31,6 +31,7 @@ from mjx_cdpr import actions as cdpr_actions  # noqa: E402
 from mjx_cdpr import controller as cdpr_controller  # noqa: E402
 from mjx_cdpr import rewards, robot, scenes, tasks  # noqa: E402
 from mjx_cdpr.config import ACTION_DIM, EnvConfig  # noqa: E402
+from mjx_cdpr.worlds import select_where  # noqa: E402
 
 SPLITS = ("train", "eval")
 
@@ -270,14 +271,9 @@ class AutoResetWrapper(Wrapper):
         keys = jax.vmap(jax.random.split)(reset_rng)
         done = state.done > 0
 
-        def where_done(new, old):
-            if new.ndim == 0 or new.shape[0] != done.shape[0]:  # unbatched (e.g. empty Warp buffers)
-                return old
-            return jnp.where(jnp.reshape(done, done.shape + (1,) * (new.ndim - done.ndim)), new, old)
-
         def with_resets():
             fresh = self.env.reset(keys[:, 0])
-            return jax.tree.map(where_done, (fresh.pipeline_state, fresh.obs, fresh.info["privileged"]),
+            return select_where(done, (fresh.pipeline_state, fresh.obs, fresh.info["privileged"]),
                                 (state.pipeline_state, state.obs, state.info["privileged"]))
 
         pipeline_state, obs, privileged = jax.lax.cond(

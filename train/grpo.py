@@ -16,7 +16,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from train.rollout import auto_reset, policy_obs, success_of
+from train.rollout import auto_reset, policy_obs, success_of, world_major
 
 STD_FLOOR = 1e-6
 
@@ -152,7 +152,7 @@ def candidate_log_probs(agent, out, actions):
 def grpo_batch(batch: GroupBatch) -> dict:
     fields = {"obs": batch.obs, "action": batch.action, "log_prob": batch.log_prob,
               "advantages": batch.advantages, "mask": batch.mask}
-    return jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1).reshape((-1,) + x.shape[2:]), fields)
+    return world_major(fields)
 
 
 def make_grpo_loss(agent, frozen, ref_trainable, cfg):

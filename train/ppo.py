@@ -1,11 +1,10 @@
 """PPO on chunk decisions: GAE targets, clipped surrogate, clipped value loss, entropy bonus."""
 from __future__ import annotations
 
-import jax
 import jax.numpy as jnp
 
 from train.gae import compute_gae
-from train.rollout import Transition
+from train.rollout import Transition, world_major
 
 
 def normalize(x, eps: float = 1e-8):
@@ -49,7 +48,7 @@ def ppo_batch(transitions: Transition, last_value, cfg) -> dict:
         transitions.bootstrap_value, cfg.gamma, cfg.lam)
     fields = {"obs": transitions.obs, "action": transitions.action, "log_prob": transitions.log_prob,
               "value": transitions.value, "advantages": advantages, "returns": returns}
-    return jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1).reshape((-1,) + x.shape[2:]), fields)
+    return world_major(fields)
 
 
 def make_ppo_loss(agent, frozen, cfg):

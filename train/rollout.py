@@ -11,6 +11,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from mjx_cdpr.worlds import select_where
 from train.agent import IMAGE_KEYS
 
 POLICY_OBS_KEYS = IMAGE_KEYS + ("proprio", "instruction")
@@ -33,25 +34,16 @@ def policy_obs(obs: dict) -> dict:
     return {k: obs[k] for k in POLICY_OBS_KEYS if k in obs}
 
 
-def select_where(mask, on_true, on_false):
-    """Per-world select over two batched pytrees of the same structure.
-
-    Leaves without a leading world axis (MJX-Warp's scratch buffers shared by all worlds, e.g.
-    contacts, recomputed every step) keep `on_false`.
-    """
-    def pick(a, b):
-        if a.ndim == 0 or a.shape[0] != mask.shape[0]:
-            return b
-        m = jnp.reshape(mask > 0, mask.shape + (1,) * (a.ndim - mask.ndim))
-        return jnp.where(m, a, b)
-    return jax.tree.map(pick, on_true, on_false)
-
-
 def auto_reset(env, state, done, reset_keys):
     """Replace the worlds that finished by fresh resets; skips the reset when none did."""
     return jax.lax.cond(jnp.any(done > 0),
                         lambda: select_where(done, env.reset(reset_keys), state),
                         lambda: state)
+
+
+def world_major(tree):
+    """(T, B, ...) leaves -> (B * T, ...): one row per sample, each world's steps contiguous."""
+    return jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1).reshape((-1,) + x.shape[2:]), tree)
 
 
 def success_of(state):
