@@ -523,7 +523,7 @@ def bench_update(res: Results, sizes: Sizes, matmul_rate: float | None) -> None:
             # The weights are arguments, as in the trainer's step: a closure would bake them into the
             # program as constants (14 GB for the 7B base).
             @jax.jit
-            def update(trainable, frozen, opt_state, batch, key, stage=stage, section=section):
+            def update(trainable, frozen, opt_state, batch, key):
                 loss_fn = (ppo_lib.make_ppo_loss(agent, frozen, section) if stage == "ppo"
                            else grpo_lib.make_grpo_loss(agent, frozen, trainable, section))
                 return sgd_epochs(loss_fn, optimizer, trainable, opt_state, batch, key, epochs=1, minibatches=1,
@@ -572,18 +572,12 @@ def bench_iteration(res: Results, sizes: Sizes, matmul_rate: float | None) -> No
 
 
 def _rollout_seconds(trainer) -> float:
-    """Seconds of the iteration's rollout alone (reset, render + policy + env) for one device's worlds."""
+    """Seconds of the iteration's rollout alone (reset, render + policy + env), for the stage split."""
     import jax
-    from train.rollout import rollout, world_keys
-    t = trainer.decisions_per_update
-    env, agent = trainer.env, trainer.agent
 
     @jax.jit
     def run(params, key):
-        init_key, sample_key, reset_key = jax.random.split(key, 3)
-        _, transitions, last_value = rollout(env, agent, params, env.reset(jax.random.split(init_key, env.num_worlds)),
-                                             world_keys(sample_key, t, env.num_worlds),
-                                             world_keys(reset_key, t, env.num_worlds))
+        transitions, last_value = trainer.ppo_rollout(params, *jax.random.split(key, 3))
         return transitions.reward, last_value
 
     _, seconds, _ = time_call(run, (trainer.trainable, trainer.frozen), jax.random.PRNGKey(1), repeats=2)

@@ -125,11 +125,11 @@ class Trainer:
                           epochs=self.section.epochs, minibatches=self.section.minibatches,
                           accum=self.section.grad_accum, batch_constraint=sharding.constrain_batch(self.mesh))
 
-    def _ppo_step(self, trainable, opt_state, frozen, ref_trainable, update):
-        del ref_trainable
-        cfg, env, agent = self.cfg, self.env, self.agent
-        n, t = cfg.num_worlds, self.decisions_per_update
-        init_key, sample_key, reset_key, sgd_key = jax.random.split(self.update_key(update), 4)
+    def ppo_rollout(self, params, init_key, sample_key, reset_key):
+        """The PPO step's rollout, sharded over worlds: fresh resets, then the update's decisions.
+        Returns (Transition (T, N), last_value (N,))."""
+        env, agent = self.env, self.agent
+        n, t = self.cfg.num_worlds, self.decisions_per_update
 
         def local(params, init_keys, sample_keys, reset_keys):
             _, transitions, last_value = rollout(env, agent, params, env.reset(init_keys), sample_keys, reset_keys)
@@ -137,8 +137,14 @@ class Trainer:
 
         sharded = sharding.shard_worlds(local, self.mesh, in_specs=(P(), P(AXIS), P(None, AXIS), P(None, AXIS)),
                                         out_specs=(P(None, AXIS), P(AXIS)))
-        transitions, last_value = sharded((trainable, frozen), jax.random.split(init_key, n),
-                                          world_keys(sample_key, t, n), world_keys(reset_key, t, n))
+        return sharded(params, jax.random.split(init_key, n), world_keys(sample_key, t, n),
+                       world_keys(reset_key, t, n))
+
+    def _ppo_step(self, trainable, opt_state, frozen, ref_trainable, update):
+        del ref_trainable
+        cfg, agent = self.cfg, self.agent
+        init_key, sample_key, reset_key, sgd_key = jax.random.split(self.update_key(update), 4)
+        transitions, last_value = self.ppo_rollout((trainable, frozen), init_key, sample_key, reset_key)
         batch = ppo_lib.ppo_batch(transitions, last_value, cfg.ppo)
         loss_fn = ppo_lib.make_ppo_loss(agent, frozen, cfg.ppo)
         trainable, opt_state, metrics = self._sgd(loss_fn, trainable, opt_state, batch, sgd_key)
