@@ -144,7 +144,7 @@ def test_step_group_candidates_from_identical_states_score_identically():
     from train.grpo import branch
     from train_pointmass import PointMassEnv
     cfg = train_test_config("unused").env_config()
-    env = BatchedEnv(cfg, 4, base_env=PointMassEnv(cfg))
+    env = BatchedEnv(cfg, 4, base_env_factory=PointMassEnv)
     state = env.reset(jax.random.split(jax.random.PRNGKey(3), 4))
     action = jax.random.uniform(jax.random.PRNGKey(4), (4, cfg.chunk, 5), minval=-1, maxval=1)
     stepped = env.step(branch(state, 3), jnp.repeat(action, 3, axis=0))

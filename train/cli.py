@@ -53,8 +53,7 @@ def run_eval(trainer, cache: dict):
     n = cfg.eval.episodes_per_instruction
     if "runner" not in cache:
         batch = n * len(trainer.env.instructions)
-        base = trainer.base_env_factory(trainer.env_cfg, batch) if trainer.base_env_factory else None
-        env = BatchedEnv(trainer.env_cfg, batch, base_env=base, split="eval")
+        env = BatchedEnv(trainer.env_cfg, batch, base_env_factory=trainer.base_env_factory, split="eval")
         cache["runner"] = make_episode_runner(env, learned_policy(trainer.agent, trainer.env_cfg.render))
         cache["batch"] = batch
     table = run_protocol(cache["runner"], (trainer.trainable, trainer.frozen), trainer.env.instructions,

@@ -29,11 +29,15 @@ class _ResetWith(Wrapper):
 class BatchedEnv:
     """reset(keys (N, 2)), reset_with(keys, instructions (N,)), step(state, actions (N, chunk, 5))."""
 
-    def __init__(self, env_cfg, num_worlds: int, base_env=None, split: str = "train"):
-        self._resizable = base_env is None  # an injected base env serves every world count itself
-        if base_env is None:
+    def __init__(self, env_cfg, num_worlds: int, base_env_factory=None, split: str = "train"):
+        """`base_env_factory(env_cfg, num_worlds)`: the base env instead of CDPREnv (tests inject simple envs;
+        such an env serves every world count itself)."""
+        self._resizable = base_env_factory is None
+        if base_env_factory is None:
             from mjx_cdpr import CDPREnv
             base_env = CDPREnv(env_cfg, num_worlds=num_worlds, split=split)
+        else:
+            base_env = base_env_factory(env_cfg, num_worlds)
         self.cfg = env_cfg
         self.num_worlds = num_worlds
         self.base = base_env

@@ -211,8 +211,7 @@ def evaluate_run(cfg, trainable_flat, out_dir, *, policy_kind="learned", directi
     if per_object > 0:
         env_cfg = env_cfg.replace(instructions="all")
     batch_size = min(batch_size, len(env_cfg_instructions(env_cfg)) * max(directions, per_object))
-    base = base_env_factory(env_cfg, batch_size) if base_env_factory else None
-    env = BatchedEnv(env_cfg, batch_size, base_env=base, split="eval")
+    env = BatchedEnv(env_cfg, batch_size, base_env_factory=base_env_factory, split="eval")
     agent, params, runner = None, None, None
     if policy_kind == "learned":
         agent, trainable, frozen, _ = build_policy(cfg, env_cfg, env.instructions, value_head=cfg.stage == "ppo")

@@ -63,8 +63,7 @@ class Trainer:
         sharding.check_divisible(cfg.num_worlds, self.mesh)
         local_worlds = cfg.num_worlds // self.num_devices
         self.base_env_factory = base_env_factory
-        base = base_env_factory(self.env_cfg, local_worlds) if base_env_factory else None
-        self.env = BatchedEnv(self.env_cfg, local_worlds, base_env=base)
+        self.env = BatchedEnv(self.env_cfg, local_worlds, base_env_factory=base_env_factory)
         self.is_grpo = cfg.stage == "grpo"
         if self.is_grpo and cfg.grpo.mode == "episode":
             groups = cfg.num_worlds // cfg.grpo.group_size
