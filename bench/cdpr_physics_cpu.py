@@ -20,7 +20,7 @@ os.environ.setdefault("JAX_PLATFORMS", "cpu")
 
 import warp  # noqa: E402
 
-warp.config.quiet = True
+warp.config.log_level = warp.LOG_WARNING
 
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402

@@ -19,7 +19,13 @@ from typing import Sequence
 
 import warp
 
-warp.config.quiet = True  # Warp otherwise prints a line per kernel it loads
+
+def quiet_warp() -> None:
+    """Keep Warp to warnings: it otherwise logs an init banner and a line per kernel module it loads."""
+    warp.config.log_level = warp.LOG_WARNING
+
+
+quiet_warp()
 
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
@@ -57,7 +63,7 @@ class BatchRenderer:
             render_depth=[False] * mj_model.ncam,
             enabled_geom_groups=[0, 1, 2],
         )
-        warp.config.quiet = True
+        quiet_warp()
 
     def render(self, mx: mjx.Model, data: mjx.Data) -> tuple[dict[str, jax.Array], mjx.Data]:
         if getattr(mx, "impl", None) != mjx.Impl.WARP:

@@ -110,11 +110,11 @@ class CDPRRollout:
     def __init__(self, model, index, impl, n_worlds, n_subactions, params=None, use_hold=False):
         import warnings
         import jax.numpy as jnp
-        import warp
         from mujoco import mjx
         from mjx_cdpr import controller, robot
+        from mjx_cdpr.rendering import quiet_warp
 
-        warp.config.quiet = True
+        quiet_warp()
         self.model, self.index, self.impl = model, index, impl
         self.n_worlds, self.n_subactions, self.use_hold = n_worlds, n_subactions, use_hold
         self.params = params or controller.DEFAULT_PARAMS

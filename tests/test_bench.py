@@ -34,3 +34,25 @@ def test_small_cpu_run_writes_figures_and_combines(tmp_path):
     bench.main(["--combine", str(result), "--out", str(tmp_path / "combined"), "--tag", "c"])
     (combined,) = (tmp_path / "combined").glob("*-c.json")
     assert {r["name"] for r in json.loads(combined.read_text())["results"]} == {r["name"] for r in payload["results"]}
+
+
+def test_devices_beyond_the_local_count_fail_clearly(capsys):
+    with pytest.raises(SystemExit, match="sees 4 device"):
+        bench.main(["--parts", "iteration", "--devices", "1,8"])
+
+
+def test_scaling_efficiency_compares_per_device_rates(tmp_path):
+    res = bench.Results(tmp_path, "cpu", "s")
+    for devices, rate in ((1, 1000.0), (2, 1900.0), (8, 7200.0)):
+        res.add("iteration", f"small PPO iteration @128px, {64 * devices} worlds on {devices} device(s)", rate,
+                "control steps/s", policy="small", image_size=128, worlds=64 * devices, devices=devices,
+                worlds_per_device=64)
+    res.add("iteration", "small PPO iteration @128px, 128 worlds on 2 device(s), other size", 5000.0,
+            "control steps/s", policy="small", image_size=128, devices=2, worlds_per_device=128)
+    res.finalize()
+    efficiency = {r["devices"]: r.get("scaling_efficiency") for r in res.rows if r.get("worlds_per_device") == 64}
+    assert efficiency == {1: 1.0, 2: pytest.approx(0.95), 8: pytest.approx(0.9)}
+    assert "scaling_efficiency" not in res.rows[-1]              # no 1-device run at 128 worlds per device
+    targets = {t["target"]: t for t in res.targets}
+    assert targets["iteration/scaling_efficiency/small@8"]["achieved"] == pytest.approx(0.9)
+    assert targets["iteration/control_steps_per_s/small@128"]["achieved"] == 1000.0   # one device only

@@ -99,16 +99,17 @@ def forward(model, *args):
     return model(*args)
 
 
-def write_snapshot(folder, model):
+def write_snapshot(folder, model, cfg=CFG):
+    """An HF-layout openvla snapshot of `model` (built from `cfg`) with the word tokenizer and OFT side files."""
     os.makedirs(folder, exist_ok=True)
     state = export_state_dict(model)
     base = export_state_dict(model, groups=("base",))
     rng = np.random.default_rng(0)
     # keys the port skips must be accepted
-    base["language_model.lm_head.weight"] = rng.normal(size=(CFG.llm.vocab_size, CFG.llm.hidden)).astype(np.float32)
-    base["vision_backbone.featurizer.norm.weight"] = np.ones(CFG.dino.width, np.float32)
-    base[f"vision_backbone.fused_featurizer.blocks.{CFG.siglip.depth - 1}.norm1.weight"] = np.ones(
-        CFG.siglip.width, np.float32)
+    base["language_model.lm_head.weight"] = rng.normal(size=(cfg.llm.vocab_size, cfg.llm.hidden)).astype(np.float32)
+    base["vision_backbone.featurizer.norm.weight"] = np.ones(cfg.dino.width, np.float32)
+    base[f"vision_backbone.fused_featurizer.blocks.{cfg.siglip.depth - 1}.norm1.weight"] = np.ones(
+        cfg.siglip.width, np.float32)
     names = sorted(base)
     shards = {"model-00001-of-00002.safetensors": names[::2], "model-00002-of-00002.safetensors": names[1::2]}
     weight_map = {}
@@ -119,8 +120,8 @@ def write_snapshot(folder, model):
         json.dump({"metadata": {}, "weight_map": weight_map}, f)
     with open(os.path.join(folder, "config.json"), "w") as f:
         json.dump({"model_type": "openvla", "text_config": {
-            "hidden_size": CFG.llm.hidden, "num_hidden_layers": CFG.llm.layers, "vocab_size": CFG.llm.vocab_size,
-            "num_attention_heads": CFG.llm.heads, "intermediate_size": CFG.llm.mlp_dim}}, f)
+            "hidden_size": cfg.llm.hidden, "num_hidden_layers": cfg.llm.layers, "vocab_size": cfg.llm.vocab_size,
+            "num_attention_heads": cfg.llm.heads, "intermediate_size": cfg.llm.mlp_dim}}, f)
     with open(os.path.join(folder, "dataset_statistics.json"), "w") as f:
         json.dump({"cdpr": {"action": {"q01": [-1] * 5, "q99": [1] * 5}}}, f)
     build_word_tokenizer().save_pretrained(folder)

@@ -12,6 +12,9 @@ import pytest
 from conftest import TRAIN_ENV_FACTORY, train_test_config
 from train import checkpoint as ckpt
 from train.cli import init_from_checkpoint, main, train
+from train.config import ConfigError
+from train.metrics_log import curve_mismatches, largest_differences, read_metrics
+from train.metrics_log import main as metrics_log_main
 from train.sharding import make_mesh
 from train_pointmass import PointMassEnv
 
@@ -80,21 +83,85 @@ def test_half_written_checkpoint_is_skipped_with_a_warning(ppo_run, tmp_path):
     assert restored is not None and restored[0] == 2
 
 
-def test_one_and_four_devices_give_the_same_update(tmp_path):
-    """Sharding property, on the pure-JAX stand-in env (two more compiles of the real env would dominate
-    the suite's time on 2 CPU cores; the shared real-env run already uses the 4-device mesh)."""
+def test_one_and_four_devices_give_the_same_learning_curve(tmp_path):
+    """Same global batch on 1 and 4 devices (and 4 with the frozen base FSDP-sharded): the same metrics
+    update after update, and the same parameters at the end. On the pure-JAX stand-in env (three more
+    compiles of the real env would dominate the suite's time on 2 CPU cores; the shared real-env run
+    already uses the 4-device mesh)."""
     from train.trainer import Trainer
-    cfg = train_test_config(tmp_path / "run")
-    params = {}
-    for n in (1, 4):
+    runs = {}
+    for name, n, fsdp in (("1 device", 1, False), ("4 devices", 4, False), ("4 devices, fsdp", 4, True)):
+        cfg = train_test_config(tmp_path / name, mesh={"fsdp": fsdp})
         trainer = Trainer(cfg, mesh=make_mesh(n), base_env_factory=PointMassEnv)
-        metrics = trainer.step(0)
-        params[n] = (jax.device_get(ckpt.flat_params(trainer.trainable)), metrics)
-    assert params[1][0].keys() == params[4][0].keys()
-    for name in params[1][0]:
-        np.testing.assert_allclose(params[1][0][name], params[4][0][name], rtol=2e-4, atol=2e-6, err_msg=name)
-    np.testing.assert_allclose(params[1][1]["episode_return"], params[4][1]["episode_return"], rtol=1e-5)
-    np.testing.assert_allclose(params[1][1]["loss"], params[4][1]["loss"], rtol=1e-4)
+        if fsdp:
+            sharded = [x for x in jax.tree.leaves(trainer.frozen) if not x.sharding.is_fully_replicated]
+            assert sharded, "fsdp left every frozen leaf replicated"
+            big = max(sharded, key=lambda x: x.size)
+            assert {s.data.size for s in big.addressable_shards} == {big.size // 4}
+        train(cfg, resume=False, quiet=True, trainer=trainer)
+        runs[name] = jax.device_get(ckpt.flat_params(trainer.trainable))
+    want = runs["1 device"]
+    for name in ("4 devices", "4 devices, fsdp"):
+        assert runs[name].keys() == want.keys()
+        for key in want:
+            np.testing.assert_allclose(runs[name][key], want[key], rtol=5e-4, atol=5e-6, err_msg=f"{name}: {key}")
+    assert curve_mismatches(tmp_path / "1 device", [tmp_path / "4 devices", tmp_path / "4 devices, fsdp"],
+                            rtol=2e-3, atol=1e-6) == []
+    assert len(read_metrics(tmp_path / "4 devices, fsdp")) == cfg.num_updates
+
+
+def test_trainer_trains_the_pretrained_snapshot(tmp_path):
+    """policy.pretrained (a local HF-layout snapshot): the trainer's base and action head are the snapshot's,
+    its tokenizer tokenises the prompts, the value head is fresh, and the loaded run trains."""
+    from flax import nnx
+    from policies import OpenVLAOFT
+    from policies.weights import export_state_dict
+    from test_policy_import import write_snapshot
+    from train.trainer import Trainer, policy_config
+    plain = train_test_config(tmp_path / "run", num_updates=1)
+    pcfg = policy_config(plain, plain.env_config(), value_head=True)
+    source = OpenVLAOFT(pcfg, rngs=nnx.Rngs(11))
+    write_snapshot(str(tmp_path / "snapshot"), source, pcfg)
+    cfg = train_test_config(tmp_path / "run", num_updates=1, policy={"pretrained": str(tmp_path / "snapshot")})
+    trainer = Trainer(cfg, base_env_factory=PointMassEnv)
+    loaded = export_state_dict(trainer.agent.model((trainer.trainable, trainer.frozen)))
+    want = export_state_dict(source, groups=("base", "action_head", "proprio_projector"))
+    for name, value in want.items():
+        np.testing.assert_array_equal(np.asarray(loaded[name]), value, err_msg=name)
+    fresh = export_state_dict(OpenVLAOFT(pcfg, rngs=nnx.Rngs(0)), groups=("base",))
+    assert any(not np.array_equal(fresh[n], want[n]) for n in want if n in fresh)     # not the random init
+    reference = Trainer(plain, base_env_factory=PointMassEnv)
+    np.testing.assert_array_equal(trainer.agent.token_table, reference.agent.token_table)
+    before = jax.device_get(ckpt.flat_params(trainer.trainable))
+    metrics = trainer.step(0)
+    assert np.isfinite(metrics["loss"])
+    after = jax.device_get(ckpt.flat_params(trainer.trainable))
+    assert any(not np.array_equal(before[n], after[n]) for n in before)
+
+
+def test_policy_folders_fail_fast(tmp_path):
+    from train.trainer import Trainer
+    with pytest.raises(ConfigError, match="policy.pretrained"):
+        train_test_config(tmp_path / "run", policy={"pretrained": str(tmp_path / "no-such-snapshot")})
+    with pytest.raises(ConfigError, match="policy.tokenizer"):
+        train_test_config(tmp_path / "run", policy={"pretrained": str(tmp_path), "tokenizer": str(tmp_path)})
+    with pytest.raises(ConfigError, match="no built-in tokenizer: set policy.pretrained"):
+        Trainer(train_test_config(tmp_path / "run", policy={"name": "openvla-7b", "overrides": {}}),
+                base_env_factory=PointMassEnv)
+
+
+def test_curve_comparison_flags_a_differing_run(tmp_path):
+    for name, returns in (("a", [0.1, 0.5]), ("b", [0.1, 0.5 + 1e-7]), ("c", [0.1, 0.6])):
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "metrics.jsonl").write_text(
+            "".join(json.dumps({"update": u, "episode_return": r, "sps": 10.0 * u}) + "\n" for u, r in enumerate(returns)))
+    assert curve_mismatches(tmp_path / "a", [tmp_path / "b"]) == []
+    (problem,) = curve_mismatches(tmp_path / "a", [tmp_path / "b", tmp_path / "c"])
+    assert "update 1 episode_return" in problem and str(tmp_path / "c") in problem
+    assert largest_differences(tmp_path / "a", tmp_path / "c") == {"episode_return": pytest.approx(0.2)}
+    assert metrics_log_main([str(tmp_path / "a"), str(tmp_path / "c")]) == 1
+    with pytest.raises(SystemExit):
+        metrics_log_main([str(tmp_path / "a"), str(tmp_path / "missing")])
 
 
 def test_grpo_continues_from_the_ppo_checkpoint(ppo_run, tmp_path):

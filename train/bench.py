@@ -36,6 +36,8 @@ TARGETS = {
     "update/mfu/openvla-7b": 0.65,
     "iteration/control_steps_per_s/small@128": 200_000,
     "sim_render_vs_sequential": 150.0,
+    # Issue 6: data-parallel scaling of the small-policy iteration (per-device rate at 8 vs 1 device).
+    "iteration/scaling_efficiency/small@8": 0.90,
 }
 
 
@@ -50,7 +52,8 @@ class Sizes:
     decisions: int
     baseline_worlds: int
     baseline_seconds: float
-    iteration_worlds: tuple[int, ...]
+    iteration_worlds: tuple[int, ...]    # per device
+    device_counts: tuple[int, ...] = (1,)
 
 
 def default_sizes(on_gpu: bool) -> Sizes:
@@ -89,7 +92,11 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--parts", type=_choices(PARTS), default=PARTS, help=f"comma list of {PARTS}")
     p.add_argument("--impls", type=_choices(IMPLS), default=IMPLS)
-    p.add_argument("--worlds", type=_ints, help="world counts for physics and the iteration")
+    p.add_argument("--worlds", type=_ints, help="world counts for physics")
+    p.add_argument("--iteration-worlds", type=_ints, help="world counts per device for the iteration")
+    p.add_argument("--devices", type=_ints,
+                   help="device counts for the iteration's data-parallel scaling (default: 1, 2, 4, ... "
+                        "up to all local devices); each runs iteration-worlds x devices worlds")
     p.add_argument("--render-worlds", type=_ints, help="world counts for rendering")
     p.add_argument("--image-sizes", type=_ints, help="camera resolutions (px)")
     p.add_argument("--policies", type=_choices(POLICIES), help="policy configs")
@@ -178,6 +185,7 @@ class Results:
                 ref = None
             if ref:
                 r["ratio_vs_sequential"] = r["value"] / ref["value"]
+        add_scaling_efficiency(self.rows)
         self.targets = []
         for key, target in TARGETS.items():
             achieved = self._achieved(key)
@@ -202,10 +210,15 @@ class Results:
             part, _, name = key.split("/")
             return max((r["mfu"] for r in self.rows if r["part"] == part and r.get("policy") == name
                         and r.get("mfu") is not None), default=None)
+        if key.startswith("iteration/scaling_efficiency/"):
+            policy, devices = key.split("/")[-1].split("@")
+            return max((r["scaling_efficiency"] for r in self.rows if r["part"] == "iteration"
+                        and r.get("policy") == policy and r.get("devices") == int(devices)
+                        and "scaling_efficiency" in r), default=None)
         if key.startswith("iteration/"):
             size = int(key.split("@")[1])
             return best(lambda r: r["part"] == "iteration" and r.get("image_size") == size
-                        and r.get("policy") == "small")
+                        and r.get("policy") == "small" and r.get("devices", 1) == 1)
         if key == "sim_render_vs_sequential":
             vals = [r["ratio_vs_sequential"] for r in self.rows
                     if r["part"] == "sim_render" and "ratio_vs_sequential" in r]
@@ -238,6 +251,17 @@ class Results:
         if self.notes:
             lines += ["", "## Notes", ""] + [f"- {n}" for n in self.notes]
         self.md_path.write_text("\n".join(lines) + "\n")
+
+
+def add_scaling_efficiency(rows: list[dict]) -> None:
+    """Iteration rows on d devices get scaling_efficiency = per-device rate / the 1-device rate of the
+    same policy, resolution and worlds per device."""
+    def case(r):
+        return r.get("policy"), r.get("image_size"), r.get("worlds_per_device")
+    single = {case(r): r["value"] for r in rows if r["part"] == "iteration" and r.get("devices") == 1}
+    for r in rows:
+        if r["part"] == "iteration" and r.get("devices") and case(r) in single:
+            r["scaling_efficiency"] = r["value"] / r["devices"] / single[case(r)]
 
 
 # --------------------------------------------------------------------------------------------
@@ -500,6 +524,7 @@ def bench_update(res: Results, sizes: Sizes, matmul_rate: float | None) -> None:
     from policies.flops import forward_flops
     from train import grpo as grpo_lib
     from train import ppo as ppo_lib
+    from policies.tokenizer import build_word_tokenizer
     from train.trainer import build_policy
     from train.update import make_optimizer, sgd_epochs
 
@@ -511,8 +536,9 @@ def bench_update(res: Results, sizes: Sizes, matmul_rate: float | None) -> None:
             env_cfg = cfg.env_config()
             instructions = tasks.instruction_set(env_cfg.instructions)
             try:
+                # Random weights: the built-in word tokenizer's ids are in every config's vocabulary.
                 agent, trainable, frozen, pcfg = build_policy(cfg, env_cfg, instructions, value_head=stage == "ppo",
-                                                              make_model=random_model)
+                                                              make_model=random_model, tokenizer=build_word_tokenizer())
             except Exception as err:
                 res.note(f"update {name}/{stage}: could not build the policy: {type(err).__name__}: {err}")
                 break
@@ -546,29 +572,35 @@ def bench_update(res: Results, sizes: Sizes, matmul_rate: float | None) -> None:
 
 
 def bench_iteration(res: Results, sizes: Sizes, matmul_rate: float | None) -> None:
-    """The whole jitted RL iteration (reset, render + policy + env rollout, GAE, PPO epochs)."""
+    """The whole jitted RL iteration (reset, render + policy + env rollout, GAE, PPO epochs), data-parallel
+    over each device count with a fixed number of worlds per device (weak scaling)."""
+    from train.sharding import make_mesh
     from train.trainer import Trainer
     on_gpu = sizes.matmul_n > 2048
     size = 128 if on_gpu else sizes.image_sizes[0]
     policy = "small" if on_gpu else "tiny"
-    for n in sizes.iteration_worlds:
-        cfg = _train_config(policy, n, size, "ppo", ("decisions_per_update=8",))
-        trainer = Trainer(cfg)
-        t0 = time.perf_counter()
-        trainer.step(0)
-        compile_s = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        repeats = 2
-        for u in range(1, repeats + 1):
-            trainer.step(u)
-        seconds = (time.perf_counter() - t0) / repeats
-        control = trainer.env_steps_per_update * cfg.env_config().chunk / seconds
-        rollout_s = _rollout_seconds(trainer)
-        res.add("iteration", f"{policy} PPO iteration @{size}px, {n} worlds", control, "control steps/s",
-                policy=policy, image_size=size, worlds=n, compile_s=compile_s, seconds_per_update=seconds,
-                rollout_seconds=rollout_s, update_seconds=seconds - rollout_s, rollout_share=rollout_s / seconds,
-                peak_memory_gb=_peak_memory_gb())
-        del trainer
+    for per_device in sizes.iteration_worlds:
+        for devices in sizes.device_counts:
+            n = per_device * devices
+            cfg = _train_config(policy, n, size, "ppo", ("decisions_per_update=8",))
+            trainer = Trainer(cfg, mesh=make_mesh(devices))
+            t0 = time.perf_counter()
+            trainer.step(0)
+            compile_s = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            repeats = 2
+            for u in range(1, repeats + 1):
+                trainer.step(u)
+            seconds = (time.perf_counter() - t0) / repeats
+            control = trainer.env_steps_per_update * cfg.env_config().chunk / seconds
+            rollout_s = _rollout_seconds(trainer)
+            res.add("iteration", f"{policy} PPO iteration @{size}px, {n} worlds on {devices} device(s)", control,
+                    "control steps/s", policy=policy, image_size=size, worlds=n, devices=devices,
+                    worlds_per_device=per_device, control_steps_per_s_per_device=control / devices,
+                    compile_s=compile_s, seconds_per_update=seconds, rollout_seconds=rollout_s,
+                    update_seconds=seconds - rollout_s, rollout_share=rollout_s / seconds,
+                    peak_memory_gb=_peak_memory_gb())
+            del trainer
 
 
 def _rollout_seconds(trainer) -> float:
@@ -599,6 +631,12 @@ def combine(paths: list[Path], out_dir: Path, tag: str) -> Results:
     return res
 
 
+def _device_counts() -> tuple[int, ...]:
+    import jax
+    total = jax.device_count()
+    return tuple(sorted({2 ** k for k in range(total.bit_length()) if 2 ** k <= total} | {total}))
+
+
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     if args.combine:
@@ -606,13 +644,16 @@ def main(argv: list[str] | None = None) -> int:
         print(f"[bench] wrote {res.json_path} and {res.md_path}")
         return 0
     import jax
-    import warp
-    warp.config.quiet = True
+    from mjx_cdpr.rendering import quiet_warp
+    quiet_warp()
     on_gpu = jax.devices()[0].platform == "gpu"
     sizes = default_sizes(on_gpu)
     overrides = {"worlds": args.worlds, "render_worlds": args.render_worlds, "image_sizes": args.image_sizes,
                  "policies": args.policies, "batch_sizes": args.batch_sizes,
                  "decisions": args.decisions[0] if args.decisions else None}
+    overrides.update(iteration_worlds=args.iteration_worlds, device_counts=args.devices or _device_counts())
+    if max(overrides["device_counts"]) > jax.device_count():
+        raise SystemExit(f"--devices {args.devices}: this process sees {jax.device_count()} device(s)")
     sizes = dataclasses.replace(sizes, **{k: v for k, v in overrides.items() if v is not None})
     res = Results(args.out, device_name(), args.tag)
     print(f"[bench] {res.meta['device']}: parts {','.join(args.parts)}; writing {res.json_path}", flush=True)

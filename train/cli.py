@@ -199,7 +199,8 @@ def main(argv=None):
                 extra.append(f"out_dir={args.out}" if len(plan) == 1 else f"out_dir={args.out}/{name}")
             cfg = load_config(name, extra)
             print(f"[mjx-cdpr-train] {name}: stage {cfg.stage}, {cfg.num_worlds} worlds, policy {cfg.policy.name}, "
-                  f"{cfg.num_updates} updates, devices {jax.device_count()} ({jax.default_backend()}) -> {cfg.out_dir}",
+                  f"{cfg.num_updates} updates, devices {cfg.mesh.devices or jax.device_count()} ({jax.default_backend()}) "
+                  f"-> {cfg.out_dir}",
                   flush=True)
             result = train(cfg, init_from=init_from,
                            resume=not args.no_resume)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import pathlib
 from typing import Any
 
@@ -50,6 +51,12 @@ class PolicySection:
     seed: int = 0
     max_prompt_len: int = 32
     overrides: dict = dataclasses.field(default_factory=dict)
+    # Local folders only (nothing is downloaded). pretrained: an openvla-7b / OpenVLA-OFT snapshot
+    # (config.json, safetensors shards, tokenizer, optional OFT side files); its tokenizer is used.
+    # tokenizer: a tokenizer folder for a randomly initialised model (default: the built-in word
+    # tokenizer of tiny/small; openvla-7b needs one of the two).
+    pretrained: str = ""
+    tokenizer: str = ""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -169,6 +176,12 @@ class TrainConfig:
         _non_negative_int("policy.seed", self.policy.seed)
         _positive_int("policy.max_prompt_len", self.policy.max_prompt_len)
         _check(isinstance(self.policy.overrides, dict), "policy.overrides", self.policy.overrides, "a mapping")
+        for key in ("pretrained", "tokenizer"):
+            folder = getattr(self.policy, key)
+            _check(isinstance(folder, str) and (not folder or os.path.isdir(folder)), f"policy.{key}", folder,
+                   "an existing local folder (or empty)")
+        _check(not (self.policy.pretrained and self.policy.tokenizer), "policy.tokenizer", self.policy.tokenizer,
+               "empty when policy.pretrained is given (the snapshot's tokenizer is used)")
         for section, name in ((self.ppo, "ppo"), (self.grpo, "grpo")):
             _number(f"{name}.lr", section.lr, 0, 1, lo_open=True)
             _number(f"{name}.clip", section.clip, 0, 1, lo_open=True)

@@ -43,3 +43,69 @@ def read_metrics(path) -> list[dict]:
     if path.is_dir():
         path = path / "metrics.jsonl"
     return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+
+
+# Metrics that depend only on the numbers (not on wall-clock or the machine).
+CURVE_METRICS = ("episode_return", "success", "loss", "policy_loss", "value_loss", "entropy", "approx_kl")
+
+
+def curve_mismatches(reference, others, metrics=CURVE_METRICS, rtol: float = 1e-3, atol: float = 1e-5) -> list[str]:
+    """Where runs' learning curves differ from `reference`'s beyond tolerance, update by update.
+
+    `reference`, `others`: run folders or metrics.jsonl paths (e.g. one global batch on 1, 2, 4, 8 devices).
+    Returns one line per mismatch (empty: the curves agree); metrics missing from the reference are skipped."""
+    want = read_metrics(reference)
+    problems = []
+    for other in others:
+        have = read_metrics(other)
+        if [r["update"] for r in have] != [r["update"] for r in want]:
+            problems.append(f"{other}: updates {[r['update'] for r in have]} != {[r['update'] for r in want]}")
+            continue
+        for a, b in zip(want, have):
+            for key in metrics:
+                if key not in a:
+                    continue
+                x, y = a[key], b.get(key)
+                if x is None or y is None or abs(x - y) > atol + rtol * abs(x):
+                    problems.append(f"{other}: update {a['update']} {key} {y} vs {x}")
+    return problems
+
+
+def largest_differences(reference, other, metrics=CURVE_METRICS) -> dict[str, float]:
+    """Per metric, the largest |other - reference| / max(|reference|, 1e-12) over the updates both runs logged."""
+    want = {r["update"]: r for r in read_metrics(reference)}
+    out = {}
+    for row in read_metrics(other):
+        ref = want.get(row["update"], {})
+        for key in metrics:
+            x, y = ref.get(key), row.get(key)
+            if x is not None and y is not None:
+                out[key] = max(out.get(key, 0.0), abs(y - x) / max(abs(x), 1e-12))
+    return out
+
+
+def main(argv=None) -> int:
+    """python -m train.metrics_log REFERENCE_RUN OTHER_RUN... [--rtol R]: compare learning curves."""
+    import argparse
+    p = argparse.ArgumentParser(prog="python -m train.metrics_log", description=main.__doc__)
+    p.add_argument("reference", type=pathlib.Path)
+    p.add_argument("others", type=pathlib.Path, nargs="+")
+    p.add_argument("--rtol", type=float, default=1e-3)
+    p.add_argument("--atol", type=float, default=1e-5)
+    args = p.parse_args(argv)
+    for run in [args.reference, *args.others]:
+        if not (run if run.suffix == ".jsonl" else run / "metrics.jsonl").exists():
+            p.error(f"{run}: no metrics.jsonl")
+    problems = curve_mismatches(args.reference, args.others, rtol=args.rtol, atol=args.atol)
+    for other in args.others:
+        diffs = largest_differences(args.reference, other)
+        print(f"{other}: largest relative difference " + ", ".join(f"{k} {v:.2e}" for k, v in diffs.items()))
+    for line in problems:
+        print(line)
+    print(f"{len(args.others)} run(s) vs {args.reference}: "
+          + ("curves agree" if not problems else f"{len(problems)} mismatch(es)"))
+    return 1 if problems else 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -18,6 +18,7 @@ from train import ppo as ppo_lib
 from train import sharding
 from train.agent import build_agent
 from train.checkpoint import flat_params
+from train.config import ConfigError
 from train.envs import BatchedEnv
 from train.rollout import episode_stats, rollout, world_keys
 from train.update import make_optimizer, sgd_epochs
@@ -36,18 +37,38 @@ def policy_config(cfg, env_cfg, value_head: bool):
     try:
         return get_config(cfg.policy.name, **overrides)
     except (ValueError, TypeError) as err:
-        from train.config import ConfigError
         raise ConfigError(f"config policy: {err}") from None
 
 
-def build_policy(cfg, env_cfg, instructions, value_head: bool = True, make_model=None):
+def policy_tokenizer(cfg, pcfg):
+    """The tokenizer for a randomly initialised policy: policy.tokenizer's folder, else the built-in one."""
+    from policies import tokenizer_for
+    from policies.tokenizer import load_tokenizer
+    if cfg.policy.tokenizer:
+        return load_tokenizer(cfg.policy.tokenizer)
+    try:
+        return tokenizer_for(pcfg)
+    except ValueError:
+        raise ConfigError(f"policy.name={cfg.policy.name!r} has no built-in tokenizer: set policy.pretrained=<local "
+                          "snapshot folder> (weights and tokenizer) or policy.tokenizer=<local tokenizer folder>"
+                          ) from None
+
+
+def build_policy(cfg, env_cfg, instructions, value_head: bool = True, make_model=None, tokenizer=None):
     """(agent, trainable, frozen, policy config) for the run's policy, tokenised over `instructions`.
 
-    `make_model(policy_config)`: builds the model instead of the default random init (the benchmark's fast init)."""
-    from policies import OpenVLAOFT, distribution, prompts, tokenizer_for
+    The model is policy.pretrained's snapshot (parts it lacks, e.g. the value head, freshly initialised) or a
+    random init. `make_model(policy_config)`: builds the model instead of the random init (the benchmark's
+    fast init); `tokenizer`: used instead of the config's."""
+    from policies import OpenVLAOFT, distribution, prompts
+    from policies.weights import load_pretrained
     pcfg = policy_config(cfg, env_cfg, value_head)
-    model = make_model(pcfg) if make_model else OpenVLAOFT(pcfg, rngs=nnx.Rngs(cfg.policy.seed))
-    tokenizer = tokenizer_for(pcfg)
+    if cfg.policy.pretrained:
+        loaded = load_pretrained(cfg.policy.pretrained, pcfg, seed=cfg.policy.seed)
+        model, tokenizer = loaded.model, tokenizer or loaded.tokenizer
+    else:
+        tokenizer = tokenizer or policy_tokenizer(cfg, pcfg)
+        model = make_model(pcfg) if make_model else OpenVLAOFT(pcfg, rngs=nnx.Rngs(cfg.policy.seed))
     agent, trainable, frozen = build_agent(
         model, instructions, lambda ins: prompts.tokenize_instructions(tokenizer, ins, cfg.policy.max_prompt_len),
         distribution, pcfg.num_images, pcfg.input_size)
