@@ -11,11 +11,14 @@ API:
 """
 from __future__ import annotations
 
+import functools
+
 import imageio.v2 as imageio
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from mjx_cdpr import tasks
 from mjx_cdpr.config import ACTION_DIM, EnvConfig
 from mjx_cdpr.env import CDPREnv
 from mjx_cdpr.rendering import CAMERAS
@@ -23,6 +26,14 @@ from mjx_cdpr.rendering import CAMERAS
 
 def _side_by_side(obs) -> np.ndarray:
     return np.concatenate([np.asarray(obs[f"pixels/{name}"][0]) for name in CAMERAS], axis=1)
+
+
+@functools.lru_cache(maxsize=2)
+def _one_world_env(config: EnvConfig, split: str):
+    """A one-world rendering env and its jitted reset / reset_with / step, built once per config
+    (the validator renders several episodes per instruction)."""
+    env = CDPREnv(config, num_worlds=1, split=split)
+    return env, jax.jit(jax.vmap(env.reset)), jax.jit(jax.vmap(env.reset_with)), jax.jit(jax.vmap(env.step))
 
 
 def rollout_frames(config: EnvConfig, key, *, policy=None, actions=None, instruction=None, split: str = "eval"):
@@ -33,14 +44,16 @@ def rollout_frames(config: EnvConfig, key, *, policy=None, actions=None, instruc
         actions = np.asarray(actions, np.float32)
         if actions.ndim != 3 or actions.shape[1:] != (chunk, ACTION_DIM):
             raise ValueError(f"actions shape {actions.shape} must be (decisions, {chunk}, {ACTION_DIM})")
-    env = CDPREnv(config.replace(chunk=1, render=True, impl="warp"), num_worlds=1, split=split)
-    if instruction is None:
-        reset = jax.jit(jax.vmap(env.reset))
-    else:
-        reset = jax.jit(jax.vmap(lambda k: env.reset_with(k, instruction)))
-    step = jax.jit(jax.vmap(env.step))
+    env, reset, reset_with, step = _one_world_env(config.replace(chunk=1, render=True, impl="warp"), split)
     key_reset, key_policy = jax.random.split(key)
-    state = reset(key_reset[None])
+    if instruction is None:
+        state = reset(key_reset[None])
+    else:
+        if isinstance(instruction, str):
+            instruction = tasks.instruction_id(instruction, env.instructions)
+        if not 0 <= int(instruction) < len(env.instructions):
+            raise ValueError(f"instruction id {int(instruction)} out of range [0, {len(env.instructions)})")
+        state = reset_with(key_reset[None], jnp.asarray([instruction], jnp.int32))
     frames, rewards, successes = [_side_by_side(state.obs)], [], []
     decisions = config.episode_decisions if actions is None else len(actions)
     for t in range(decisions):

@@ -38,3 +38,22 @@ def test_validator_cli_writes_its_outputs(ppo_run, tmp_path):
     assert sum(v["episodes"] for v in report["per_instruction"].values()) == 24
     for name in ("eval.md", "eval.json", "learning_curve.png"):
         assert (out / name).exists(), name
+
+
+def test_validator_videos_of_the_learned_policy(ppo_run, tmp_path):
+    """write_videos: one mp4 per instruction and episode, both views side by side, one env compile for all."""
+    import imageio.v2 as imageio
+
+    from mjx_cdpr import video
+    from train.evaluate import write_videos
+    trainer = ppo_run["trainer"]
+    env_cfg = trainer.env_cfg.replace(image_size=24, episode_decisions=1)
+    video._one_world_env.cache_clear()
+    written = write_videos(tmp_path, env_cfg, trainer.env.instructions[:2], trainer.agent,
+                           (trainer.trainable, trainer.frozen), count=2, seed=0, use_pixels=False)
+    assert [pathlib.Path(p).name for p in written] == ["move_left_0.mp4", "move_left_1.mp4",
+                                                       "move_right_0.mp4", "move_right_1.mp4"]
+    frames = [[frame for frame in imageio.get_reader(p)] for p in written]   # (list() asks len(): inf)
+    assert all(len(f) > 1 and f[0].shape == (24, 48, 3) for f in frames)
+    assert any(not (a[0] == b[0]).all() for a, b in zip(frames, frames[1:]))     # different scenes
+    assert video._one_world_env.cache_info().misses == 1
