@@ -12,7 +12,7 @@ per_gpu=${WORLDS_PER_GPU:-1024}
 config=${CONFIG:-gpu}
 py=${PYTHON:-python3}
 total=$($py -c 'import jax; print(jax.device_count())')
-devices=${DEVICES:-$($py -c "n=$total; print(','.join(str(d) for d in sorted({2**k for k in range(n.bit_length()) if 2**k <= n} | {n})))")}
+devices=${DEVICES:-$($py -c "from train.bench import device_counts; print(','.join(map(str, device_counts())))")}
 echo "[multi_gpu] $total device(s); scaling over $devices; results to $out"
 
 # Weak scaling: WORLDS_PER_GPU worlds per device, small policy, two 128 px cameras.

@@ -98,13 +98,17 @@ class CDPREnv(Env):
         instruction = tasks.sample_instruction(key_instruction, len(self.instructions), scene.present)
         return self.reset_to(scene, instruction)
 
+    def instruction_index(self, instruction):
+        """A str or int instruction as its checked id in this env's set (a traced id passes through)."""
+        if isinstance(instruction, str):
+            return tasks.instruction_id(instruction, self.instructions)
+        if isinstance(instruction, (int, np.integer)) and not 0 <= int(instruction) < len(self.instructions):
+            raise ValueError(f"instruction id {int(instruction)} out of range [0, {len(self.instructions)})")
+        return instruction
+
     def reset_with(self, rng: jax.Array, instruction) -> State:
         """Like reset, with a given instruction (str or int id, may be traced); same key => same state."""
-        if isinstance(instruction, str):
-            instruction = tasks.instruction_id(instruction, self.instructions)
-        elif isinstance(instruction, (int, np.integer)) and not 0 <= int(instruction) < len(self.instructions):
-            raise ValueError(f"instruction id {int(instruction)} out of range [0, {len(self.instructions)})")
-        instruction = jnp.asarray(instruction, jnp.int32)
+        instruction = jnp.asarray(self.instruction_index(instruction), jnp.int32)
         key_scene, _ = jax.random.split(scenes.scene_key(rng, self._stream))
         scene = scenes.sample_scene(key_scene, self.config, self.layout, tasks.instruction_object(instruction))
         return self.reset_to(scene, instruction)

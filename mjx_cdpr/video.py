@@ -18,7 +18,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mjx_cdpr import tasks
 from mjx_cdpr.config import ACTION_DIM, EnvConfig
 from mjx_cdpr.env import CDPREnv
 from mjx_cdpr.rendering import CAMERAS
@@ -49,11 +48,7 @@ def rollout_frames(config: EnvConfig, key, *, policy=None, actions=None, instruc
     if instruction is None:
         state = reset(key_reset[None])
     else:
-        if isinstance(instruction, str):
-            instruction = tasks.instruction_id(instruction, env.instructions)
-        if not 0 <= int(instruction) < len(env.instructions):
-            raise ValueError(f"instruction id {int(instruction)} out of range [0, {len(env.instructions)})")
-        state = reset_with(key_reset[None], jnp.asarray([instruction], jnp.int32))
+        state = reset_with(key_reset[None], jnp.asarray([env.instruction_index(instruction)], jnp.int32))
     frames, rewards, successes = [_side_by_side(state.obs)], [], []
     decisions = config.episode_decisions if actions is None else len(actions)
     for t in range(decisions):

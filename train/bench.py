@@ -631,7 +631,8 @@ def combine(paths: list[Path], out_dir: Path, tag: str) -> Results:
     return res
 
 
-def _device_counts() -> tuple[int, ...]:
+def device_counts() -> tuple[int, ...]:
+    """1, 2, 4, ... and all local devices: the default scaling sweep."""
     import jax
     total = jax.device_count()
     return tuple(sorted({2 ** k for k in range(total.bit_length()) if 2 ** k <= total} | {total}))
@@ -651,7 +652,7 @@ def main(argv: list[str] | None = None) -> int:
     overrides = {"worlds": args.worlds, "render_worlds": args.render_worlds, "image_sizes": args.image_sizes,
                  "policies": args.policies, "batch_sizes": args.batch_sizes,
                  "decisions": args.decisions[0] if args.decisions else None}
-    overrides.update(iteration_worlds=args.iteration_worlds, device_counts=args.devices or _device_counts())
+    overrides.update(iteration_worlds=args.iteration_worlds, device_counts=args.devices or device_counts())
     if max(overrides["device_counts"]) > jax.device_count():
         raise SystemExit(f"--devices {args.devices}: this process sees {jax.device_count()} device(s)")
     sizes = dataclasses.replace(sizes, **{k: v for k, v in overrides.items() if v is not None})

@@ -49,38 +49,39 @@ def read_metrics(path) -> list[dict]:
 CURVE_METRICS = ("episode_return", "success", "loss", "policy_loss", "value_loss", "entropy", "approx_kl")
 
 
+def _paired(reference, other, metrics):
+    """(update, metric, reference value, other value) for every metric the reference logged, by update."""
+    have = {r["update"]: r for r in read_metrics(other)}
+    for a in read_metrics(reference):
+        for key in metrics:
+            if key in a:
+                yield a["update"], key, a[key], have.get(a["update"], {}).get(key)
+
+
 def curve_mismatches(reference, others, metrics=CURVE_METRICS, rtol: float = 1e-3, atol: float = 1e-5) -> list[str]:
     """Where runs' learning curves differ from `reference`'s beyond tolerance, update by update.
 
     `reference`, `others`: run folders or metrics.jsonl paths (e.g. one global batch on 1, 2, 4, 8 devices).
     Returns one line per mismatch (empty: the curves agree); metrics missing from the reference are skipped."""
-    want = read_metrics(reference)
+    want = [r["update"] for r in read_metrics(reference)]
     problems = []
     for other in others:
-        have = read_metrics(other)
-        if [r["update"] for r in have] != [r["update"] for r in want]:
-            problems.append(f"{other}: updates {[r['update'] for r in have]} != {[r['update'] for r in want]}")
+        have = [r["update"] for r in read_metrics(other)]
+        if have != want:
+            problems.append(f"{other}: updates {have} != {want}")
             continue
-        for a, b in zip(want, have):
-            for key in metrics:
-                if key not in a:
-                    continue
-                x, y = a[key], b.get(key)
-                if x is None or y is None or abs(x - y) > atol + rtol * abs(x):
-                    problems.append(f"{other}: update {a['update']} {key} {y} vs {x}")
+        for update, key, x, y in _paired(reference, other, metrics):
+            if x is None or y is None or abs(x - y) > atol + rtol * abs(x):
+                problems.append(f"{other}: update {update} {key} {y} vs {x}")
     return problems
 
 
 def largest_differences(reference, other, metrics=CURVE_METRICS) -> dict[str, float]:
     """Per metric, the largest |other - reference| / max(|reference|, 1e-12) over the updates both runs logged."""
-    want = {r["update"]: r for r in read_metrics(reference)}
     out = {}
-    for row in read_metrics(other):
-        ref = want.get(row["update"], {})
-        for key in metrics:
-            x, y = ref.get(key), row.get(key)
-            if x is not None and y is not None:
-                out[key] = max(out.get(key, 0.0), abs(y - x) / max(abs(x), 1e-12))
+    for _, key, x, y in _paired(reference, other, metrics):
+        if x is not None and y is not None:
+            out[key] = max(out.get(key, 0.0), abs(y - x) / max(abs(x), 1e-12))
     return out
 
 
