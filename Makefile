@@ -8,7 +8,7 @@ TRAIN_ARGS ?=
 EVAL_ARGS ?=
 BENCH_ARGS ?=
 
-.PHONY: install test train eval bench clean
+.PHONY: install lint test train eval bench clean
 
 install: $(STAMP)
 
@@ -18,7 +18,11 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install -q -e '.[test]'
 	touch $(STAMP)
 
-test: install
+lint: install
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
+
+test: install lint
 	XLA_FLAGS="$${XLA_FLAGS:---xla_force_host_platform_device_count=4}" $(PY) -m pytest -q $(PYTEST_ARGS)
 
 train: install

@@ -7,6 +7,7 @@ worlds, all eight objects parked. "pid": the same tick through ``controller.hold
 PID runs before every physics step). Counts are world-steps per second (worlds x physics steps / wall
 time), after a warm-up call; compile time is reported separately. One JSON line per (impl, part).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -50,8 +51,7 @@ def bench(impl: str, n_worlds: int, reps: int) -> list[dict]:
 
     data, state = jax.jit(jax.vmap(reset))(ee)
     target = ee + 0.01
-    physics = jax.jit(jax.vmap(
-        lambda d: jax.lax.scan(lambda d, _: (mjx.step(mx, d), None), d, None, length=n_sub)[0]))
+    physics = jax.jit(jax.vmap(lambda d: jax.lax.scan(lambda d, _: (mjx.step(mx, d), None), d, None, length=n_sub)[0]))
     pid = jax.jit(jax.vmap(lambda d, s, tp: controller.hold(mx, d, s, tp, 0.0, 0.0, n_sub, params, idx)))
     results = []
     for part, fn, args in (("physics", physics, (data,)), ("pid", pid, (data, state, target))):
@@ -65,9 +65,19 @@ def bench(impl: str, n_worlds: int, reps: int) -> list[dict]:
         jax.block_until_ready(out)
         run_s = time.perf_counter() - t0
         finite = bool(np.all(np.isfinite(np.asarray((out if part == "physics" else out[0]).qpos))))
-        results.append({"impl": impl, "part": part, "worlds": n_worlds, "steps_per_s": n_worlds * n_sub * reps / run_s,
-                        "compile_s": compile_s, "finite": finite, "device": "cpu",
-                        "cpu_count": os.cpu_count(), "machine": platform.machine()})
+        results.append(
+            {
+                "impl": impl,
+                "part": part,
+                "worlds": n_worlds,
+                "steps_per_s": n_worlds * n_sub * reps / run_s,
+                "compile_s": compile_s,
+                "finite": finite,
+                "device": "cpu",
+                "cpu_count": os.cpu_count(),
+                "machine": platform.machine(),
+            }
+        )
         print(json.dumps(results[-1]), flush=True)
     return results
 

@@ -1,4 +1,5 @@
 """mjx-cdpr environment: a cable-driven parallel robot in MJX, as a brax Env (docs/design.md, Contract 1)."""
+
 from mjx_cdpr.config import OBJECT_NAMES, EnvConfig
 from mjx_cdpr.tasks import INSTRUCTIONS, prompt
 
@@ -9,5 +10,6 @@ def __getattr__(name):
     # The env pulls in MuJoCo/Warp; import it only when it is asked for.
     if name in ("CDPREnv", "make_env"):
         from mjx_cdpr import env
+
         return getattr(env, name)
     raise AttributeError(f"module 'mjx_cdpr' has no attribute {name!r}")

@@ -19,6 +19,7 @@ Public API:
 - ``sanitize(action) -> (clean_action, nan_count)``: NaN/inf -> 0, then clip to [-1, 1]; ``nan_count``
   (int32) counts the non-finite entries. Works on any shape.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -30,10 +31,10 @@ from flax import struct
 from mjx_cdpr.robot import ModelIndex
 
 ACTION_DIM = 5
-POSITION_STEP = 0.015     # m per unit action per sub-action
-YAW_STEP = 0.08           # rad per unit action per sub-action
-LOCK_THRESHOLD = 0.05     # |a| below this keeps the axis' previous target
-GRIPPER_THRESHOLD = 0.2   # a >= +this closes, a <= -this opens
+POSITION_STEP = 0.015  # m per unit action per sub-action
+YAW_STEP = 0.08  # rad per unit action per sub-action
+LOCK_THRESHOLD = 0.05  # |a| below this keeps the axis' previous target
+GRIPPER_THRESHOLD = 0.2  # a >= +this closes, a <= -this opens
 XY_LIMIT = 0.45
 Z_MAX = 0.60
 Z_MARGIN = 0.05
@@ -41,43 +42,47 @@ Z_MARGIN = 0.05
 
 @struct.dataclass
 class TargetState:
-    pos: jax.Array      # (3,) target EE base position, m
-    yaw: jax.Array      # () target tool yaw, rad
+    pos: jax.Array  # (3,) target EE base position, m
+    yaw: jax.Array  # () target tool yaw, rad
     gripper: jax.Array  # () 0.0 open, 1.0 closed
 
 
 @dataclasses.dataclass(frozen=True)
 class Bounds:
-    lo: tuple           # (3,) lower corner of the target box
-    hi: tuple           # (3,) upper corner
+    lo: tuple  # (3,) lower corner of the target box
+    hi: tuple  # (3,) upper corner
     yaw_lo: float
     yaw_hi: float
 
 
 def init_target(pos, yaw=0.0, gripper=0.0) -> TargetState:
-    return TargetState(pos=jnp.asarray(pos, jnp.float32), yaw=jnp.asarray(yaw, jnp.float32),
-                       gripper=jnp.asarray(gripper, jnp.float32))
+    return TargetState(
+        pos=jnp.asarray(pos, jnp.float32), yaw=jnp.asarray(yaw, jnp.float32), gripper=jnp.asarray(gripper, jnp.float32)
+    )
 
 
-def workspace_bounds(index: ModelIndex, xy_limit: float = XY_LIMIT, z_max: float = Z_MAX,
-                     z_margin: float = Z_MARGIN) -> Bounds:
+def workspace_bounds(
+    index: ModelIndex, xy_limit: float = XY_LIMIT, z_max: float = Z_MAX, z_margin: float = Z_MARGIN
+) -> Bounds:
     z_lo = index.table_top + index.ee_bottom_clearance + z_margin
     if not z_lo < z_max:
         raise ValueError(f"empty workspace: z_lo={z_lo:.3f} >= z_max={z_max:.3f}")
-    return Bounds(lo=(-xy_limit, -xy_limit, float(z_lo)), hi=(xy_limit, xy_limit, float(z_max)),
-                  yaw_lo=float(index.yaw_range[0]), yaw_hi=float(index.yaw_range[1]))
+    return Bounds(
+        lo=(-xy_limit, -xy_limit, float(z_lo)),
+        hi=(xy_limit, xy_limit, float(z_max)),
+        yaw_lo=float(index.yaw_range[0]),
+        yaw_hi=float(index.yaw_range[1]),
+    )
 
 
 def apply_subaction(target: TargetState, a: jax.Array, bounds: Bounds) -> TargetState:
     a = jnp.asarray(a, jnp.float32)
     axyz = a[:3]
     move = jnp.where(jnp.abs(axyz) < LOCK_THRESHOLD, 0.0, axyz * POSITION_STEP)
-    pos = jnp.clip(target.pos + move, jnp.asarray(bounds.lo, jnp.float32),
-                   jnp.asarray(bounds.hi, jnp.float32))
+    pos = jnp.clip(target.pos + move, jnp.asarray(bounds.lo, jnp.float32), jnp.asarray(bounds.hi, jnp.float32))
     yaw = jnp.clip(target.yaw + a[3] * YAW_STEP, bounds.yaw_lo, bounds.yaw_hi)
     g = a[4]
-    gripper = jnp.where(g >= GRIPPER_THRESHOLD, 1.0,
-                        jnp.where(g <= -GRIPPER_THRESHOLD, 0.0, target.gripper))
+    gripper = jnp.where(g >= GRIPPER_THRESHOLD, 1.0, jnp.where(g <= -GRIPPER_THRESHOLD, 0.0, target.gripper))
     return TargetState(pos=pos, yaw=yaw.astype(jnp.float32), gripper=gripper.astype(jnp.float32))
 
 

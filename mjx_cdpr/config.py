@@ -7,6 +7,7 @@ API:
     OBJECT_NAMES              the eight object categories, in model order.
     ACTION_DIM                5 = (dx, dy, dz, dyaw, gripper) per sub-action.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -67,14 +68,14 @@ class EnvConfig:
     def __post_init__(self):
         self.validate()
 
-    def replace(self, **changes) -> "EnvConfig":
+    def replace(self, **changes) -> EnvConfig:
         return dataclasses.replace(self, **changes)
 
     @property
     def action_size(self) -> int:
         return self.chunk * ACTION_DIM
 
-    def validate(self) -> "EnvConfig":
+    def validate(self) -> EnvConfig:
         def check(name: str, ok: bool, allowed: str):
             if not ok:
                 raise ValueError(f"EnvConfig.{name}={getattr(self, name)!r} is invalid: must be {allowed}")
@@ -89,36 +90,56 @@ class EnvConfig:
 
         check("impl", self.impl in IMPLS, f"one of {IMPLS}")
         check("render", isinstance(self.render, bool), "a bool")
-        check("render", not (self.render and self.impl != "warp"),
-              "False when impl='jax' (the MJX batch renderer needs Warp data: use impl='warp' to render)")
+        check(
+            "render",
+            not (self.render and self.impl != "warp"),
+            "False when impl='jax' (the MJX batch renderer needs Warp data: use impl='warp' to render)",
+        )
         check("image_size", isinstance(self.image_size, int) and 8 <= self.image_size <= 1024, "an int in [8, 1024]")
-        check("warp_contacts_per_world", isinstance(self.warp_contacts_per_world, int)
-              and 1 <= self.warp_contacts_per_world <= 4096, "an int in [1, 4096]")
-        check("warp_constraints_per_world", isinstance(self.warp_constraints_per_world, int)
-              and 1 <= self.warp_constraints_per_world <= 65536, "an int in [1, 65536]")
+        check(
+            "warp_contacts_per_world",
+            isinstance(self.warp_contacts_per_world, int) and 1 <= self.warp_contacts_per_world <= 4096,
+            "an int in [1, 4096]",
+        )
+        check(
+            "warp_constraints_per_world",
+            isinstance(self.warp_constraints_per_world, int) and 1 <= self.warp_constraints_per_world <= 65536,
+            "an int in [1, 65536]",
+        )
         check("chunk", isinstance(self.chunk, int) and 1 <= self.chunk <= 64, "an int in [1, 64]")
         positive("ctrl_dt")
-        check("episode_decisions", isinstance(self.episode_decisions, int) and self.episode_decisions >= 1,
-              "an int >= 1")
+        check(
+            "episode_decisions", isinstance(self.episode_decisions, int) and self.episode_decisions >= 1, "an int >= 1"
+        )
         check("instructions", self.instructions in INSTRUCTION_SETS, f"one of {INSTRUCTION_SETS}")
-        check("min_objects", isinstance(self.min_objects, int) and 1 <= self.min_objects <= len(OBJECT_NAMES),
-              f"an int in [1, {len(OBJECT_NAMES)}]")
-        check("max_objects",
-              isinstance(self.max_objects, int) and self.min_objects <= self.max_objects <= len(OBJECT_NAMES),
-              f"an int in [min_objects={self.min_objects}, {len(OBJECT_NAMES)}]")
+        check(
+            "min_objects",
+            isinstance(self.min_objects, int) and 1 <= self.min_objects <= len(OBJECT_NAMES),
+            f"an int in [1, {len(OBJECT_NAMES)}]",
+        )
+        check(
+            "max_objects",
+            isinstance(self.max_objects, int) and self.min_objects <= self.max_objects <= len(OBJECT_NAMES),
+            f"an int in [min_objects={self.min_objects}, {len(OBJECT_NAMES)}]",
+        )
         check("object_xy_bound", 0 < self.object_xy_bound <= 0.45, "in (0, 0.45] m (the workspace box)")
         non_negative("min_object_gap")
         non_negative("min_ee_distance")
         check("ee_start_xy_bound", 0 <= self.ee_start_xy_bound <= 0.45, "in [0, 0.45] m (the workspace box)")
         check("ee_start_z", 0.2 <= self.ee_start_z <= 0.60, "in [0.2, 0.60] m (the workspace box)")
-        check("scene_candidates", isinstance(self.scene_candidates, int) and self.scene_candidates >= 1,
-              "an int >= 1")
+        check("scene_candidates", isinstance(self.scene_candidates, int) and self.scene_candidates >= 1, "an int >= 1")
         positive("direction_goal_distance")
-        check("direction_success_distance", 0 < self.direction_success_distance <= self.direction_goal_distance,
-              f"in (0, direction_goal_distance={self.direction_goal_distance}]")
+        check(
+            "direction_success_distance",
+            0 < self.direction_success_distance <= self.direction_goal_distance,
+            f"in (0, direction_goal_distance={self.direction_goal_distance}]",
+        )
         positive("object_success_radius")
-        check("object_success_radius_tight", 0 < self.object_success_radius_tight <= self.object_success_radius,
-              f"in (0, object_success_radius={self.object_success_radius}]")
+        check(
+            "object_success_radius_tight",
+            0 < self.object_success_radius_tight <= self.object_success_radius,
+            f"in (0, object_success_radius={self.object_success_radius}]",
+        )
         non_negative("progress_weight")
         non_negative("success_bonus")
         non_negative("saturation_weight")
@@ -132,6 +153,9 @@ class EnvConfig:
         check("light_direction_noise", 0 <= self.light_direction_noise <= 0.5, "in [0, 0.5] (unit-vector noise)")
         check("camera_position_noise", 0 <= self.camera_position_noise <= 0.05, "in [0, 0.05] m")
         check("camera_rotation_noise", 0 <= self.camera_rotation_noise <= 0.1, "in [0, 0.1] rad")
-        check("eval_stream", self.eval_stream != self.train_stream,
-              f"different from train_stream={self.train_stream} (disjoint seed streams)")
+        check(
+            "eval_stream",
+            self.eval_stream != self.train_stream,
+            f"different from train_stream={self.train_stream} (disjoint seed streams)",
+        )
         return self

@@ -35,6 +35,7 @@ The law, every substep (cable lengths are the EE-side lengths of ``robot.cable_l
    (``max_yaw_rate``; the policy commands at most 0.08 rad per 0.05 s = 1.6 rad/s, but a jump of the
    target would otherwise spin the light tool at ~400 rad/s). Gripper: binary open 0.03 / closed 0.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -53,18 +54,18 @@ from mjx_cdpr.robot import ModelIndex
 class ControllerParams:
     """Gains. Errors are in m of cable, commands in m of slider travel."""
 
-    kp: float = 1.0                   # slider m per m of cable error
-    ki: float = 20.0                  # 1/s
-    kd: float = 0.0                   # s
-    integral_limit: float = 5e-4      # |int e dt| clamp, m s (Ki * limit = 1 cm of slider command)
-    slack_gain: float = 10.0          # reel-in per m of slack
-    ref_omega: float = 30.0           # reference filter natural frequency, rad/s (critically damped)
-    max_speed: float = 0.5            # reference speed limit, m/s (policy steps command <= 0.3 m/s)
-    max_yaw_rate: float = 6.0         # rad/s slew limit of the yaw servo target
-    max_accel: float = 6.0            # reference acceleration limit, m/s^2 (< g: braking an upward move
-                                      # needs downward acceleration, which only gravity provides)
-    min_tension: float = 1.0          # N; reference accelerations keep every cable at least this tight
-    feasibility_iters: int = 8        # bisection steps of the acceleration scaling
+    kp: float = 1.0  # slider m per m of cable error
+    ki: float = 20.0  # 1/s
+    kd: float = 0.0  # s
+    integral_limit: float = 5e-4  # |int e dt| clamp, m s (Ki * limit = 1 cm of slider command)
+    slack_gain: float = 10.0  # reel-in per m of slack
+    ref_omega: float = 30.0  # reference filter natural frequency, rad/s (critically damped)
+    max_speed: float = 0.5  # reference speed limit, m/s (policy steps command <= 0.3 m/s)
+    max_yaw_rate: float = 6.0  # rad/s slew limit of the yaw servo target
+    max_accel: float = 6.0  # reference acceleration limit, m/s^2 (< g: braking an upward move
+    # needs downward acceleration, which only gravity provides)
+    min_tension: float = 1.0  # N; reference accelerations keep every cable at least this tight
+    feasibility_iters: int = 8  # bisection steps of the acceleration scaling
     dynamic_feedforward: bool = True  # tension / velocity / acceleration terms of the feed-forward
 
 
@@ -73,11 +74,11 @@ DEFAULT_PARAMS = ControllerParams()
 
 @struct.dataclass
 class ControllerState:
-    integral: jax.Array    # (4,) integral of the cable error, m s
+    integral: jax.Array  # (4,) integral of the cable error, m s
     prev_error: jax.Array  # (4,) cable error at the previous update, m
-    ref_pos: jax.Array     # (3,) reference EE position p*
-    ref_vel: jax.Array     # (3,) reference EE velocity
-    ref_yaw: jax.Array     # () yaw servo target after the slew limit
+    ref_pos: jax.Array  # (3,) reference EE position p*
+    ref_vel: jax.Array  # (3,) reference EE velocity
+    ref_yaw: jax.Array  # () yaw servo target after the slew limit
 
 
 def cable_error(index: ModelIndex, data: Any, ref_pos: jax.Array) -> jax.Array:
@@ -86,20 +87,25 @@ def cable_error(index: ModelIndex, data: Any, ref_pos: jax.Array) -> jax.Array:
     return robot.measured_cable_lengths(index, data) - target
 
 
-def init_controller_state(params: ControllerParams, index: ModelIndex, ee_pos: jax.Array,
-                          data: Any = None, ee_yaw: Any = None) -> ControllerState:
+def init_controller_state(
+    params: ControllerParams, index: ModelIndex, ee_pos: jax.Array, data: Any = None, ee_yaw: Any = None
+) -> ControllerState:
     del params  # same state layout for every gain set
     ee_pos = jnp.asarray(ee_pos, jnp.float32)
     zeros = jnp.zeros(robot.NUM_CABLES, jnp.float32)
     prev = zeros if data is None else cable_error(index, data, ee_pos).astype(jnp.float32)
     if ee_yaw is None:
         ee_yaw = 0.0 if data is None else jnp.asarray(data.qpos)[index.yaw_qpos_adr]
-    return ControllerState(integral=zeros, prev_error=prev, ref_pos=ee_pos,
-                           ref_vel=jnp.zeros(3, jnp.float32), ref_yaw=jnp.asarray(ee_yaw, jnp.float32))
+    return ControllerState(
+        integral=zeros,
+        prev_error=prev,
+        ref_pos=ee_pos,
+        ref_vel=jnp.zeros(3, jnp.float32),
+        ref_yaw=jnp.asarray(ee_yaw, jnp.float32),
+    )
 
 
-def _reference_step(params: ControllerParams, index: ModelIndex, state: ControllerState,
-                    target_pos: jax.Array):
+def _reference_step(params: ControllerParams, index: ModelIndex, state: ControllerState, target_pos: jax.Array):
     """Advance the reference one substep.
 
     Returns (pos, vel, acc, cable directions at the old reference, cable tensions for that motion).
@@ -110,7 +116,7 @@ def _reference_step(params: ControllerParams, index: ModelIndex, state: Controll
     acc = w * w * (target_pos - r) - 2.0 * w * v
     norm = jnp.linalg.norm(acc)
     acc = acc * jnp.minimum(1.0, params.max_accel / jnp.maximum(norm, 1e-9))
-    u = robot.cable_directions(index, r + index.attach_offset)           # (4, 3)
+    u = robot.cable_directions(index, r + index.attach_offset)  # (4, 3)
     pinv, null = robot.tension_basis(u)
     m = index.ee_mass
     weight = jnp.array([0.0, 0.0, m * index.gravity])
@@ -141,9 +147,15 @@ def _reference_step(params: ControllerParams, index: ModelIndex, state: Controll
     return r, v_new, acc, u, tension
 
 
-def control(params: ControllerParams, index: ModelIndex, state: ControllerState, data: Any,
-            target_pos: jax.Array, target_yaw: jax.Array, gripper: jax.Array
-            ) -> tuple[jax.Array, ControllerState]:
+def control(
+    params: ControllerParams,
+    index: ModelIndex,
+    state: ControllerState,
+    data: Any,
+    target_pos: jax.Array,
+    target_yaw: jax.Array,
+    gripper: jax.Array,
+) -> tuple[jax.Array, ControllerState]:
     """One controller update -> (ctrl (nu,), new state). See the module docstring for the law."""
     dt = index.timestep
     target_pos = jnp.asarray(target_pos, jnp.float32)
@@ -155,10 +167,9 @@ def control(params: ControllerParams, index: ModelIndex, state: ControllerState,
     q_ff = (index.cable_max_length - index.cable_const - target_len) / dl_dq
     if params.dynamic_feedforward:
         tension = jnp.maximum(tension, 0.0)
-        q_dot = (u_dir @ v) / dl_dq      # reeling in as the EE moves towards the pulley
+        q_dot = (u_dir @ v) / dl_dq  # reeling in as the EE moves towards the pulley
         q_ddot = (u_dir @ acc) / dl_dq
-        servo = (tension + (index.slider_kv + index.slider_damping) * q_dot
-                 + index.slider_mass * q_ddot)
+        servo = tension + (index.slider_kv + index.slider_damping) * q_dot + index.slider_mass * q_ddot
         q_ff = q_ff + servo / index.slider_kp
     ten = jnp.asarray(data.ten_length)[index.tendon_ids]
     slack = jnp.maximum(index.cable_max_length - ten, 0.0)
@@ -179,15 +190,27 @@ def control(params: ControllerParams, index: ModelIndex, state: ControllerState,
     ctrl = ctrl.at[index.yaw_act_id].set(yaw)
     grip = jnp.where(jnp.asarray(gripper) >= 0.5, index.gripper_closed, index.gripper_open)
     ctrl = ctrl.at[index.gripper_act_id].set(grip)
-    new_state = ControllerState(integral=integral.astype(jnp.float32), prev_error=e.astype(jnp.float32),
-                                ref_pos=r.astype(jnp.float32), ref_vel=v.astype(jnp.float32),
-                                ref_yaw=jnp.asarray(yaw, jnp.float32))
+    new_state = ControllerState(
+        integral=integral.astype(jnp.float32),
+        prev_error=e.astype(jnp.float32),
+        ref_pos=r.astype(jnp.float32),
+        ref_vel=v.astype(jnp.float32),
+        ref_yaw=jnp.asarray(yaw, jnp.float32),
+    )
     return ctrl, new_state
 
 
-def hold(mx: mjx.Model, data: mjx.Data, ctrl_state: ControllerState, target_pos: jax.Array,
-         target_yaw: jax.Array, gripper: jax.Array, n_substeps: int, params: ControllerParams,
-         index: ModelIndex) -> tuple[mjx.Data, ControllerState]:
+def hold(
+    mx: mjx.Model,
+    data: mjx.Data,
+    ctrl_state: ControllerState,
+    target_pos: jax.Array,
+    target_yaw: jax.Array,
+    gripper: jax.Array,
+    n_substeps: int,
+    params: ControllerParams,
+    index: ModelIndex,
+) -> tuple[mjx.Data, ControllerState]:
     """Hold one target for ``n_substeps`` physics steps, updating the controller every step."""
 
     def substep(carry, _):

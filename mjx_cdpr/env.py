@@ -15,9 +15,12 @@ every physics substep. Success ends the episode (done = 1); truncation at
 config.episode_decisions is the EpisodeWrapper's job. Rendering (config.render) needs
 impl="warp" (see rendering.py); `split` picks the train or eval seed stream for scenes.
 """
+
 from __future__ import annotations
 
 from mjx_cdpr.rendering import CAMERAS, BatchRenderer  # first: it quiets Warp before MJX loads it
+
+# isort: split
 
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
@@ -48,8 +51,7 @@ class EnvState:
 
 
 class CDPREnv(Env):
-    def __init__(self, config: EnvConfig, num_worlds: int = 1, split: str = "train",
-                 render_devices=None):
+    def __init__(self, config: EnvConfig, num_worlds: int = 1, split: str = "train", render_devices=None):
         config.validate()
         if split not in SPLITS:
             raise ValueError(f"split={split!r} must be one of {SPLITS}")
@@ -63,17 +65,23 @@ class CDPREnv(Env):
         self.mx = mjx.put_model(self.mj_model, impl=config.impl)
         if config.impl == "warp":
             self.mx = _quiet_linesearch(self.mx)
-            self._data_template = mjx.make_data(self.mj_model, impl="warp",
-                                                naconmax=num_worlds * config.warp_contacts_per_world,
-                                                njmax=config.warp_constraints_per_world)
+            self._data_template = mjx.make_data(
+                self.mj_model,
+                impl="warp",
+                naconmax=num_worlds * config.warp_contacts_per_world,
+                njmax=config.warp_constraints_per_world,
+            )
         else:
             self._data_template = mjx.make_data(self.mj_model, impl="jax")
         self.n_substeps = self.index.n_substeps(config.ctrl_dt)
         self.controller_params = cdpr_controller.DEFAULT_PARAMS
         self.bounds = cdpr_actions.workspace_bounds(self.index)
         self.layout = scenes.layout_from_model(self.mj_model, self.index)
-        self.renderer = (BatchRenderer(self.mj_model, num_worlds, config.image_size, CAMERAS, render_devices)
-                         if config.render else None)
+        self.renderer = (
+            BatchRenderer(self.mj_model, num_worlds, config.image_size, CAMERAS, render_devices)
+            if config.render
+            else None
+        )
 
     # --- brax Env interface -------------------------------------------------------------
     @property
@@ -121,9 +129,17 @@ class CDPREnv(Env):
         def sub_action(carry, sub):
             ps, succeeded = carry
             target = cdpr_actions.apply_subaction(ps.target, sub, self.bounds)
-            data, ctrl = cdpr_controller.hold(model, ps.data, ps.controller, target.pos, target.yaw,
-                                              target.gripper, self.n_substeps, self.controller_params,
-                                              self.index)
+            data, ctrl = cdpr_controller.hold(
+                model,
+                ps.data,
+                ps.controller,
+                target.pos,
+                target.yaw,
+                target.gripper,
+                self.n_substeps,
+                self.controller_params,
+                self.index,
+            )
             ps = ps.replace(data=data, controller=ctrl, target=target)
             distance, ok, tight = self._measure(ps)
             live = 1.0 - succeeded  # no reward after success: the episode is over
@@ -132,15 +148,18 @@ class CDPREnv(Env):
             ps = ps.replace(distance=distance)
             return (ps, jnp.maximum(succeeded, ok)), (terms, tight)
 
-        (ps, succeeded), (terms, tight) = jax.lax.scan(
-            sub_action, (state.pipeline_state, jnp.zeros(())), clean)
+        (ps, succeeded), (terms, tight) = jax.lax.scan(sub_action, (state.pipeline_state, jnp.zeros(())), clean)
         terms = {name: jnp.sum(value) for name, value in terms.items()}
         reward = rewards.total_reward(terms)
         obs, ps = self._observe(ps, model)
         privileged = self._privileged(ps)
-        metrics = dict(terms, success=succeeded, distance=ps.distance,
-                       nan_actions=nan_count.astype(jnp.float32),
-                       success_tight=jnp.max(tight))
+        metrics = dict(
+            terms,
+            success=succeeded,
+            distance=ps.distance,
+            nan_actions=nan_count.astype(jnp.float32),
+            success_tight=jnp.max(tight),
+        )
         # Keeps later renderer calls (e.g. a reset after this step) ordered after this one.
         obs, reward, succeeded, metrics = jax.lax.optimization_barrier((obs, reward, succeeded, metrics))
         info = dict(state.info, success=succeeded, privileged=privileged)
@@ -153,9 +172,11 @@ class CDPREnv(Env):
         if action.shape == (chunk * ACTION_DIM,):
             action = action.reshape(chunk, ACTION_DIM)
         if action.shape != (chunk, ACTION_DIM):
-            raise ValueError(f"action shape {action.shape} is wrong: CDPREnv.step takes one world's chunk of "
-                             f"shape ({chunk}, {ACTION_DIM}) or ({chunk * ACTION_DIM},) (batched envs add a "
-                             f"leading world axis)")
+            raise ValueError(
+                f"action shape {action.shape} is wrong: CDPREnv.step takes one world's chunk of "
+                f"shape ({chunk}, {ACTION_DIM}) or ({chunk * ACTION_DIM},) (batched envs add a "
+                f"leading world axis)"
+            )
         return action
 
     def _model_for(self, scene: scenes.Scene) -> mjx.Model:
@@ -175,8 +196,9 @@ class CDPREnv(Env):
         return data.xpos[jnp.asarray(self.index.object_body_ids)]
 
     def _target_pos(self, ps: EnvState) -> jax.Array:
-        return tasks.target_position(ps.instruction, ps.start_pos, self._object_pos(ps.data),
-                                     self.config.direction_goal_distance)
+        return tasks.target_position(
+            ps.instruction, ps.start_pos, self._object_pos(ps.data), self.config.direction_goal_distance
+        )
 
     def _measure(self, ps: EnvState) -> tuple[jax.Array, jax.Array, jax.Array]:
         """(distance to target, success, tight success) of the current physics state."""
@@ -195,8 +217,7 @@ class CDPREnv(Env):
         ee = self._ee_pos(data)
         ps = EnvState(
             data=data,
-            controller=cdpr_controller.init_controller_state(self.controller_params, self.index,
-                                                             scene.ee_start, data),
+            controller=cdpr_controller.init_controller_state(self.controller_params, self.index, scene.ee_start, data),
             target=cdpr_actions.init_target(scene.ee_start),
             scene=scene,
             instruction=jnp.asarray(instruction, jnp.int32),
@@ -225,8 +246,14 @@ class CDPREnv(Env):
     def _privileged(self, ps: EnvState) -> dict:
         slots = jnp.clip(ps.scene.object_ids, 0)
         object_pos = jnp.where((ps.scene.object_ids >= 0)[:, None], self._object_pos(ps.data)[slots], 0.0)
-        return {"ee_pos": self._ee_pos(ps.data), "start_pos": ps.start_pos, "target_pos": self._target_pos(ps),
-                "object_pos": object_pos, "object_ids": ps.scene.object_ids, "instruction": ps.instruction}
+        return {
+            "ee_pos": self._ee_pos(ps.data),
+            "start_pos": ps.start_pos,
+            "target_pos": self._target_pos(ps),
+            "object_pos": object_pos,
+            "object_ids": ps.scene.object_ids,
+            "instruction": ps.instruction,
+        }
 
 
 def _quiet_linesearch(mx: mjx.Model) -> mjx.Model:
@@ -234,6 +261,7 @@ def _quiet_linesearch(mx: mjx.Model) -> mjx.Model:
     now and then in a few worlds of thousands, each step still improves the solution), burying the
     trainer's progress. Buffer-overflow warnings stay on: those mean dropped contacts/constraints."""
     from mujoco.mjx.third_party.mujoco_warp._src.types import OverflowType
+
     impl = mx.opt._impl
     quiet = impl.replace(warn_overflow=int(impl.warn_overflow) & ~int(OverflowType.LS_ITERATIONS))
     return mx.replace(opt=mx.opt.replace(_impl=quiet))
@@ -261,8 +289,9 @@ class AutoResetWrapper(Wrapper):
         # The fields brax's EpisodeWrapper.reset adds, so EpisodeWrapper.step works on this state.
         zeros = jnp.zeros(rng.shape[:-1])
         episode_metrics = {"sum_reward": zeros, "length": zeros, **{name: zeros for name in state.metrics}}
-        state.info.update(steps=zeros, truncation=zeros, episode_done=zeros, episode_metrics=episode_metrics,
-                          reset_rng=keys[:, 1])
+        state.info.update(
+            steps=zeros, truncation=zeros, episode_done=zeros, episode_metrics=episode_metrics, reset_rng=keys[:, 1]
+        )
         return state
 
     def step(self, state: State, action: jax.Array) -> State:
@@ -277,11 +306,15 @@ class AutoResetWrapper(Wrapper):
 
         def with_resets():
             fresh = self.env.reset(keys[:, 0])
-            return select_where(done, (fresh.pipeline_state, fresh.obs, fresh.info["privileged"]),
-                                (state.pipeline_state, state.obs, state.info["privileged"]))
+            return select_where(
+                done,
+                (fresh.pipeline_state, fresh.obs, fresh.info["privileged"]),
+                (state.pipeline_state, state.obs, state.info["privileged"]),
+            )
 
         pipeline_state, obs, privileged = jax.lax.cond(
-            jnp.any(done), with_resets, lambda: (state.pipeline_state, state.obs, state.info["privileged"]))
+            jnp.any(done), with_resets, lambda: (state.pipeline_state, state.obs, state.info["privileged"])
+        )
         info = dict(state.info, reset_rng=keys[:, 1], privileged=privileged)
         return state.replace(pipeline_state=pipeline_state, obs=obs, info=info)
 

@@ -13,9 +13,10 @@ reads geometry poses from Warp data, so rendering a JAX-impl simulation is not s
 impl="warp"). Per-world visual randomisation works by batching model fields the renderer reads
 (geom_rgba, light_*, cam_*) along the world axis, e.g. `mx.replace(geom_rgba=...)` inside vmap.
 """
+
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import warp
 
@@ -37,8 +38,14 @@ CAMERAS = ("overview", "wrist")
 
 
 class BatchRenderer:
-    def __init__(self, mj_model: mujoco.MjModel, num_worlds: int, image_size: int,
-                 camera_names: Sequence[str], devices: Sequence[str] | None = None):
+    def __init__(
+        self,
+        mj_model: mujoco.MjModel,
+        num_worlds: int,
+        image_size: int,
+        camera_names: Sequence[str],
+        devices: Sequence[str] | None = None,
+    ):
         if num_worlds < 1:
             raise ValueError(f"num_worlds={num_worlds} must be >= 1")
         ids = []

@@ -9,6 +9,7 @@ API:
     reward_terms(prev_distance, distance, success, action, config) -> dict of float32 terms.
     total_reward(terms)                     the sum of the terms.
 """
+
 from __future__ import annotations
 
 import jax

@@ -42,12 +42,13 @@ Conventions: the "EE position" is the EE base body origin; the cables attach ``i
 ``slider_dl_dq`` * slider position, with ``slider_dl_dq`` == 1 by construction (each winch slides along
 its cable's horizontal exit line).
 """
+
 from __future__ import annotations
 
 import dataclasses
 import os
 from pathlib import Path
-from typing import Any, Optional
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -88,72 +89,72 @@ class ModelIndex:
     nv: int
     nu: int
     timestep: float
-    gravity: float                   # magnitude of gravity (along -z), m/s^2
-    qpos0: np.ndarray                # (nq,) model default qpos (objects parked)
+    gravity: float  # magnitude of gravity (along -z), m/s^2
+    qpos0: np.ndarray  # (nq,) model default qpos (objects parked)
     # cables / winches
-    tendon_ids: np.ndarray           # (4,)
-    slider_joint_ids: np.ndarray     # (4,)
-    slider_qpos_adr: np.ndarray      # (4,)
-    slider_dof_adr: np.ndarray       # (4,)
-    slider_act_ids: np.ndarray       # (4,)
-    slider_ctrl_range: np.ndarray    # (4, 2)
-    slider_kp: np.ndarray            # (4,) servo stiffness of each winch (N/m)
-    slider_kv: np.ndarray            # (4,) servo damping of each winch (N s/m)
-    slider_damping: np.ndarray       # (4,) joint damping of each winch slider (N s/m)
-    slider_mass: np.ndarray          # (4,) moving mass of each winch slider (kg, incl. armature)
-    cable_max_length: np.ndarray     # (4,) tendon upper length limit (4.235)
-    cable_const: np.ndarray          # (4,) tendon length not on the EE side and not slider travel
-    slider_dl_dq: np.ndarray         # (4,) d(tendon length)/d(slider position), == 1
-    pulley_pos: np.ndarray           # (4, 3) top pulley centres
-    pulley_mat: np.ndarray           # (4, 3, 3) top pulley frames (columns = local axes; z = cylinder axis)
-    pulley_radius: np.ndarray        # (4,)
-    pulley_side: np.ndarray          # (4, 3) top pulley sidesite positions (choose the wrap side)
-    cable_mid: np.ndarray            # (4, 3) mid-height site of each cable (end of its EE-side length)
-    anchors: np.ndarray              # (4, 3) top pulley contact points for the EE at its XML pose (0, 0, 0.4)
-    attach_offset: np.ndarray        # (3,) topcenter site in the EE base frame
+    tendon_ids: np.ndarray  # (4,)
+    slider_joint_ids: np.ndarray  # (4,)
+    slider_qpos_adr: np.ndarray  # (4,)
+    slider_dof_adr: np.ndarray  # (4,)
+    slider_act_ids: np.ndarray  # (4,)
+    slider_ctrl_range: np.ndarray  # (4, 2)
+    slider_kp: np.ndarray  # (4,) servo stiffness of each winch (N/m)
+    slider_kv: np.ndarray  # (4,) servo damping of each winch (N s/m)
+    slider_damping: np.ndarray  # (4,) joint damping of each winch slider (N s/m)
+    slider_mass: np.ndarray  # (4,) moving mass of each winch slider (kg, incl. armature)
+    cable_max_length: np.ndarray  # (4,) tendon upper length limit (4.235)
+    cable_const: np.ndarray  # (4,) tendon length not on the EE side and not slider travel
+    slider_dl_dq: np.ndarray  # (4,) d(tendon length)/d(slider position), == 1
+    pulley_pos: np.ndarray  # (4, 3) top pulley centres
+    pulley_mat: np.ndarray  # (4, 3, 3) top pulley frames (columns = local axes; z = cylinder axis)
+    pulley_radius: np.ndarray  # (4,)
+    pulley_side: np.ndarray  # (4, 3) top pulley sidesite positions (choose the wrap side)
+    cable_mid: np.ndarray  # (4, 3) mid-height site of each cable (end of its EE-side length)
+    anchors: np.ndarray  # (4, 3) top pulley contact points for the EE at its XML pose (0, 0, 0.4)
+    attach_offset: np.ndarray  # (3,) topcenter site in the EE base frame
     # end effector
     ee_body_id: int
     ee_joint_id: int
-    ee_qpos_adr: int                 # free joint: pos at [adr:adr+3], quat at [adr+3:adr+7]
+    ee_qpos_adr: int  # free joint: pos at [adr:adr+3], quat at [adr+3:adr+7]
     ee_qvel_adr: int
-    ee_mass: float                   # total mass hanging on the cables (EE subtree)
-    ee_damping: float                # translational damping of the EE free joint (N s/m)
+    ee_mass: float  # total mass hanging on the cables (EE subtree)
+    ee_damping: float  # translational damping of the EE free joint (N s/m)
     topcenter_site_id: int
     gripper_site_id: int
     yaw_joint_id: int
     yaw_qpos_adr: int
     yaw_dof_adr: int
     yaw_act_id: int
-    yaw_range: np.ndarray            # (2,) rad
-    stabiliser_qpos_adr: int         # ball joint quat at [adr:adr+4]
-    gripper_joint_ids: np.ndarray    # (2,) right (actuated), left (coupled)
-    gripper_qpos_adr: np.ndarray     # (2,)
+    yaw_range: np.ndarray  # (2,) rad
+    stabiliser_qpos_adr: int  # ball joint quat at [adr:adr+4]
+    gripper_joint_ids: np.ndarray  # (2,) right (actuated), left (coupled)
+    gripper_qpos_adr: np.ndarray  # (2,)
     gripper_act_id: int
     gripper_open: float
     gripper_closed: float
-    ee_bottom_clearance: float       # EE base origin height above the lowest EE geom point
-    ee_geom_ids: np.ndarray          # visual geoms of the robot EE
+    ee_bottom_clearance: float  # EE base origin height above the lowest EE geom point
+    ee_geom_ids: np.ndarray  # visual geoms of the robot EE
     # objects
     object_names: tuple
-    object_body_ids: np.ndarray      # (8,)
-    object_joint_ids: np.ndarray     # (8,)
-    object_qpos_adr: np.ndarray      # (8,) free joint pos at [adr:adr+3], quat at [adr+3:adr+7]
-    object_qvel_adr: np.ndarray      # (8,)
-    object_geom_ids: tuple           # 8 numpy arrays: every visual geom of each object
+    object_body_ids: np.ndarray  # (8,)
+    object_joint_ids: np.ndarray  # (8,)
+    object_qpos_adr: np.ndarray  # (8,) free joint pos at [adr:adr+3], quat at [adr+3:adr+7]
+    object_qvel_adr: np.ndarray  # (8,)
+    object_geom_ids: tuple  # 8 numpy arrays: every visual geom of each object
     object_main_geom_ids: np.ndarray  # (8,) the main body ("skin") geom of each object
     object_collision_geom_ids: np.ndarray  # (8,) the collision proxy of each object
-    object_rest_z: np.ndarray        # (8,) body-origin z that rests an upright object on the table
-    object_radius: np.ndarray        # (8,) horizontal radius of each object's collision proxy
-    park_positions: np.ndarray       # (8, 3) == PARK_POSITIONS
+    object_rest_z: np.ndarray  # (8,) body-origin z that rests an upright object on the table
+    object_radius: np.ndarray  # (8,) horizontal radius of each object's collision proxy
+    park_positions: np.ndarray  # (8, 3) == PARK_POSITIONS
     # world
     table_geom_id: int
     floor_geom_id: int
-    table_top: float                 # z of the table surface
-    table_half_size: np.ndarray      # (2,) table half extents in x, y
+    table_top: float  # z of the table surface
+    table_half_size: np.ndarray  # (2,) table half extents in x, y
     overview_cam_id: int
     wrist_cam_id: int
-    camera_names: tuple              # ("overview", "wrist") in camera-id order
-    light_ids: np.ndarray            # (nlight,)
+    camera_names: tuple  # ("overview", "wrist") in camera-id order
+    light_ids: np.ndarray  # (nlight,)
 
     @property
     def n_objects(self) -> int:
@@ -185,7 +186,7 @@ def _setting(config: Any, name: str, value: Any, default: Any) -> Any:
     return default
 
 
-def build_spec(assets_dir: Optional[os.PathLike] = None, object_collisions: bool = True) -> mujoco.MjSpec:
+def build_spec(assets_dir: os.PathLike | None = None, object_collisions: bool = True) -> mujoco.MjSpec:
     """The robot spec with all eight objects attached (parked). Raises FileNotFoundError on missing files."""
     assets = Path(assets_dir) if assets_dir is not None else ASSETS_DIR
     spec = mujoco.MjSpec.from_file(str(_require(assets / ROBOT_XML, "robot MJCF")))
@@ -210,12 +211,12 @@ def build_spec(assets_dir: Optional[os.PathLike] = None, object_collisions: bool
 def build_model(
     config: Any = None,
     *,
-    timestep: Optional[float] = None,
-    integrator: Optional[str] = None,
-    iterations: Optional[int] = None,
-    ls_iterations: Optional[int] = None,
-    object_collisions: Optional[bool] = None,
-    assets_dir: Optional[os.PathLike] = None,
+    timestep: float | None = None,
+    integrator: str | None = None,
+    iterations: int | None = None,
+    ls_iterations: int | None = None,
+    object_collisions: bool | None = None,
+    assets_dir: os.PathLike | None = None,
 ) -> tuple[mujoco.MjModel, ModelIndex]:
     """Compose robot + objects and compile. See the module docstring."""
     timestep = float(_setting(config, "timestep", timestep, DEFAULT_TIMESTEP))
@@ -245,9 +246,15 @@ def _id(m: mujoco.MjModel, obj: mujoco.mjtObj, name: str) -> int:
 
 def make_index(m: mujoco.MjModel) -> ModelIndex:
     """Read ids, addresses and cable geometry off a compiled CDPR model."""
-    J, B, G, S, T, A, C = (mujoco.mjtObj.mjOBJ_JOINT, mujoco.mjtObj.mjOBJ_BODY, mujoco.mjtObj.mjOBJ_GEOM,
-                           mujoco.mjtObj.mjOBJ_SITE, mujoco.mjtObj.mjOBJ_TENDON,
-                           mujoco.mjtObj.mjOBJ_ACTUATOR, mujoco.mjtObj.mjOBJ_CAMERA)
+    J, B, G, S, T, A, C = (
+        mujoco.mjtObj.mjOBJ_JOINT,
+        mujoco.mjtObj.mjOBJ_BODY,
+        mujoco.mjtObj.mjOBJ_GEOM,
+        mujoco.mjtObj.mjOBJ_SITE,
+        mujoco.mjtObj.mjOBJ_TENDON,
+        mujoco.mjtObj.mjOBJ_ACTUATOR,
+        mujoco.mjtObj.mjOBJ_CAMERA,
+    )
     i4 = range(NUM_CABLES)
     tendon_ids = np.array([_id(m, T, f"cable{i}") for i in i4])
     slider_j = np.array([_id(m, J, f"winch{i}") for i in i4])
@@ -270,8 +277,9 @@ def make_index(m: mujoco.MjModel) -> ModelIndex:
     pulley_side = np.array([d.site_xpos[_id(m, S, f"rotor{i}_side")] for i in i4])
     cable_mid = np.array([d.site_xpos[_id(m, S, f"cable{i}_mid")] for i in i4])
     radius = m.geom_size[rotor, 0].copy()
-    geo = dict(pulley_pos=pulley_pos, pulley_mat=pulley_mat, pulley_radius=radius,
-               pulley_side=pulley_side, cable_mid=cable_mid)
+    geo = dict(
+        pulley_pos=pulley_pos, pulley_mat=pulley_mat, pulley_radius=radius, pulley_side=pulley_side, cable_mid=cable_mid
+    )
     ee_side, w0, _ = _cable_geometry(geo, d.site_xpos[topcenter], xp=np)
     slider_q = d.qpos[m.jnt_qposadr[slider_j]]
     cable_const = d.ten_length[tendon_ids] - ee_side - slider_q
@@ -310,35 +318,66 @@ def make_index(m: mujoco.MjModel) -> ModelIndex:
     yaw_act = _id(m, A, "yaw")
     anchors = np.asarray(w0)
     idx = ModelIndex(
-        nq=m.nq, nv=m.nv, nu=m.nu, timestep=float(m.opt.timestep),
-        gravity=float(-m.opt.gravity[2]), qpos0=m.qpos0.copy(),
-        tendon_ids=tendon_ids, slider_joint_ids=slider_j, slider_qpos_adr=m.jnt_qposadr[slider_j].copy(),
-        slider_dof_adr=m.jnt_dofadr[slider_j].copy(), slider_act_ids=slider_act,
+        nq=m.nq,
+        nv=m.nv,
+        nu=m.nu,
+        timestep=float(m.opt.timestep),
+        gravity=float(-m.opt.gravity[2]),
+        qpos0=m.qpos0.copy(),
+        tendon_ids=tendon_ids,
+        slider_joint_ids=slider_j,
+        slider_qpos_adr=m.jnt_qposadr[slider_j].copy(),
+        slider_dof_adr=m.jnt_dofadr[slider_j].copy(),
+        slider_act_ids=slider_act,
         slider_ctrl_range=m.actuator_ctrlrange[slider_act].copy(),
         slider_kp=m.actuator_gainprm[slider_act, 0].copy(),
         slider_kv=-m.actuator_biasprm[slider_act, 2].copy(),
         slider_damping=m.dof_damping[m.jnt_dofadr[slider_j]].copy(),
         slider_mass=(m.body_mass[m.jnt_bodyid[slider_j]] + m.dof_armature[m.jnt_dofadr[slider_j]]).copy(),
-        cable_max_length=m.tendon_range[tendon_ids, 1].copy(), cable_const=cable_const,
-        slider_dl_dq=dl_dq, **geo, anchors=anchors, attach_offset=attach_offset,
-        ee_body_id=ee_body, ee_joint_id=ee_joint, ee_qpos_adr=int(m.jnt_qposadr[ee_joint]),
-        ee_qvel_adr=int(m.jnt_dofadr[ee_joint]), ee_mass=ee_mass,
-        ee_damping=float(m.dof_damping[m.jnt_dofadr[ee_joint]]), topcenter_site_id=topcenter,
-        gripper_site_id=_id(m, S, "gripper_center"), yaw_joint_id=yaw_j,
-        yaw_qpos_adr=int(m.jnt_qposadr[yaw_j]), yaw_dof_adr=int(m.jnt_dofadr[yaw_j]), yaw_act_id=yaw_act,
+        cable_max_length=m.tendon_range[tendon_ids, 1].copy(),
+        cable_const=cable_const,
+        slider_dl_dq=dl_dq,
+        **geo,
+        anchors=anchors,
+        attach_offset=attach_offset,
+        ee_body_id=ee_body,
+        ee_joint_id=ee_joint,
+        ee_qpos_adr=int(m.jnt_qposadr[ee_joint]),
+        ee_qvel_adr=int(m.jnt_dofadr[ee_joint]),
+        ee_mass=ee_mass,
+        ee_damping=float(m.dof_damping[m.jnt_dofadr[ee_joint]]),
+        topcenter_site_id=topcenter,
+        gripper_site_id=_id(m, S, "gripper_center"),
+        yaw_joint_id=yaw_j,
+        yaw_qpos_adr=int(m.jnt_qposadr[yaw_j]),
+        yaw_dof_adr=int(m.jnt_dofadr[yaw_j]),
+        yaw_act_id=yaw_act,
         yaw_range=m.jnt_range[yaw_j].copy(),
         stabiliser_qpos_adr=int(m.jnt_qposadr[_id(m, J, "ee_stabiliser")]),
-        gripper_joint_ids=grip_j, gripper_qpos_adr=m.jnt_qposadr[grip_j].copy(),
-        gripper_act_id=_id(m, A, "gripper"), gripper_open=GRIPPER_OPEN, gripper_closed=GRIPPER_CLOSED,
-        ee_bottom_clearance=ee_bottom, ee_geom_ids=np.array([g for g in ee_geoms if m.geom_group[g] <= 2]),
-        object_names=OBJECT_NAMES, object_body_ids=obj_body, object_joint_ids=obj_joint,
-        object_qpos_adr=m.jnt_qposadr[obj_joint].copy(), object_qvel_adr=m.jnt_dofadr[obj_joint].copy(),
-        object_geom_ids=tuple(obj_geoms), object_main_geom_ids=np.array(main_geoms),
-        object_collision_geom_ids=np.array(coll_geoms), object_rest_z=np.array(rest_z),
-        object_radius=np.array(obj_radius), park_positions=PARK_POSITIONS.copy(),
-        table_geom_id=table, floor_geom_id=_id(m, G, "floor"), table_top=table_top,
+        gripper_joint_ids=grip_j,
+        gripper_qpos_adr=m.jnt_qposadr[grip_j].copy(),
+        gripper_act_id=_id(m, A, "gripper"),
+        gripper_open=GRIPPER_OPEN,
+        gripper_closed=GRIPPER_CLOSED,
+        ee_bottom_clearance=ee_bottom,
+        ee_geom_ids=np.array([g for g in ee_geoms if m.geom_group[g] <= 2]),
+        object_names=OBJECT_NAMES,
+        object_body_ids=obj_body,
+        object_joint_ids=obj_joint,
+        object_qpos_adr=m.jnt_qposadr[obj_joint].copy(),
+        object_qvel_adr=m.jnt_dofadr[obj_joint].copy(),
+        object_geom_ids=tuple(obj_geoms),
+        object_main_geom_ids=np.array(main_geoms),
+        object_collision_geom_ids=np.array(coll_geoms),
+        object_rest_z=np.array(rest_z),
+        object_radius=np.array(obj_radius),
+        park_positions=PARK_POSITIONS.copy(),
+        table_geom_id=table,
+        floor_geom_id=_id(m, G, "floor"),
+        table_top=table_top,
         table_half_size=m.geom_size[table][:2].copy(),
-        overview_cam_id=_id(m, C, "overview"), wrist_cam_id=_id(m, C, "wrist"),
+        overview_cam_id=_id(m, C, "overview"),
+        wrist_cam_id=_id(m, C, "wrist"),
         camera_names=tuple(m.camera(i).name for i in range(m.ncam)),
         light_ids=np.arange(m.nlight),
     )
@@ -438,13 +477,14 @@ def _cable_geometry(geo, attach, xp=jnp):
 def _segments_cross(p1, p2, p3, p4, xp=jnp):
     """Whether 2-D segments p1-p2 and p3-p4 intersect (MuJoCo's is_intersect)."""
     jnp = xp  # noqa: F811
-    det = (p4[..., 1] - p3[..., 1]) * (p2[..., 0] - p1[..., 0]) - (p4[..., 0] - p3[..., 0]) * (
-        p2[..., 1] - p1[..., 1])
+    det = (p4[..., 1] - p3[..., 1]) * (p2[..., 0] - p1[..., 0]) - (p4[..., 0] - p3[..., 0]) * (p2[..., 1] - p1[..., 1])
     safe = jnp.where(jnp.abs(det) < _MINVAL, 1.0, det)
-    a = ((p4[..., 0] - p3[..., 0]) * (p1[..., 1] - p3[..., 1])
-         - (p4[..., 1] - p3[..., 1]) * (p1[..., 0] - p3[..., 0])) / safe
-    b = ((p2[..., 0] - p1[..., 0]) * (p1[..., 1] - p3[..., 1])
-         - (p2[..., 1] - p1[..., 1]) * (p1[..., 0] - p3[..., 0])) / safe
+    a = (
+        (p4[..., 0] - p3[..., 0]) * (p1[..., 1] - p3[..., 1]) - (p4[..., 1] - p3[..., 1]) * (p1[..., 0] - p3[..., 0])
+    ) / safe
+    b = (
+        (p2[..., 0] - p1[..., 0]) * (p1[..., 1] - p3[..., 1]) - (p2[..., 1] - p1[..., 1]) * (p1[..., 0] - p3[..., 0])
+    ) / safe
     hit = (a >= 0) & (a <= 1) & (b >= 0) & (b <= 1)
     return jnp.where(jnp.abs(det) < _MINVAL, False, hit)
 
@@ -491,13 +531,13 @@ def split_force(pinv: jax.Array, null: jax.Array, force: jax.Array) -> jax.Array
     """The split of ``force`` (..., 3) whose smallest tension is largest (see ``tension_basis``)."""
     t0 = jnp.einsum("...cj,...j->...c", pinv, force)
     # maximise min_i (t0_i + a n_i): the optimum is where a rising and a falling line cross
-    num = t0[..., None, :] - t0[..., :, None]           # [i, j] = t0_j - t0_i
-    den = null[..., :, None] - null[..., None, :]       # [i, j] = n_i - n_j
+    num = t0[..., None, :] - t0[..., :, None]  # [i, j] = t0_j - t0_i
+    den = null[..., :, None] - null[..., None, :]  # [i, j] = n_i - n_j
     ok = jnp.abs(den) > 1e-9
     a = jnp.where(ok, num / jnp.where(ok, den, 1.0), 0.0)
     a = a.reshape(a.shape[:-2] + (-1,))
     a = jnp.concatenate([a, jnp.zeros(a.shape[:-1] + (1,))], -1)
-    t_all = t0[..., None, :] + a[..., :, None] * null[..., None, :]   # (..., candidates, 4)
+    t_all = t0[..., None, :] + a[..., :, None] * null[..., None, :]  # (..., candidates, 4)
     best = jnp.argmax(jnp.min(t_all, -1), -1)
     return jnp.take_along_axis(t_all, best[..., None, None], -2)[..., 0, :]
 
@@ -523,8 +563,9 @@ def object_gravcomp(index: ModelIndex, body_gravcomp: jax.Array, present: jax.Ar
     return jnp.asarray(body_gravcomp).at[jnp.asarray(index.object_body_ids)].set(held)
 
 
-def reset_qpos(index: ModelIndex, ee_pos: jax.Array, ee_yaw: jax.Array,
-               object_pos: jax.Array) -> tuple[jax.Array, jax.Array]:
+def reset_qpos(
+    index: ModelIndex, ee_pos: jax.Array, ee_yaw: jax.Array, object_pos: jax.Array
+) -> tuple[jax.Array, jax.Array]:
     """(qpos, ctrl) for an EE at ``ee_pos`` with tool yaw ``ee_yaw`` and objects at ``object_pos`` (8, 3).
 
     Orientations are upright (identity quaternions), the gripper is open and each winch slider sits
@@ -536,10 +577,10 @@ def reset_qpos(index: ModelIndex, ee_pos: jax.Array, ee_yaw: jax.Array,
     qpos = jnp.asarray(index.qpos0, jnp.float32)
     quat = jnp.array([1.0, 0.0, 0.0, 0.0], jnp.float32)
     a = index.ee_qpos_adr
-    qpos = qpos.at[a:a + 3].set(ee_pos).at[a + 3:a + 7].set(quat)
+    qpos = qpos.at[a : a + 3].set(ee_pos).at[a + 3 : a + 7].set(quat)
     qpos = qpos.at[index.yaw_qpos_adr].set(ee_yaw)
     s = index.stabiliser_qpos_adr
-    qpos = qpos.at[s:s + 4].set(quat)
+    qpos = qpos.at[s : s + 4].set(quat)
     qpos = qpos.at[index.gripper_qpos_adr].set(index.gripper_open)
     adr = index.object_qpos_adr[:, None]
     qpos = qpos.at[adr + np.arange(3)].set(object_pos)

@@ -15,6 +15,7 @@ Rejection sampling is jit-friendly: `config.scene_candidates` candidates are dra
 the first valid one is taken; if none is valid a fixed, valid-by-construction layout (EE at the
 centre, objects on a ring) is used and `Scene.fallback` is set.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -47,8 +48,9 @@ class SceneLayout:
     def __post_init__(self):
         for name in ("footprint_radius", "rest_z"):
             if np.shape(getattr(self, name)) != (NUM_OBJECTS,):
-                raise ValueError(f"SceneLayout.{name} must have shape ({NUM_OBJECTS},), "
-                                 f"got {np.shape(getattr(self, name))}")
+                raise ValueError(
+                    f"SceneLayout.{name} must have shape ({NUM_OBJECTS},), got {np.shape(getattr(self, name))}"
+                )
         if np.shape(self.park_pos) != (NUM_OBJECTS, 3):
             raise ValueError(f"SceneLayout.park_pos must have shape ({NUM_OBJECTS}, 3), got {np.shape(self.park_pos)}")
 
@@ -134,8 +136,9 @@ def _draw_candidate(key, config: EnvConfig, required_object):
     ids = order[: config.max_objects]
     count = jax.random.randint(k_count, (), config.min_objects, config.max_objects + 1)
     active = jnp.arange(config.max_objects) < count
-    xy = jax.random.uniform(k_xy, (config.max_objects, 2), minval=-config.object_xy_bound,
-                            maxval=config.object_xy_bound)
+    xy = jax.random.uniform(
+        k_xy, (config.max_objects, 2), minval=-config.object_xy_bound, maxval=config.object_xy_bound
+    )
     ee_xy = jax.random.uniform(k_ee, (2,), minval=-config.ee_start_xy_bound, maxval=config.ee_start_xy_bound)
     return ids, active, xy, ee_xy
 
@@ -162,8 +165,9 @@ def _sample_visuals(key, config: EnvConfig, layout: SceneLayout) -> Visuals:
     k_color, k_light, k_dir, k_cpos, k_crot = jax.random.split(key, 5)
     group = jnp.asarray(layout.jitter_group)
     n_groups = int(np.max(layout.jitter_group, initial=-1)) + 1
-    offsets = jax.random.uniform(k_color, (max(n_groups, 1), 3), minval=-config.color_jitter,
-                                 maxval=config.color_jitter)
+    offsets = jax.random.uniform(
+        k_color, (max(n_groups, 1), 3), minval=-config.color_jitter, maxval=config.color_jitter
+    )
     geom_offset = jnp.where((group >= 0)[:, None], offsets[jnp.clip(group, 0)], 0.0)
     rgb = jnp.clip(base.geom_rgba[:, :3] + geom_offset, 0.0, 1.0)
     nlight, ncam = base.light_dir.shape[0], base.cam_pos.shape[0]
@@ -171,10 +175,12 @@ def _sample_visuals(key, config: EnvConfig, layout: SceneLayout) -> Visuals:
     intensity = jax.random.uniform(k_light, (nlight, 1), minval=lo, maxval=hi)
     light_dir = base.light_dir + config.light_direction_noise * jax.random.normal(k_dir, (nlight, 3))
     light_dir = light_dir / jnp.maximum(jnp.linalg.norm(light_dir, axis=-1, keepdims=True), 1e-6)
-    cam_pos = base.cam_pos + jax.random.uniform(k_cpos, (ncam, 3), minval=-config.camera_position_noise,
-                                                maxval=config.camera_position_noise)
-    rotvec = jax.random.uniform(k_crot, (ncam, 3), minval=-config.camera_rotation_noise,
-                                maxval=config.camera_rotation_noise)
+    cam_pos = base.cam_pos + jax.random.uniform(
+        k_cpos, (ncam, 3), minval=-config.camera_position_noise, maxval=config.camera_position_noise
+    )
+    rotvec = jax.random.uniform(
+        k_crot, (ncam, 3), minval=-config.camera_rotation_noise, maxval=config.camera_rotation_noise
+    )
     angle = jnp.linalg.norm(rotvec, axis=-1)
     axis = rotvec / jnp.maximum(angle, 1e-9)[:, None]
     noise_quat = jax.vmap(brax_math.quat_rot_axis)(axis, angle)
@@ -194,13 +200,15 @@ def sample_scene(key, config: EnvConfig, layout: SceneLayout, required_object=-1
     k_candidates, k_visuals = jax.random.split(key)
     radius_all = jnp.asarray(layout.footprint_radius, jnp.float32)
     ids, active, xy, ee_xy = jax.vmap(lambda k: _draw_candidate(k, config, required_object))(
-        jax.random.split(k_candidates, config.scene_candidates))
+        jax.random.split(k_candidates, config.scene_candidates)
+    )
     valid = jax.vmap(lambda i, a, p, e: _placement_ok(p, e, radius_all[i], a, config))(ids, active, xy, ee_xy)
     first = jnp.argmax(valid)
     chosen = jax.tree.map(lambda x: x[first], (ids, active, xy, ee_xy))
     fallback = ~jnp.any(valid)
-    ids, active, xy, ee_xy = jax.tree.map(lambda c, f: jnp.where(fallback, f, c), chosen,
-                                          _fallback(config, required_object))
+    ids, active, xy, ee_xy = jax.tree.map(
+        lambda c, f: jnp.where(fallback, f, c), chosen, _fallback(config, required_object)
+    )
 
     park = jnp.asarray(layout.park_pos, jnp.float32)
     rest_z = jnp.asarray(layout.rest_z, jnp.float32)

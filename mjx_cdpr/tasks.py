@@ -13,6 +13,7 @@ API:
     success(id, ee_pos, start_pos, target_pos, config)          -> (success, success_tight) float32.
     sample_instruction(key, instruction_count, present)          uniform over the valid ids.
 """
+
 from __future__ import annotations
 
 import jax

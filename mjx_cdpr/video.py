@@ -9,6 +9,7 @@ API:
     write_mp4(path, frames, fps=None)   fps defaults to 1 / ctrl_dt (real time).
     render_rollout(path, config, key, **kw) -> info   both of the above.
 """
+
 from __future__ import annotations
 
 import functools

@@ -1,4 +1,5 @@
 """Policy configurations: `tiny` (CPU tests), `small` (one GPU, from scratch), `openvla-7b` (exact shapes)."""
+
 from __future__ import annotations
 
 import dataclasses
@@ -59,30 +60,30 @@ class PolicyConfig:
     dino: ViTConfig
     siglip: ViTConfig
     llm: LlamaConfig
-    image_size: int = 224          # tower input resolution
+    image_size: int = 224  # tower input resolution
     patch_size: int = 14
-    input_size: int = 224          # camera resolution the model accepts (resized in-graph to image_size)
-    num_images: int = 2            # overview, then wrist
-    projector_dim: int = 8704      # fc1 width of the fused GELU projector
+    input_size: int = 224  # camera resolution the model accepts (resized in-graph to image_size)
+    num_images: int = 2  # overview, then wrist
+    projector_dim: int = 8704  # fc1 width of the fused GELU projector
     action_dim: int = 5
     chunk: int = 8
-    proprio_dim: int = 5           # 0: no proprio token
-    head_hidden: int = 4096        # MLPResNet and value-head width
+    proprio_dim: int = 5  # 0: no proprio token
+    head_hidden: int = 4096  # MLPResNet and value-head width
     head_blocks: int = 2
     use_film: bool = False
     value_head: bool = True
-    value_detach: bool = True      # value head on stop-gradient features (its loss leaves LoRA alone)
-    lora_rank: int = 32            # 0: no LoRA adapters
+    value_detach: bool = True  # value head on stop-gradient features (its loss leaves LoRA alone)
+    lora_rank: int = 32  # 0: no LoRA adapters
     lora_alpha: float = 16.0
     train_proprio: bool = True
-    train_base: bool = False       # True: every weight trains (from scratch), not only LoRA + heads
+    train_base: bool = False  # True: every weight trains (from scratch), not only LoRA + heads
     log_std_init: float = -1.2
     bos_id: int = 1
     eos_id: int = 2
     pad_id: int = 32000
-    dtype: str = "float32"         # compute dtype
-    param_dtype: str = "float32"   # trainable params (LoRA, heads, log-std)
-    base_dtype: str = "float32"    # frozen base weights
+    dtype: str = "float32"  # compute dtype
+    param_dtype: str = "float32"  # trainable params (LoRA, heads, log-std)
+    base_dtype: str = "float32"  # frozen base weights
     remat: bool = False
 
     def __post_init__(self):
@@ -129,19 +130,40 @@ class PolicyConfig:
 
     def sequence_length(self, prompt_len: int) -> int:
         """Multimodal sequence length for prompt tokens of length `prompt_len` (BOS included)."""
-        return (prompt_len + self.num_images * self.patches_per_image + int(self.proprio_dim > 0)
-                + self.num_action_tokens + 1)
+        return (
+            prompt_len
+            + self.num_images * self.patches_per_image
+            + int(self.proprio_dim > 0)
+            + self.num_action_tokens
+            + 1
+        )
 
 
 def _openvla_7b() -> PolicyConfig:
     return PolicyConfig(
         name="openvla-7b",
-        dino=ViTConfig(width=1024, depth=24, heads=16, mlp_dim=4096, num_registers=4, has_cls=True,
-                       layer_scale=True, mean=DINO_MEAN, std=DINO_STD),
+        dino=ViTConfig(
+            width=1024,
+            depth=24,
+            heads=16,
+            mlp_dim=4096,
+            num_registers=4,
+            has_cls=True,
+            layer_scale=True,
+            mean=DINO_MEAN,
+            std=DINO_STD,
+        ),
         siglip=ViTConfig(width=1152, depth=27, heads=16, mlp_dim=4304),
         llm=LlamaConfig(vocab_size=32064, hidden=4096, layers=32, heads=32, mlp_dim=11008),
-        image_size=224, patch_size=14, input_size=224, projector_dim=8704, head_hidden=4096,
-        dtype="bfloat16", param_dtype="float32", base_dtype="bfloat16", remat=True,
+        image_size=224,
+        patch_size=14,
+        input_size=224,
+        projector_dim=8704,
+        head_hidden=4096,
+        dtype="bfloat16",
+        param_dtype="float32",
+        base_dtype="bfloat16",
+        remat=True,
     )
 
 
@@ -150,12 +172,29 @@ def _small() -> PolicyConfig:
 
     return PolicyConfig(
         name="small",
-        dino=ViTConfig(width=192, depth=5, heads=3, mlp_dim=768, num_registers=4, has_cls=True,
-                       layer_scale=True, mean=DINO_MEAN, std=DINO_STD),
+        dino=ViTConfig(
+            width=192,
+            depth=5,
+            heads=3,
+            mlp_dim=768,
+            num_registers=4,
+            has_cls=True,
+            layer_scale=True,
+            mean=DINO_MEAN,
+            std=DINO_STD,
+        ),
         siglip=ViTConfig(width=192, depth=5, heads=3, mlp_dim=768),
         llm=LlamaConfig(vocab_size=WORD_VOCAB_SIZE, hidden=384, layers=4, heads=6, mlp_dim=1024),
-        image_size=64, patch_size=8, input_size=64, projector_dim=768, head_hidden=384,
-        lora_rank=0, train_base=True, bos_id=1, eos_id=2, pad_id=4,
+        image_size=64,
+        patch_size=8,
+        input_size=64,
+        projector_dim=768,
+        head_hidden=384,
+        lora_rank=0,
+        train_base=True,
+        bos_id=1,
+        eos_id=2,
+        pad_id=4,
     )
 
 
@@ -164,12 +203,29 @@ def _tiny() -> PolicyConfig:
 
     return PolicyConfig(
         name="tiny",
-        dino=ViTConfig(width=32, depth=3, heads=2, mlp_dim=64, num_registers=2, has_cls=True,
-                       layer_scale=True, mean=DINO_MEAN, std=DINO_STD),
+        dino=ViTConfig(
+            width=32,
+            depth=3,
+            heads=2,
+            mlp_dim=64,
+            num_registers=2,
+            has_cls=True,
+            layer_scale=True,
+            mean=DINO_MEAN,
+            std=DINO_STD,
+        ),
         siglip=ViTConfig(width=32, depth=3, heads=2, mlp_dim=64),
         llm=LlamaConfig(vocab_size=WORD_VOCAB_SIZE, hidden=64, layers=2, heads=4, mlp_dim=128),
-        image_size=32, patch_size=8, input_size=32, projector_dim=96, head_hidden=64,
-        lora_rank=4, lora_alpha=8.0, bos_id=1, eos_id=2, pad_id=4,
+        image_size=32,
+        patch_size=8,
+        input_size=32,
+        projector_dim=96,
+        head_hidden=64,
+        lora_rank=4,
+        lora_alpha=8.0,
+        bos_id=1,
+        eos_id=2,
+        pad_id=4,
     )
 
 

@@ -3,6 +3,7 @@
 mean: (..., chunk, action_dim) pre-tanh; log_std: broadcastable to it. Log-probs and entropies are summed
 over the chunk and action dims, giving one number per sample.
 """
+
 from __future__ import annotations
 
 import math
@@ -11,7 +12,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-ACTION_EPS = 1e-6      # actions are clipped to +-(1 - ACTION_EPS) before atanh
+ACTION_EPS = 1e-6  # actions are clipped to +-(1 - ACTION_EPS) before atanh
 _EVENT_AXES = (-2, -1)
 _HERMITE_NODES, _HERMITE_WEIGHTS = np.polynomial.hermite_e.hermegauss(32)  # for E over a standard normal
 

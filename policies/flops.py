@@ -1,5 +1,6 @@
 """Analytic model FLOPs per forward sample (2 FLOPs per multiply-add of every matmul, attention included;
 elementwise ops, norms and LoRA adapters excluded), for MFU."""
+
 from __future__ import annotations
 
 from policies.configs import PolicyConfig, ViTConfig
@@ -9,11 +10,13 @@ def _vit_flops(vit: ViTConfig, cfg: PolicyConfig) -> int:
     patches = cfg.patches_per_image
     tokens = patches + vit.num_prefix_tokens
     w = vit.width
-    patch_embed = 2 * patches * (cfg.patch_size ** 2 * 3) * w
-    per_block = (2 * tokens * w * 3 * w          # qkv
-                 + 2 * 2 * tokens * tokens * w    # scores + weighted sum
-                 + 2 * tokens * w * w             # proj
-                 + 2 * 2 * tokens * w * vit.mlp_dim)
+    patch_embed = 2 * patches * (cfg.patch_size**2 * 3) * w
+    per_block = (
+        2 * tokens * w * 3 * w  # qkv
+        + 2 * 2 * tokens * tokens * w  # scores + weighted sum
+        + 2 * tokens * w * w  # proj
+        + 2 * 2 * tokens * w * vit.mlp_dim
+    )
     film = 2 * 2 * cfg.llm.hidden * w if cfg.use_film else 0
     return patch_embed + vit.num_blocks_used * (per_block + film)
 

@@ -1,4 +1,5 @@
 """OFT heads (L1 MLPResNet action head, proprio projector) and the RL value head (spec §4, §8)."""
+
 from __future__ import annotations
 
 import jax
@@ -24,7 +25,8 @@ class MLPResNetBlock(nnx.Module):
 
 
 class L1ActionHead(nnx.Module):
-    """MLPResNet: LayerNorm(action_dim*D) -> Linear(head_hidden) -> ReLU -> blocks -> LayerNorm -> Linear(action_dim)."""
+    """MLPResNet: LayerNorm(action_dim*D) -> Linear(head_hidden) -> ReLU -> blocks -> LayerNorm
+    -> Linear(action_dim)."""
 
     def __init__(self, cfg: PolicyConfig, *, rngs):
         kw = dict(dtype=cfg.compute_dtype, param_dtype=cfg.trainable_dtype, rngs=rngs)

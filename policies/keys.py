@@ -5,6 +5,7 @@ every draw updates that Variable, which costs time linear in the trace so far, s
 is quadratic (minutes). KeyStream counts in Python: each draw is one fold_in. It offers the `.params()`
 call that nnx layers use, so it can be passed as their `rngs`.
 """
+
 from __future__ import annotations
 
 import jax

@@ -1,4 +1,5 @@
 """Llama decoder run bidirectionally (OFT): RoPE over the whole sequence, float32 RMSNorm, SwiGLU, no biases."""
+
 from __future__ import annotations
 
 import jax
@@ -28,15 +29,22 @@ def rope(x: jax.Array, positions: jax.Array, theta: float) -> jax.Array:
     emb = jnp.concatenate([freqs, freqs], axis=-1)[:, :, None, :]
     cos, sin = jnp.cos(emb), jnp.sin(emb)
     x32 = x.astype(jnp.float32)
-    rotated = jnp.concatenate([-x32[..., dim // 2:], x32[..., :dim // 2]], axis=-1)
+    rotated = jnp.concatenate([-x32[..., dim // 2 :], x32[..., : dim // 2]], axis=-1)
     return (x32 * cos + rotated * sin).astype(x.dtype)
 
 
 class LlamaBlock(nnx.Module):
     def __init__(self, cfg: PolicyConfig, *, rngs):
         llm = cfg.llm
-        dense = dict(use_bias=False, rank=cfg.lora_rank, alpha=cfg.lora_alpha, dtype=cfg.compute_dtype,
-                     param_dtype=cfg.frozen_dtype, lora_dtype=cfg.trainable_dtype, rngs=rngs)
+        dense = dict(
+            use_bias=False,
+            rank=cfg.lora_rank,
+            alpha=cfg.lora_alpha,
+            dtype=cfg.compute_dtype,
+            param_dtype=cfg.frozen_dtype,
+            lora_dtype=cfg.trainable_dtype,
+            rngs=rngs,
+        )
         self.heads, self.theta = llm.heads, llm.rope_theta
         self.input_layernorm = RMSNorm(llm.hidden, llm.rms_eps, param_dtype=cfg.frozen_dtype)
         self.q_proj = LoRALinear(llm.hidden, llm.hidden, **dense)
@@ -65,8 +73,9 @@ class Llama(nnx.Module):
     def __init__(self, cfg: PolicyConfig, *, rngs):
         llm = cfg.llm
         self.remat = cfg.remat
-        self.embed_tokens = nnx.Embed(llm.vocab_size, llm.hidden, dtype=cfg.compute_dtype,
-                                      param_dtype=cfg.frozen_dtype, rngs=rngs)
+        self.embed_tokens = nnx.Embed(
+            llm.vocab_size, llm.hidden, dtype=cfg.compute_dtype, param_dtype=cfg.frozen_dtype, rngs=rngs
+        )
         self.layers = nnx.List([LlamaBlock(cfg, rngs=rngs) for _ in range(llm.layers)])
         self.norm = RMSNorm(llm.hidden, llm.rms_eps, param_dtype=cfg.frozen_dtype)
 

@@ -1,10 +1,10 @@
 """LoRA as in OpenVLA-OFT: y = x W + b + (alpha / r) * (x A) B, Gaussian A, zero B, base W frozen."""
+
 from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
 from flax import nnx
-
 
 # LeCun normal without truncation: same variance, and far cheaper to compile per shape on CPU.
 DENSE_INIT = nnx.initializers.variance_scaling(1.0, "fan_in", "normal")
@@ -17,9 +17,19 @@ class LoRAParam(nnx.Param):
 class LoRALinear(nnx.Module):
     """Dense layer with an optional LoRA adapter (rank 0: plain dense). kernel is [in, out]."""
 
-    def __init__(self, in_features: int, out_features: int, *, use_bias: bool = True, rank: int = 0,
-                 alpha: float = 16.0, dtype=jnp.float32, param_dtype=jnp.float32,
-                 lora_dtype=jnp.float32, rngs):
+    def __init__(
+        self,
+        in_features: int,
+        out_features: int,
+        *,
+        use_bias: bool = True,
+        rank: int = 0,
+        alpha: float = 16.0,
+        dtype=jnp.float32,
+        param_dtype=jnp.float32,
+        lora_dtype=jnp.float32,
+        rngs,
+    ):
         self.in_features, self.out_features = in_features, out_features
         self.dtype = dtype
         kernel_key, lora_key = jax.random.split(rngs.params())

@@ -1,4 +1,5 @@
 """OpenVLA-OFT with RL heads: one bidirectional forward pass per action chunk (Contract 2)."""
+
 from __future__ import annotations
 
 import jax
@@ -6,8 +7,8 @@ import jax.numpy as jnp
 from flax import nnx, struct
 
 from policies.configs import PolicyConfig
-from policies.keys import KeyStream
 from policies.heads import L1ActionHead, ProprioProjector, ValueHead
+from policies.keys import KeyStream
 from policies.llama import Llama
 from policies.lora import LoRAParam
 from policies.projector import FusedGELUProjector
@@ -19,9 +20,9 @@ HEAD_MODULES = ("action_head", "value_head", "log_std")
 
 @struct.dataclass
 class PolicyOutput:
-    mean: jax.Array     # (B, chunk, action_dim) pre-tanh
+    mean: jax.Array  # (B, chunk, action_dim) pre-tanh
     log_std: jax.Array  # (chunk, action_dim)
-    value: jax.Array    # (B,)
+    value: jax.Array  # (B,)
 
 
 class OpenVLAOFT(nnx.Module):
@@ -69,8 +70,15 @@ class OpenVLAOFT(nnx.Module):
 
         # [BOS] [image + proprio tokens] [prompt after BOS, right-padded] [placeholders] [EOS]
         embeds = jnp.concatenate([token_embeds[:, :1], prefix, token_embeds[:, 1:], placeholders, eos], axis=1)
-        valid = jnp.concatenate([token_mask[:, :1], jnp.ones((batch, n_prefix), bool), token_mask[:, 1:],
-                                 jnp.ones((batch, n_act + 1), bool)], axis=1)
+        valid = jnp.concatenate(
+            [
+                token_mask[:, :1],
+                jnp.ones((batch, n_prefix), bool),
+                token_mask[:, 1:],
+                jnp.ones((batch, n_act + 1), bool),
+            ],
+            axis=1,
+        )
         # Positions count valid tokens only, so padding leaves every real token where it sits unpadded.
         positions = jnp.maximum(jnp.cumsum(valid, axis=1) - 1, 0)
         hidden = self.language_model(embeds, positions, valid)
@@ -78,20 +86,20 @@ class OpenVLAOFT(nnx.Module):
         # Action states start one token early, at "▁" (the last valid prompt token).
         marker = n_prefix + token_mask.sum(axis=1) - 1
         first_placeholder = n_prefix + prompt_len
-        index = jnp.concatenate([marker[:, None], jnp.broadcast_to(
-            first_placeholder + jnp.arange(n_act - 1), (batch, n_act - 1))], axis=1)
+        index = jnp.concatenate(
+            [marker[:, None], jnp.broadcast_to(first_placeholder + jnp.arange(n_act - 1), (batch, n_act - 1))], axis=1
+        )
         action_states = jnp.take_along_axis(hidden, index[..., None], axis=1)
         mean = self.action_head(action_states.reshape(batch, cfg.chunk, cfg.action_dim * cfg.llm.hidden))
 
         if self.value_head is not None:
-            value_states = hidden[:, first_placeholder:first_placeholder + cfg.action_dim]
+            value_states = hidden[:, first_placeholder : first_placeholder + cfg.action_dim]
             if cfg.value_detach:  # the value loss trains the value head only, not the shared LoRA trunk
                 value_states = jax.lax.stop_gradient(value_states)
             value = self.value_head(value_states.reshape(batch, -1)).astype(jnp.float32)
         else:
             value = jnp.zeros((batch,), jnp.float32)
-        return PolicyOutput(mean=mean.astype(jnp.float32), log_std=self.log_std[...].astype(jnp.float32),
-                            value=value)
+        return PolicyOutput(mean=mean.astype(jnp.float32), log_std=self.log_std[...].astype(jnp.float32), value=value)
 
 
 def trainable_filter(cfg: PolicyConfig):
@@ -115,8 +123,10 @@ def check_inputs(cfg: PolicyConfig, images, tokens, token_mask, proprio) -> None
     if channels != 3:
         raise ValueError(f"images must have 3 channels (RGB), got {channels} (shape {images.shape})")
     if (height, width) != (cfg.input_size, cfg.input_size):
-        raise ValueError(f"images are {height}x{width}, config {cfg.name!r} expects "
-                         f"{cfg.input_size}x{cfg.input_size} (set input_size)")
+        raise ValueError(
+            f"images are {height}x{width}, config {cfg.name!r} expects "
+            f"{cfg.input_size}x{cfg.input_size} (set input_size)"
+        )
     if n_images != cfg.num_images:
         raise ValueError(f"got {n_images} images per sample, config expects num_images={cfg.num_images}")
     if tokens.ndim != 2 or tokens.shape[0] != batch:

@@ -1,4 +1,5 @@
 """OpenVLA prompts and their token table (spec §4)."""
+
 from __future__ import annotations
 
 from collections.abc import Sequence
@@ -40,8 +41,10 @@ def tokenize_instructions(tokenizer, instructions: Sequence[str], max_len: int) 
     for row, instruction in enumerate(instructions):
         ids = prompt_token_ids(tokenizer, instruction)
         if len(ids) > max_len:
-            raise ValueError(f"prompt for instruction {instruction!r} is {len(ids)} tokens, longer than the "
-                             f"context max_len={max_len}")
-        tokens[row, :len(ids)] = ids
-        mask[row, :len(ids)] = True
+            raise ValueError(
+                f"prompt for instruction {instruction!r} is {len(ids)} tokens, longer than the "
+                f"context max_len={max_len}"
+            )
+        tokens[row, : len(ids)] = ids
+        mask[row, : len(ids)] = True
     return tokens, mask

@@ -3,6 +3,7 @@
 The word-level tokenizer keeps the Llama conventions: BOS prepended, a pad token, and a "▁" token
 that ends every prompt (see prompts.py).
 """
+
 from __future__ import annotations
 
 import os
@@ -15,10 +16,49 @@ SPECIAL_TOKENS = (UNK, BOS, EOS, MARKER, PAD)  # ids 0..4: bos 1, eos 2, "▁" 3
 
 _PROMPT_WORDS = ("in", ":", "what", "action", "should", "the", "robot", "take", "to", "?", "out")
 _INSTRUCTION_WORDS = (
-    "move", "go", "reach", "pick", "up", "place", "put", "push", "grasp", "lift", "touch", "on", "of", "a",
-    "left", "right", "forward", "backward", "down", "center", "centre", "front", "back", "towards", "near",
-    "apple", "baseball", "bowl", "cup", "mug", "peach", "pear", "plate", "object", "table", "gripper",
-    "open", "close", "stop", "and", "then", ",", ".",
+    "move",
+    "go",
+    "reach",
+    "pick",
+    "up",
+    "place",
+    "put",
+    "push",
+    "grasp",
+    "lift",
+    "touch",
+    "on",
+    "of",
+    "a",
+    "left",
+    "right",
+    "forward",
+    "backward",
+    "down",
+    "center",
+    "centre",
+    "front",
+    "back",
+    "towards",
+    "near",
+    "apple",
+    "baseball",
+    "bowl",
+    "cup",
+    "mug",
+    "peach",
+    "pear",
+    "plate",
+    "object",
+    "table",
+    "gripper",
+    "open",
+    "close",
+    "stop",
+    "and",
+    "then",
+    ",",
+    ".",
 )
 WORD_VOCAB: tuple[str, ...] = SPECIAL_TOKENS + tuple(dict.fromkeys(_PROMPT_WORDS + _INSTRUCTION_WORDS))
 WORD_VOCAB_SIZE = 64  # embedding rows for tiny/small (>= len(WORD_VOCAB), padded like the 7B's 32064)
@@ -33,7 +73,11 @@ def build_word_tokenizer() -> transformers.PreTrainedTokenizerFast:
     core.pre_tokenizer = pre_tokenizers.Whitespace()
     core.post_processor = processors.TemplateProcessing(single=f"{BOS} $A", special_tokens=[(BOS, vocab[BOS])])
     return transformers.PreTrainedTokenizerFast(
-        tokenizer_object=core, bos_token=BOS, eos_token=EOS, unk_token=UNK, pad_token=PAD,
+        tokenizer_object=core,
+        bos_token=BOS,
+        eos_token=EOS,
+        unk_token=UNK,
+        pad_token=PAD,
         additional_special_tokens=[MARKER],
     )
 
@@ -53,6 +97,8 @@ def tokenizer_for(config) -> transformers.PreTrainedTokenizerBase:
     """The built-in tokenizer matching a from-scratch config (tiny/small)."""
     ids = {BOS: config.bos_id, EOS: config.eos_id, PAD: config.pad_id}
     if config.llm.vocab_size != WORD_VOCAB_SIZE or any(WORD_VOCAB.index(t) != i for t, i in ids.items()):
-        raise ValueError(f"config {config.name!r} (vocab {config.llm.vocab_size}) does not use the built-in "
-                         "word-level tokenizer; use load_tokenizer(<checkpoint folder>)")
+        raise ValueError(
+            f"config {config.name!r} (vocab {config.llm.vocab_size}) does not use the built-in "
+            "word-level tokenizer; use load_tokenizer(<checkpoint folder>)"
+        )
     return build_word_tokenizer()

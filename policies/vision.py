@@ -1,4 +1,5 @@
 """The fused DINOv2-with-registers + SigLIP vision backbone (spec §1), with in-graph preprocessing."""
+
 from __future__ import annotations
 
 import jax
@@ -29,8 +30,14 @@ class FiLM(nnx.Module):
 
 class ViTBlock(nnx.Module):
     def __init__(self, vit: ViTConfig, cfg: PolicyConfig, *, rngs):
-        dense = dict(rank=cfg.lora_rank, alpha=cfg.lora_alpha, dtype=cfg.compute_dtype,
-                     param_dtype=cfg.frozen_dtype, lora_dtype=cfg.trainable_dtype, rngs=rngs)
+        dense = dict(
+            rank=cfg.lora_rank,
+            alpha=cfg.lora_alpha,
+            dtype=cfg.compute_dtype,
+            param_dtype=cfg.frozen_dtype,
+            lora_dtype=cfg.trainable_dtype,
+            rngs=rngs,
+        )
         norm = dict(epsilon=vit.ln_eps, dtype=cfg.compute_dtype, param_dtype=cfg.frozen_dtype, rngs=rngs)
         self.heads = vit.heads
         self.norm1 = nnx.LayerNorm(vit.width, **norm)
@@ -44,8 +51,11 @@ class ViTBlock(nnx.Module):
             self.ls2 = nnx.Param(jnp.ones((vit.width,), cfg.frozen_dtype))
         else:
             self.ls1 = self.ls2 = None
-        self.film = (FiLM(cfg.llm.hidden, vit.width, dtype=cfg.compute_dtype, param_dtype=cfg.trainable_dtype,
-                          rngs=rngs) if cfg.use_film else None)
+        self.film = (
+            FiLM(cfg.llm.hidden, vit.width, dtype=cfg.compute_dtype, param_dtype=cfg.trainable_dtype, rngs=rngs)
+            if cfg.use_film
+            else None
+        )
 
     def attention(self, x):
         batch, tokens, width = x.shape
@@ -68,12 +78,22 @@ class ViT(nnx.Module):
     def __init__(self, vit: ViTConfig, cfg: PolicyConfig, *, rngs):
         self.vit, self.remat = vit, cfg.remat
         p, width, fdt = cfg.patch_size, vit.width, cfg.frozen_dtype
-        self.patch_embed = nnx.Conv(3, width, kernel_size=(p, p), strides=(p, p), padding="VALID",
-                                    dtype=cfg.compute_dtype, param_dtype=fdt, kernel_init=DENSE_INIT, rngs=rngs)
+        self.patch_embed = nnx.Conv(
+            3,
+            width,
+            kernel_size=(p, p),
+            strides=(p, p),
+            padding="VALID",
+            dtype=cfg.compute_dtype,
+            param_dtype=fdt,
+            kernel_init=DENSE_INIT,
+            rngs=rngs,
+        )
         init = nnx.initializers.normal(0.02)
         self.cls_token = nnx.Param(init(rngs.params(), (1, 1, width), fdt)) if vit.has_cls else None
-        self.reg_token = (nnx.Param(init(rngs.params(), (1, vit.num_registers, width), fdt))
-                          if vit.num_registers else None)
+        self.reg_token = (
+            nnx.Param(init(rngs.params(), (1, vit.num_registers, width), fdt)) if vit.num_registers else None
+        )
         self.pos_embed = nnx.Param(init(rngs.params(), (1, cfg.patches_per_image, width), fdt))
         self.blocks = nnx.List([ViTBlock(vit, cfg, rngs=rngs) for _ in range(vit.num_blocks_used)])
 
@@ -89,7 +109,7 @@ class ViT(nnx.Module):
         call = nnx.remat(ViTBlock.__call__) if self.remat else ViTBlock.__call__
         for block in self.blocks:
             x = call(block, x, film_cond)
-        return x[:, self.vit.num_prefix_tokens:]
+        return x[:, self.vit.num_prefix_tokens :]
 
 
 def preprocess(images: jax.Array, size: int, mean, std) -> jax.Array:
@@ -113,5 +133,4 @@ class FusedVisionBackbone(nnx.Module):
         cfg = self.cfg
         dino = preprocess(images, cfg.image_size, cfg.dino.mean, cfg.dino.std).astype(cfg.compute_dtype)
         siglip = preprocess(images, cfg.image_size, cfg.siglip.mean, cfg.siglip.std).astype(cfg.compute_dtype)
-        return jnp.concatenate([self.featurizer(dino, film_cond), self.fused_featurizer(siglip, film_cond)],
-                               axis=-1)
+        return jnp.concatenate([self.featurizer(dino, film_cond), self.fused_featurizer(siglip, film_cond)], axis=-1)

@@ -6,6 +6,7 @@ by the module name (`action_head.model.fc1.weight`, `proprio_projector.fc1.weigh
 `log_std`. Conversions: Linear [out, in] <-> kernel [in, out]; conv OIHW <-> HWIO; LayerNorm weight <-> scale.
 Checkpoint tensors the port never runs (see `unused_checkpoint_names`) are skipped on import.
 """
+
 from __future__ import annotations
 
 import copy
@@ -32,10 +33,10 @@ GROUPS = ("base", "action_head", "proprio_projector", "film", "value_head", "log
 
 @dataclasses.dataclass(frozen=True)
 class Entry:
-    name: str         # checkpoint name
-    path: tuple       # path in the NNX state
-    kind: str         # LINEAR | CONV | RAW
-    group: str        # one of GROUPS
+    name: str  # checkpoint name
+    path: tuple  # path in the NNX state
+    kind: str  # LINEAR | CONV | RAW
+    group: str  # one of GROUPS
 
 
 def _linear(entries, name, path, group, bias=True):
@@ -116,10 +117,12 @@ def unused_checkpoint_patterns(cfg: PolicyConfig) -> dict[str, str]:
     """Regexes of checkpoint keys the forward never uses, each with the reason."""
     dino_last, siglip_last = cfg.dino.depth - 1, cfg.siglip.depth - 1
     return {
-        rf"vision_backbone\.featurizer\.blocks\.{dino_last}\..+":
-            "last DINOv2 block: features are the output of block depth-2",
-        rf"vision_backbone\.fused_featurizer\.blocks\.{siglip_last}\..+":
-            "last SigLIP block: features are the output of block depth-2",
+        rf"vision_backbone\.featurizer\.blocks\.{dino_last}\..+": (
+            "last DINOv2 block: features are the output of block depth-2"
+        ),
+        rf"vision_backbone\.fused_featurizer\.blocks\.{siglip_last}\..+": (
+            "last SigLIP block: features are the output of block depth-2"
+        ),
         r"vision_backbone\.(fused_)?featurizer\.norm\..+": "final ViT norm: features are taken before it",
         r"vision_backbone\.fused_featurizer\.attn_pool\..+": "SigLIP attention-pool head: unused by OpenVLA",
         r"language_model\.lm_head\.weight": "LM head: OFT regresses actions from hidden states, no logits",
@@ -226,8 +229,9 @@ class _Assembler:
         target = _leaf(self.pure, entry.path)
         expected = _checkpoint_shape(entry, target.shape)
         if tuple(array.shape) != expected:
-            raise ValueError(f"{source}: key {name!r} has shape {tuple(array.shape)}, config "
-                             f"{self.cfg.name!r} expects {expected}")
+            raise ValueError(
+                f"{source}: key {name!r} has shape {tuple(array.shape)}, config {self.cfg.name!r} expects {expected}"
+            )
         value = jnp.asarray(array).astype(target.dtype)
         _set_leaf(self.pure, entry.path, _to_model_layout(entry, value))
         self.filled.add(name)
@@ -237,16 +241,20 @@ class _Assembler:
         if missing:
             shown = ", ".join(missing[:8]) + (f" ... ({len(missing)} in all)" if len(missing) > 8 else "")
             raise KeyError(f"{source}: missing key(s) {shown}")
-        unset = [jax.tree_util.keystr(p) for p, leaf in jax.tree_util.tree_flatten_with_path(self.pure)[0]
-                 if isinstance(leaf, jax.ShapeDtypeStruct)]
+        unset = [
+            jax.tree_util.keystr(p)
+            for p, leaf in jax.tree_util.tree_flatten_with_path(self.pure)[0]
+            if isinstance(leaf, jax.ShapeDtypeStruct)
+        ]
         if unset:
             raise KeyError(f"{source}: no value for {unset[:8]}")
         nnx.replace_by_pure_dict(self.state, self.pure)
         return nnx.merge(self.graphdef, self.state)
 
 
-def from_state_dict(state_dict: dict[str, Any], cfg: PolicyConfig, *, allow_missing=(), seed: int = 0,
-                    source: str = "state_dict") -> OpenVLAOFT:
+def from_state_dict(
+    state_dict: dict[str, Any], cfg: PolicyConfig, *, allow_missing=(), seed: int = 0, source: str = "state_dict"
+) -> OpenVLAOFT:
     """Model from {checkpoint name: array}. Groups in `allow_missing` keep their fresh init; LoRA adapters
     always start fresh (B = 0), so the output is that of the given weights."""
     bad = set(allow_missing) - set(GROUPS)
@@ -289,6 +297,7 @@ def export_safetensors(model: OpenVLAOFT, path: str | os.PathLike, groups=GROUPS
 # ----------------------------------------------------------------------------------------------------------
 # Hugging Face snapshot of openvla/openvla-7b (+ OFT side files)
 
+
 class Pretrained(NamedTuple):
     model: OpenVLAOFT
     tokenizer: Any
@@ -305,11 +314,13 @@ def _check_hf_config(path: str, cfg: PolicyConfig):
     with open(_require(os.path.join(path, "config.json"), "config.json")) as f:
         hf = json.load(f)
     text = hf.get("text_config", {})
-    checks = {"text_config.hidden_size": (text.get("hidden_size"), cfg.llm.hidden),
-              "text_config.num_hidden_layers": (text.get("num_hidden_layers"), cfg.llm.layers),
-              "text_config.num_attention_heads": (text.get("num_attention_heads"), cfg.llm.heads),
-              "text_config.intermediate_size": (text.get("intermediate_size"), cfg.llm.mlp_dim),
-              "text_config.vocab_size": (text.get("vocab_size"), cfg.llm.vocab_size)}
+    checks = {
+        "text_config.hidden_size": (text.get("hidden_size"), cfg.llm.hidden),
+        "text_config.num_hidden_layers": (text.get("num_hidden_layers"), cfg.llm.layers),
+        "text_config.num_attention_heads": (text.get("num_attention_heads"), cfg.llm.heads),
+        "text_config.intermediate_size": (text.get("intermediate_size"), cfg.llm.mlp_dim),
+        "text_config.vocab_size": (text.get("vocab_size"), cfg.llm.vocab_size),
+    }
     for field, (found, expected) in checks.items():
         if found is not None and found != expected:
             raise ValueError(f"{path}/config.json: {field}={found} but config {cfg.name!r} has {expected}")
@@ -319,6 +330,7 @@ def _torch_or_safetensors(path: str) -> dict[str, np.ndarray]:
     _require(path, "side file")
     if path.endswith(".safetensors"):
         from safetensors.numpy import load_file
+
         return load_file(path)
     try:
         import torch
@@ -329,7 +341,7 @@ def _torch_or_safetensors(path: str) -> dict[str, np.ndarray]:
 
 
 def _strip_prefix(state: dict, prefix: str) -> dict:
-    return {k[len(prefix):] if k.startswith(prefix) else k: v for k, v in state.items()}
+    return {k[len(prefix) :] if k.startswith(prefix) else k: v for k, v in state.items()}
 
 
 def _film_backbone_state(state: dict, cfg: PolicyConfig) -> dict[str, np.ndarray]:
@@ -362,8 +374,15 @@ def _find_side_file(folder: str, explicit, pattern: str):
     return found[0] if found else None
 
 
-def load_pretrained(path: str | os.PathLike, cfg: PolicyConfig, *, action_head=None, proprio_projector=None,
-                    vision_backbone=None, seed: int = 0) -> Pretrained:
+def load_pretrained(
+    path: str | os.PathLike,
+    cfg: PolicyConfig,
+    *,
+    action_head=None,
+    proprio_projector=None,
+    vision_backbone=None,
+    seed: int = 0,
+) -> Pretrained:
     """Load a local openvla-7b snapshot (config.json, model.safetensors.index.json + shards, tokenizer,
     optional dataset_statistics.json) shard by shard, each tensor straight to its param dtype; OFT side files
     (`action_head--*checkpoint.pt`, `proprio_projector--*checkpoint.pt`, FiLM `vision_backbone--*checkpoint.pt`)
@@ -381,8 +400,9 @@ def load_pretrained(path: str | os.PathLike, cfg: PolicyConfig, *, action_head=N
     expected = {e.name for e in checkpoint_entries(cfg) if e.group == "base"}
     missing = sorted(expected - set(weight_map))
     if missing:
-        raise KeyError(f"{index_path}: missing key(s) {missing[:8]}" + (f" ({len(missing)} in all)"
-                                                                          if len(missing) > 8 else ""))
+        raise KeyError(
+            f"{index_path}: missing key(s) {missing[:8]}" + (f" ({len(missing)} in all)" if len(missing) > 8 else "")
+        )
     for shard in sorted(set(weight_map.values())):
         _require(os.path.join(path, shard), "checkpoint shard")
 
@@ -399,8 +419,7 @@ def load_pretrained(path: str | os.PathLike, cfg: PolicyConfig, *, action_head=N
     required = ["base"]
     side_files = {
         "action_head": (_find_side_file(path, action_head, "action_head--*checkpoint.pt"), "module."),
-        "proprio_projector": (_find_side_file(path, proprio_projector, "proprio_projector--*checkpoint.pt"),
-                              "module."),
+        "proprio_projector": (_find_side_file(path, proprio_projector, "proprio_projector--*checkpoint.pt"), "module."),
     }
     for group, (file, prefix) in side_files.items():
         if file is None:

@@ -6,6 +6,7 @@
   worlds 2..31: the 1.5 cm step responses of ``step_cases`` (centre +-x, +-y, +-z and every workspace
   corner stepping inwards along each axis).
 """
+
 from __future__ import annotations
 
 import functools
@@ -19,8 +20,8 @@ import numpy as np
 from mjx_cdpr import actions, controller, robot
 
 CORE_WORLDS = 32
-CORE_SUBACTIONS = 20          # 1.0 s
-STEP_AT = 6                   # the step comes after 0.3 s of holding still
+CORE_SUBACTIONS = 20  # 1.0 s
+STEP_AT = 6  # the step comes after 0.3 s of holding still
 STEP = 0.015
 SETTLE_BAND = 0.003
 CTRL_DT = 0.05
@@ -63,16 +64,16 @@ def replay_reference(index):
     return p0, obj, tpos, tyaw, tgrip
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _jitted_control(index, params):
     def f(state, ten, qpos, tp, ty, tg):
         data = types.SimpleNamespace(ten_length=ten, qpos=qpos)
         return controller.control(params, index, state, data, tp, ty, tg)
+
     return jax.jit(f)
 
 
-def c_closed_loop(model, index, p0, obj, tpos, tyaw, tgrip, substeps, params=controller.DEFAULT_PARAMS,
-                  qvel=None):
+def c_closed_loop(model, index, p0, obj, tpos, tyaw, tgrip, substeps, params=controller.DEFAULT_PARAMS, qvel=None):
     """Run the JAX controller on C MuJoCo (mj_step). Returns (ctrl (T, substeps, nu), qpos (K, nq),
     ten_length (K, 4), xpos of the EE (K, 3)), one row per physics step."""
     d = mujoco.MjData(model)
@@ -87,8 +88,14 @@ def c_closed_loop(model, index, p0, obj, tpos, tyaw, tgrip, substeps, params=con
     ctrls, qs, tens, ees = [], [], [], []
     for k in range(len(tpos)):
         for _ in range(substeps):
-            c, state = f(state, jnp.asarray(d.ten_length, jnp.float32), jnp.asarray(d.qpos, jnp.float32),
-                         jnp.asarray(tpos[k], jnp.float32), jnp.float32(tyaw[k]), jnp.float32(tgrip[k]))
+            c, state = f(
+                state,
+                jnp.asarray(d.ten_length, jnp.float32),
+                jnp.asarray(d.qpos, jnp.float32),
+                jnp.asarray(tpos[k], jnp.float32),
+                jnp.float32(tyaw[k]),
+                jnp.float32(tgrip[k]),
+            )
             d.ctrl[:] = np.asarray(c)
             ctrls.append(d.ctrl.copy())
             mujoco.mj_step(model, d)

@@ -1,4 +1,5 @@
 """Session-wide test setup: CPU only, 4 forced host devices, persistent compile caches."""
+
 import os
 
 os.environ.setdefault("XLA_FLAGS", "--xla_force_host_platform_device_count=4")
@@ -22,6 +23,7 @@ class CompiledEnv:
 
     def __init__(self, env):
         from mjx_cdpr.env import batch
+
         self.env = env
         self.batched = batch(env)
         self.reset = jax.jit(self.batched.reset)
@@ -37,6 +39,7 @@ class CompiledEnv:
 def warp_env():
     """impl="warp", 48 px rendering of both cameras, all 12 instructions, 3-decision episodes."""
     from mjx_cdpr import CDPREnv, EnvConfig
+
     cfg = EnvConfig(impl="warp", render=True, image_size=48, instructions="all", episode_decisions=3)
     return CompiledEnv(CDPREnv(cfg, num_worlds=ENV_TEST_WORLDS))
 
@@ -46,11 +49,13 @@ def warp_env():
 # ---------------------------------------------------------------------------------------------
 TRAIN_TEST_POLICY = {"llm": {"layers": 1}, "dino": {"depth": 2}, "siglip": {"depth": 2}}
 
+
 def _train_env_factory():
     """The real CDPREnv (None), or with MJX_CDPR_TRAIN_TEST_ENV=pointmass a tiny pure-JAX stand-in for
     debugging the trainer's algorithms quickly."""
     if os.environ.get("MJX_CDPR_TRAIN_TEST_ENV") == "pointmass":
         from train_pointmass import PointMassEnv
+
         return PointMassEnv
     return None
 
@@ -61,10 +66,20 @@ TRAIN_ENV_FACTORY = _train_env_factory()
 def train_test_config(out_dir, **sections):
     """A tiny real-env / tiny-policy TrainConfig (impl="jax", render=False); `sections` override keys."""
     from train.config import TrainConfig, _merge
+
     tree = {
-        "stage": "ppo", "seed": 0, "num_updates": 4, "decisions_per_update": 4, "out_dir": str(out_dir),
-        "env": {"num_worlds": 8, "impl": "jax", "render": False, "instructions": "directions",
-                "domain_randomization": False},
+        "stage": "ppo",
+        "seed": 0,
+        "num_updates": 4,
+        "decisions_per_update": 4,
+        "out_dir": str(out_dir),
+        "env": {
+            "num_worlds": 8,
+            "impl": "jax",
+            "render": False,
+            "instructions": "directions",
+            "domain_randomization": False,
+        },
         "policy": {"name": "tiny", "seed": 0, "overrides": TRAIN_TEST_POLICY},
         "ppo": {"lr": 3e-5, "epochs": 2, "minibatches": 2},
         "grpo": {"lr": 3e-5, "epochs": 1, "minibatches": 2, "group_size": 2},
@@ -79,6 +94,7 @@ def train_test_config(out_dir, **sections):
 def ppo_run(tmp_path_factory):
     """4 PPO updates on 8 worlds over all 4 forced CPU devices, checkpoint every update."""
     from train.cli import train
+
     cfg = train_test_config(tmp_path_factory.mktemp("ppo_run") / "run")
     result = train(cfg, resume=False, quiet=True, base_env_factory=TRAIN_ENV_FACTORY)
     result["cfg"] = cfg
@@ -90,8 +106,8 @@ def ppo_run(tmp_path_factory):
 # One jitted, vmapped rollout program per (impl, worlds, sub-actions): every test that steps MJX
 # shares it, so each impl compiles once per session.
 # ---------------------------------------------------------------------------------------------
-CDPR_SUBSTEPS = 5            # physics substeps per 0.05 s sub-action at the default 0.01 s timestep
-CDPR_WARP_CONTACTS = 48      # per world
+CDPR_SUBSTEPS = 5  # physics substeps per 0.05 s sub-action at the default 0.01 s timestep
+CDPR_WARP_CONTACTS = 48  # per world
 CDPR_WARP_CONSTRAINTS = 256  # per world
 
 
@@ -109,8 +125,10 @@ class CDPRRollout:
 
     def __init__(self, model, index, impl, n_worlds, n_subactions, params=None, use_hold=False):
         import warnings
+
         import jax.numpy as jnp
         from mujoco import mjx
+
         from mjx_cdpr import controller, robot
         from mjx_cdpr.rendering import quiet_warp
 
@@ -119,8 +137,7 @@ class CDPRRollout:
         self.n_worlds, self.n_subactions, self.use_hold = n_worlds, n_subactions, use_hold
         self.params = params or controller.DEFAULT_PARAMS
         self.mx = mjx.put_model(model, impl=impl)
-        kw = ({"naconmax": n_worlds * CDPR_WARP_CONTACTS, "njmax": CDPR_WARP_CONSTRAINTS}
-              if impl == "warp" else {})
+        kw = {"naconmax": n_worlds * CDPR_WARP_CONTACTS, "njmax": CDPR_WARP_CONSTRAINTS} if impl == "warp" else {}
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", DeprecationWarning)
             d0 = mjx.make_data(model, impl=impl, **kw)
@@ -153,8 +170,13 @@ class CDPRRollout:
                     ctrl, s = controller.control(params, index, s, d, tp, ty, tg)
                     ctrl = jnp.where(open_loop, c_given, ctrl)
                     d = mjx.step(mx, d.replace(ctrl=ctrl))
-                    out = {"ee": d.xpos[index.ee_body_id], "ten": d.ten_length[index.tendon_ids],
-                           "qpos": d.qpos, "ctrl": ctrl, "ref": s.ref_pos}
+                    out = {
+                        "ee": d.xpos[index.ee_body_id],
+                        "ten": d.ten_length[index.tendon_ids],
+                        "qpos": d.qpos,
+                        "ctrl": ctrl,
+                        "ref": s.ref_pos,
+                    }
                     return (d, s), out
 
                 return jax.lax.scan(physics_step, carry, cs)
@@ -165,9 +187,9 @@ class CDPRRollout:
         self._reset = jax.jit(jax.vmap(reset))
         self._run = jax.jit(jax.vmap(run_hold if use_hold else run))
 
-    def run(self, ee_pos, targets, yaw=None, gripper=None, object_pos=None, start_yaw=None,
-            ctrl=None, open_loop=None):
+    def run(self, ee_pos, targets, yaw=None, gripper=None, object_pos=None, start_yaw=None, ctrl=None, open_loop=None):
         import numpy as np
+
         idx, T, S = self.index, self.n_subactions, CDPR_SUBSTEPS
         ee_pos = np.asarray(ee_pos, np.float32)
         n = len(ee_pos)
@@ -192,8 +214,9 @@ class CDPRRollout:
         d, s = self._reset(pad(ee_pos), pad(start_yaw), pad(np.asarray(object_pos, np.float32)))
         trace = self._run(d, s, pad(targets), pad(yaw), pad(gripper), pad(ctrl), pad(open_loop))
         steps = 1 if self.use_hold else S
-        out = {k: np.asarray(v)[:n].reshape((n, T * steps) + v.shape[2 + (not self.use_hold):])
-               for k, v in trace.items()}
+        out = {
+            k: np.asarray(v)[:n].reshape((n, T * steps) + v.shape[2 + (not self.use_hold) :]) for k, v in trace.items()
+        }
         out["t"] = (np.arange(T * steps) + 1) * idx.timestep * (S // steps)
         return out
 
@@ -202,6 +225,7 @@ class CDPRRollout:
 def cdpr_model():
     """(mujoco.MjModel, robot.ModelIndex) of the default model (all eight objects, parked)."""
     from mjx_cdpr import robot
+
     return robot.build_model()
 
 

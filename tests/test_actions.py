@@ -1,4 +1,5 @@
 """Action interface semantics (spec section 3) on constructed inputs: pure JAX, no physics."""
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -48,8 +49,9 @@ def test_workspace_clamp():
     out = apply(t, jnp.array([-1.0, 1.0, -1.0, 0.0, 0.0]), BOUNDS)
     np.testing.assert_allclose(out.pos, [-0.45, 0.45, 0.32], atol=1e-7)
     # many steps in one direction saturate and stay at the wall
-    final, per_step = jax.jit(A.apply_chunk, static_argnums=2)(target(), jnp.tile(jnp.array([1.0, 0, 0, 0, 0]),
-                                                                               (40, 1)), BOUNDS)
+    final, per_step = jax.jit(A.apply_chunk, static_argnums=2)(
+        target(), jnp.tile(jnp.array([1.0, 0, 0, 0, 0]), (40, 1)), BOUNDS
+    )
     assert float(final.pos[0]) == pytest.approx(0.45)
     assert per_step.pos.shape == (40, 3)
     np.testing.assert_allclose(per_step.pos[:3, 0], [0.015, 0.03, 0.045], atol=1e-6)
@@ -69,8 +71,15 @@ def test_yaw_step_and_clip():
 @pytest.mark.parametrize("start", [0.0, 1.0])
 def test_gripper_hysteresis(start):
     t = target(gripper=start)
-    for a, expect in [(0.2, 1.0), (1.0, 1.0), (-0.2, 0.0), (-1.0, 0.0),
-                      (0.1999, start), (-0.1999, start), (0.0, start)]:
+    for a, expect in [
+        (0.2, 1.0),
+        (1.0, 1.0),
+        (-0.2, 0.0),
+        (-1.0, 0.0),
+        (0.1999, start),
+        (-0.1999, start),
+        (0.0, start),
+    ]:
         out = apply(t, jnp.array([0, 0, 0, 0, a]), BOUNDS)
         assert float(out.gripper) == expect, (a, start)
     # a closed gripper stays closed through a band of small commands, then opens

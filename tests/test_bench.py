@@ -1,4 +1,5 @@
 """The benchmark CLI on CPU: bad flags fail clearly; a small run writes figures, ratios and targets."""
+
 import json
 
 import pytest
@@ -6,12 +7,15 @@ import pytest
 from train import bench
 
 
-@pytest.mark.parametrize("argv, message", [
-    (["--parts", "physics,warp_speed"], "choose from"),
-    (["--worlds", "16,zero"], "comma-separated integers"),
-    (["--batch-sizes", "0"], "positive integers"),
-    (["--policies", "gpt"], "choose from"),
-])
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["--parts", "physics,warp_speed"], "choose from"),
+        (["--worlds", "16,zero"], "comma-separated integers"),
+        (["--batch-sizes", "0"], "positive integers"),
+        (["--policies", "gpt"], "choose from"),
+    ],
+)
 def test_bad_flags_fail_with_clear_errors(argv, message, capsys):
     with pytest.raises(SystemExit):
         bench.parse_args(argv)
@@ -19,8 +23,21 @@ def test_bad_flags_fail_with_clear_errors(argv, message, capsys):
 
 
 def test_small_cpu_run_writes_figures_and_combines(tmp_path):
-    status = bench.main(["--parts", "matmul,baseline,policy", "--no-baseline-render", "--policies", "tiny",
-                         "--batch-sizes", "2", "--out", str(tmp_path), "--tag", "t"])
+    status = bench.main(
+        [
+            "--parts",
+            "matmul,baseline,policy",
+            "--no-baseline-render",
+            "--policies",
+            "tiny",
+            "--batch-sizes",
+            "2",
+            "--out",
+            str(tmp_path),
+            "--tag",
+            "t",
+        ]
+    )
     assert status == 0
     (result,) = tmp_path.glob("*-t.json")
     payload = json.loads(result.read_text())
@@ -44,15 +61,31 @@ def test_devices_beyond_the_local_count_fail_clearly(capsys):
 def test_scaling_efficiency_compares_per_device_rates(tmp_path):
     res = bench.Results(tmp_path, "cpu", "s")
     for devices, rate in ((1, 1000.0), (2, 1900.0), (8, 7200.0)):
-        res.add("iteration", f"small PPO iteration @128px, {64 * devices} worlds on {devices} device(s)", rate,
-                "control steps/s", policy="small", image_size=128, worlds=64 * devices, devices=devices,
-                worlds_per_device=64)
-    res.add("iteration", "small PPO iteration @128px, 128 worlds on 2 device(s), other size", 5000.0,
-            "control steps/s", policy="small", image_size=128, devices=2, worlds_per_device=128)
+        res.add(
+            "iteration",
+            f"small PPO iteration @128px, {64 * devices} worlds on {devices} device(s)",
+            rate,
+            "control steps/s",
+            policy="small",
+            image_size=128,
+            worlds=64 * devices,
+            devices=devices,
+            worlds_per_device=64,
+        )
+    res.add(
+        "iteration",
+        "small PPO iteration @128px, 128 worlds on 2 device(s), other size",
+        5000.0,
+        "control steps/s",
+        policy="small",
+        image_size=128,
+        devices=2,
+        worlds_per_device=128,
+    )
     res.finalize()
     efficiency = {r["devices"]: r.get("scaling_efficiency") for r in res.rows if r.get("worlds_per_device") == 64}
     assert efficiency == {1: 1.0, 2: pytest.approx(0.95), 8: pytest.approx(0.9)}
-    assert "scaling_efficiency" not in res.rows[-1]              # no 1-device run at 128 worlds per device
+    assert "scaling_efficiency" not in res.rows[-1]  # no 1-device run at 128 worlds per device
     targets = {t["target"]: t for t in res.targets}
     assert targets["iteration/scaling_efficiency/small@8"]["achieved"] == pytest.approx(0.9)
-    assert targets["iteration/control_steps_per_s/small@128"]["achieved"] == 1000.0   # one device only
+    assert targets["iteration/control_steps_per_s/small@128"]["achieved"] == 1000.0  # one device only

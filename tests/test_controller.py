@@ -8,25 +8,28 @@ Requirements tested (tolerances stated here):
 - no NaN over 2048 random targets and 128 random-action episodes (vmapped, MJX-Warp) and over 10^4
   random controller inputs.
 """
+
 from typing import NamedTuple
 
+import cdpr_scenarios as sc
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-import cdpr_scenarios as sc
 from mjx_cdpr import actions, controller, robot
+
 
 class Data(NamedTuple):
     """The two fields the controller reads (a pytree, so it can cross jit)."""
+
     ten_length: jax.Array
     qpos: jax.Array
 
 
-SLACK_TOL = 1.5e-3        # m, during motion
-REST_SLACK_TOL = 5e-5     # m, at rest
-SETTLE_TIME = 0.15        # s
+SLACK_TOL = 1.5e-3  # m, during motion
+REST_SLACK_TOL = 5e-5  # m, at rest
+SETTLE_TIME = 0.15  # s
 MAX_OVERSHOOT = 0.20
 
 
@@ -38,13 +41,14 @@ def test_step_responses(cdpr_rollout, cdpr_model, impl):
     t_step = sc.STEP_AT * 0.05
     rows = []
     for w, (start, step) in enumerate(cases, start=2):
-        settle, overshoot, slack, final = sc.step_metrics(out["t"], out["ee"][w], out["ten"][w],
-                                                          idx.cable_max_length, start, step, t_step)
+        settle, overshoot, slack, final = sc.step_metrics(
+            out["t"], out["ee"][w], out["ten"][w], idx.cable_max_length, start, step, t_step
+        )
         before = np.abs(out["ee"][w][out["t"] <= t_step] - start).max()
         rows.append((start, step, settle, overshoot, slack, final, before))
     for start, step, settle, overshoot, slack, final, before in rows:
         where = f"start {np.round(start, 3)} step {step}"
-        assert before < 1e-3, where                     # holds still before the step
+        assert before < 1e-3, where  # holds still before the step
         assert settle <= SETTLE_TIME + 1e-9, (where, settle)
         assert overshoot < MAX_OVERSHOOT, (where, overshoot)
         assert slack < SLACK_TOL, (where, slack)
@@ -71,18 +75,17 @@ def test_taut_and_accurate_everywhere_with_yaw_and_gripper(cdpr_rollout, cdpr_mo
     yaw = np.tile(yaw_goal[:, None], (1, T))
     yaw[:, :2] = 0.0
     grip = np.tile((np.arange(T) >= 4).astype(float), (32, 1))
-    out = cdpr_rollout("warp", sc.CORE_WORLDS, T).run(starts, np.repeat(goals[:, None], T, 1), yaw=yaw,
-                                                      gripper=grip)
+    out = cdpr_rollout("warp", sc.CORE_WORLDS, T).run(starts, np.repeat(goals[:, None], T, 1), yaw=yaw, gripper=grip)
     assert np.all(np.isfinite(out["qpos"]))
     slack = idx.cable_max_length - out["ten"]
     assert slack.max() < SLACK_TOL, slack.max()
-    assert slack[:, -10:].max() < REST_SLACK_TOL, slack[:, -10:].max()   # last 0.1 s
+    assert slack[:, -10:].max() < REST_SLACK_TOL, slack[:, -10:].max()  # last 0.1 s
     err = np.linalg.norm(out["ee"][:, -1] - goals, axis=1)
     assert err.max() < 1e-3, err.max()
     hinge = out["qpos"][:, -1, idx.yaw_qpos_adr]
     np.testing.assert_allclose(hinge, np.clip(yaw_goal, -np.pi, np.pi), atol=0.02)
-    assert np.all(out["qpos"][:, -1, idx.gripper_qpos_adr] < 2e-3)        # closed
-    assert np.all(out["qpos"][:, 15, idx.gripper_qpos_adr] > 0.029)       # open before the command
+    assert np.all(out["qpos"][:, -1, idx.gripper_qpos_adr] < 2e-3)  # closed
+    assert np.all(out["qpos"][:, 15, idx.gripper_qpos_adr] > 0.029)  # open before the command
 
 
 @pytest.mark.slow
@@ -95,9 +98,12 @@ def test_no_nan_random_targets_and_action_episodes(cdpr_rollout, cdpr_model):
     lo, hi = np.array(b.lo), np.array(b.hi)
     T, n = 32, 256
     rng = np.random.default_rng(11)
-    starts = np.concatenate([rng.uniform(lo, hi, (128, 3)),
-                             np.stack([rng.uniform(-0.18, 0.18, 128), rng.uniform(-0.18, 0.18, 128),
-                                       np.full(128, 0.40)], 1)])
+    starts = np.concatenate(
+        [
+            rng.uniform(lo, hi, (128, 3)),
+            np.stack([rng.uniform(-0.18, 0.18, 128), rng.uniform(-0.18, 0.18, 128), np.full(128, 0.40)], 1),
+        ]
+    )
     targets = np.zeros((n, T, 3))
     yaw = np.zeros((n, T))
     grip = np.zeros((n, T))
@@ -111,14 +117,17 @@ def test_no_nan_random_targets_and_action_episodes(cdpr_rollout, cdpr_model):
     assert int(nans.sum()) > 0
     start_targets = actions.init_target(jnp.asarray(starts[128:], jnp.float32), jnp.zeros(128), jnp.zeros(128))
     _, per_step = jax.vmap(lambda t, a: actions.apply_chunk(t, a, b))(start_targets, clean)
-    targets[128:], yaw[128:], grip[128:] = (np.asarray(per_step.pos), np.asarray(per_step.yaw),
-                                            np.asarray(per_step.gripper))
+    targets[128:], yaw[128:], grip[128:] = (
+        np.asarray(per_step.pos),
+        np.asarray(per_step.yaw),
+        np.asarray(per_step.gripper),
+    )
     out = cdpr_rollout("warp", n, T, use_hold=True).run(starts, targets, yaw=yaw, gripper=grip)
     assert np.all(np.isfinite(out["qpos"])) and np.all(np.isfinite(out["ten"]))
     ee = out["ee"]
-    assert np.all(ee >= lo - 0.05) and np.all(ee <= hi + 0.05)   # never leaves the workspace box
+    assert np.all(ee >= lo - 0.05) and np.all(ee <= hi + 0.05)  # never leaves the workspace box
     slack = idx.cable_max_length - out["ten"]
-    assert slack.max() < 5e-3, slack.max()                        # even violent jumps stay within 5 mm
+    assert slack.max() < 5e-3, slack.max()  # even violent jumps stay within 5 mm
     sliders = out["qpos"][..., idx.slider_qpos_adr]
     assert np.all(np.abs(sliders) < 4.5)
     # episodes: the EE follows the policy's target (it moves <= 1.5 cm per 0.05 s)
@@ -137,12 +146,16 @@ def test_controller_outputs_are_finite_and_bounded(cdpr_model):
     u = lambda k, shape, a, b: jax.random.uniform(next(key), shape, minval=a, maxval=b)
     ee = u(0, (n, 3), jnp.array([-0.8, -0.8, 0.0]), jnp.array([0.8, 0.8, 1.2]))
     qpos = jnp.tile(jnp.asarray(m.qpos0, jnp.float32), (n, 1))
-    qpos = qpos.at[:, idx.ee_qpos_adr:idx.ee_qpos_adr + 3].set(ee)
+    qpos = qpos.at[:, idx.ee_qpos_adr : idx.ee_qpos_adr + 3].set(ee)
     qpos = qpos.at[:, idx.slider_qpos_adr].set(u(0, (n, 4), -4.0, 4.0))
     ten = idx.cable_max_length + u(0, (n, 4), -0.2, 0.01)
-    state = controller.ControllerState(integral=u(0, (n, 4), -1.0, 1.0), prev_error=u(0, (n, 4), -1.0, 1.0),
-                                       ref_pos=ee + u(0, (n, 3), -0.3, 0.3), ref_vel=u(0, (n, 3), -2.0, 2.0),
-                                       ref_yaw=u(0, (n,), -4.0, 4.0))
+    state = controller.ControllerState(
+        integral=u(0, (n, 4), -1.0, 1.0),
+        prev_error=u(0, (n, 4), -1.0, 1.0),
+        ref_pos=ee + u(0, (n, 3), -0.3, 0.3),
+        ref_vel=u(0, (n, 3), -2.0, 2.0),
+        ref_yaw=u(0, (n,), -4.0, 4.0),
+    )
     target = u(0, (n, 3), jnp.array([-1.0, -1.0, -0.2]), jnp.array([1.0, 1.0, 1.5]))
     yaw = u(0, (n,), -10.0, 10.0)
     grip = u(0, (n,), -1.0, 2.0)
@@ -156,8 +169,10 @@ def test_controller_outputs_are_finite_and_bounded(cdpr_model):
     lo, hi = idx.slider_ctrl_range[:, 0], idx.slider_ctrl_range[:, 1]
     assert np.all((ctrl[:, idx.slider_act_ids] >= lo) & (ctrl[:, idx.slider_act_ids] <= hi))
     assert np.all(np.abs(ctrl[:, idx.yaw_act_id]) <= np.pi + 1e-6)
-    assert np.all(np.abs(ctrl[:, idx.yaw_act_id] - np.clip(np.asarray(state.ref_yaw), -np.pi, np.pi))
-                  <= params.max_yaw_rate * idx.timestep + 1e-6)
+    assert np.all(
+        np.abs(ctrl[:, idx.yaw_act_id] - np.clip(np.asarray(state.ref_yaw), -np.pi, np.pi))
+        <= params.max_yaw_rate * idx.timestep + 1e-6
+    )
     grip_cmd = ctrl[:, idx.gripper_act_id]
     assert np.all(np.isclose(grip_cmd, idx.gripper_open) | np.isclose(grip_cmd, idx.gripper_closed))
     assert np.all(np.abs(new.integral) <= params.integral_limit + 1e-9)
@@ -183,7 +198,7 @@ def test_control_law_pieces(cdpr_model):
     # yaw: towards 0.3 rad at the slew limit; gripper closed
     assert float(ctrl[idx.yaw_act_id]) == pytest.approx(params.max_yaw_rate * idx.timestep)
     assert float(ctrl[idx.gripper_act_id]) == 0.0
-    np.testing.assert_allclose(new.ref_pos, p, atol=1e-6)   # target == reference: it stays put
+    np.testing.assert_allclose(new.ref_pos, p, atol=1e-6)  # target == reference: it stays put
     # a 1 mm error on cable 0 only (its tendon 1 mm longer, still taut)
     data2 = Data(ten_length=ten.at[0].add(1e-3), qpos=qpos)
     ctrl2, _ = f(state, data2, p)
@@ -210,13 +225,15 @@ def test_reference_respects_cable_tension_limits(cdpr_model):
     qpos, _ = robot.reset_qpos(idx, jnp.zeros(3), 0.0, idx.park_positions)
     data = Data(ten_length=jnp.asarray(idx.cable_max_length, jnp.float32), qpos=qpos)
     f = jax.jit(lambda s, tp: controller.control(params, idx, s, data, tp, 0.0, 0.0)[1])
-    for start, goal, limited in [((0.45, 0.45, 0.336), (-0.45, -0.45, 0.6), True),
-                                 ((0.0, 0.0, 0.45), (0.0, 0.0, 0.4499), False)]:
+    for start, goal, limited in [
+        ((0.45, 0.45, 0.336), (-0.45, -0.45, 0.6), True),
+        ((0.0, 0.0, 0.45), (0.0, 0.0, 0.4499), False),
+    ]:
         start, goal = jnp.array(start), jnp.array(goal)
         s = controller.init_controller_state(params, idx, start)
         new = f(s, goal)
         acc = (np.asarray(new.ref_vel) - 0.0) / idx.timestep
-        desired = params.ref_omega ** 2 * np.asarray(goal - start)
+        desired = params.ref_omega**2 * np.asarray(goal - start)
         u = robot.cable_directions(idx, start + idx.attach_offset)
         force = jnp.array([0, 0, idx.ee_mass * idx.gravity]) + idx.ee_mass * jnp.asarray(acc)
         t = np.asarray(robot.tension_split(u, force))

@@ -1,4 +1,5 @@
 """CDPREnv / make_env (Contract 1): structure, oracle rollouts, auto-reset, determinism, bad input."""
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -18,18 +19,21 @@ def direction_oracle(instructions, magnitude=0.9, chunk=8):
     return jnp.asarray(action)
 
 
-@pytest.mark.parametrize("changes,field", [
-    ({"impl": "cuda"}, "impl"),
-    ({"impl": "jax", "render": True}, "render"),
-    ({"image_size": 4}, "image_size"),
-    ({"min_objects": 3, "max_objects": 2}, "max_objects"),
-    ({"instructions": "everything"}, "instructions"),
-    ({"object_xy_bound": 0.9}, "object_xy_bound"),
-    ({"direction_success_distance": 0.3}, "direction_success_distance"),
-    ({"light_intensity_range": (1.2, 0.8)}, "light_intensity_range"),
-    ({"eval_stream": 0}, "eval_stream"),
-    ({"ctrl_dt": -0.05}, "ctrl_dt"),
-])
+@pytest.mark.parametrize(
+    "changes,field",
+    [
+        ({"impl": "cuda"}, "impl"),
+        ({"impl": "jax", "render": True}, "render"),
+        ({"image_size": 4}, "image_size"),
+        ({"min_objects": 3, "max_objects": 2}, "max_objects"),
+        ({"instructions": "everything"}, "instructions"),
+        ({"object_xy_bound": 0.9}, "object_xy_bound"),
+        ({"direction_success_distance": 0.3}, "direction_success_distance"),
+        ({"light_intensity_range": (1.2, 0.8)}, "light_intensity_range"),
+        ({"eval_stream": 0}, "eval_stream"),
+        ({"ctrl_dt": -0.05}, "ctrl_dt"),
+    ],
+)
 def test_config_rejects_out_of_range(changes, field):
     with pytest.raises(ValueError, match=rf"EnvConfig\.{field}=.*must be"):
         EnvConfig(**{"impl": "warp", **changes})
@@ -135,18 +139,22 @@ def test_same_key_same_trajectory(warp_env):
     action = direction_oracle([1, 2, 3, 0], magnitude=0.6)
     a = warp_env.step(warp_env.reset_with(keys, instructions), action)
     b = warp_env.step(warp_env.reset_with(keys, instructions), action)
-    for x, y in zip(jax.tree.leaves((a.obs, a.reward, a.info["privileged"])),
-                    jax.tree.leaves((b.obs, b.reward, b.info["privileged"]))):
+    for x, y in zip(
+        jax.tree.leaves((a.obs, a.reward, a.info["privileged"])),
+        jax.tree.leaves((b.obs, b.reward, b.info["privileged"])),
+    ):
         np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
     other = warp_env.reset_with(warp_env.keys(5), instructions)
-    assert not np.allclose(np.asarray(other.info["privileged"]["start_pos"]),
-                           np.asarray(a.info["privileged"]["start_pos"]))
+    assert not np.allclose(
+        np.asarray(other.info["privileged"]["start_pos"]), np.asarray(a.info["privileged"]["start_pos"])
+    )
 
 
 @pytest.mark.slow
 def test_jax_impl_physics():
     """impl="jax" (state only): a scripted move goes the commanded way, deterministically."""
     from mjx_cdpr import CDPREnv
+
     env = CDPREnv(EnvConfig(impl="jax", render=False), num_worlds=2)
     instructions = np.array([1, 2])
     action = direction_oracle(instructions)
@@ -193,6 +201,7 @@ def test_parked_objects_hover_untouched_and_placed_objects_fall(warp_env):
 
 def test_warp_linesearch_notice_off_overflow_warnings_on(warp_env):
     from mujoco.mjx.third_party.mujoco_warp._src.types import OverflowType
+
     flags = OverflowType(int(warp_env.env.mx.opt._impl.warn_overflow))
     assert OverflowType.LS_ITERATIONS not in flags
     for kept in (OverflowType.NEFC, OverflowType.NARROWPHASE, OverflowType.BROADPHASE):

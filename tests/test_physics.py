@@ -1,18 +1,26 @@
 """The CDPR model: composition, MJX compatibility, MJX-vs-C agreement, cable geometry, resets,
 timestep stability and asset errors. CPU only."""
+
 import shutil
 
+import cdpr_scenarios as sc
 import jax.numpy as jnp
 import mujoco
 import numpy as np
 import pytest
 
-import cdpr_scenarios as sc
 from mjx_cdpr import actions, robot
 
-MJX_JAX_COLLIDERS = {int(t) for t in (mujoco.mjtGeom.mjGEOM_SPHERE, mujoco.mjtGeom.mjGEOM_CAPSULE,
-                                       mujoco.mjtGeom.mjGEOM_BOX, mujoco.mjtGeom.mjGEOM_ELLIPSOID,
-                                       mujoco.mjtGeom.mjGEOM_PLANE)}
+MJX_JAX_COLLIDERS = {
+    int(t)
+    for t in (
+        mujoco.mjtGeom.mjGEOM_SPHERE,
+        mujoco.mjtGeom.mjGEOM_CAPSULE,
+        mujoco.mjtGeom.mjGEOM_BOX,
+        mujoco.mjtGeom.mjGEOM_ELLIPSOID,
+        mujoco.mjtGeom.mjGEOM_PLANE,
+    )
+}
 
 
 def _reset_data(m, idx, ee_pos, yaw=0.0, object_pos=None):
@@ -26,8 +34,9 @@ def _reset_data(m, idx, ee_pos, yaw=0.0, object_pos=None):
 
 def test_model_composition(cdpr_model):
     m, idx = cdpr_model
-    assert idx.object_names == robot.OBJECT_NAMES == ("apple", "baseball", "bowl", "cup", "mug", "peach",
-                                                      "pear", "plate")
+    assert (
+        idx.object_names == robot.OBJECT_NAMES == ("apple", "baseball", "bowl", "cup", "mug", "peach", "pear", "plate")
+    )
     assert len(idx.object_body_ids) == 8 and len(set(idx.object_body_ids)) == 8
     for j in idx.object_joint_ids:
         assert m.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE
@@ -38,8 +47,9 @@ def test_model_composition(cdpr_model):
     assert len(idx.light_ids) >= 1
     # spec section 1 numbers
     np.testing.assert_allclose(idx.pulley_pos[:, 2], 1.309)
-    np.testing.assert_allclose(idx.pulley_pos[:, :2], [(-0.535, -0.755), (0.755, -0.525), (0.535, 0.755),
-                                                       (-0.755, 0.525)], atol=1e-9)
+    np.testing.assert_allclose(
+        idx.pulley_pos[:, :2], [(-0.535, -0.755), (0.755, -0.525), (0.535, 0.755), (-0.755, 0.525)], atol=1e-9
+    )
     np.testing.assert_allclose(idx.cable_max_length, 4.235)
     np.testing.assert_allclose(idx.slider_kp, 2400)
     np.testing.assert_allclose(idx.slider_kv, 300)
@@ -166,9 +176,9 @@ def test_cable_model_matches_mujoco_wrapping(cdpr_model):
     for _ in range(200):
         d.qpos[:] = m.qpos0
         a = idx.ee_qpos_adr
-        d.qpos[a:a + 3] = rng.uniform([-0.6, -0.6, 0.2], [0.6, 0.6, 0.9])
+        d.qpos[a : a + 3] = rng.uniform([-0.6, -0.6, 0.2], [0.6, 0.6, 0.9])
         quat = rng.normal(size=4) * [4, 1, 1, 1]
-        d.qpos[a + 3:a + 7] = quat / np.linalg.norm(quat)
+        d.qpos[a + 3 : a + 7] = quat / np.linalg.norm(quat)
         d.qpos[idx.slider_qpos_adr] = rng.uniform(-1, 1, 4)
         mujoco.mj_forward(m, d)
         attach = d.site_xpos[idx.topcenter_site_id]
@@ -183,8 +193,7 @@ def test_static_tensions_hold_the_ee_everywhere(cdpr_model):
     _, idx = cdpr_model
     b = actions.workspace_bounds(idx)
     p = np.random.default_rng(3).uniform(b.lo, b.hi, (5000, 3))
-    corners = np.array([[x, y, z] for x in (b.lo[0], b.hi[0]) for y in (b.lo[1], b.hi[1])
-                        for z in (b.lo[2], b.hi[2])])
+    corners = np.array([[x, y, z] for x in (b.lo[0], b.hi[0]) for y in (b.lo[1], b.hi[1]) for z in (b.lo[2], b.hi[2])])
     p = jnp.asarray(np.concatenate([p, corners]), jnp.float32)
     t = robot.static_tensions(idx, p)
     u = robot.cable_directions(idx, p + idx.attach_offset)
@@ -199,10 +208,11 @@ def test_objects_rest_on_the_table(cdpr_model):
     objects = np.array([[-0.3 + 0.2 * (k % 4), -0.15 + 0.3 * (k // 4), idx.object_rest_z[k]] for k in range(8)])
     ee = np.array([0.0, 0.0, 0.45])
     T = 40
-    _, qpos, ten, ee_trace = sc.c_closed_loop(m, idx, ee, objects, np.tile(ee, (T, 1)), np.zeros(T),
-                                              np.zeros(T), idx.n_substeps(0.05))
+    _, qpos, ten, ee_trace = sc.c_closed_loop(
+        m, idx, ee, objects, np.tile(ee, (T, 1)), np.zeros(T), np.zeros(T), idx.n_substeps(0.05)
+    )
     for k, a in enumerate(idx.object_qpos_adr):
-        np.testing.assert_allclose(qpos[-1, a:a + 3], objects[k], atol=2e-3, err_msg=idx.object_names[k])
+        np.testing.assert_allclose(qpos[-1, a : a + 3], objects[k], atol=2e-3, err_msg=idx.object_names[k])
         assert abs(qpos[-1, a + 3]) > 0.999  # still upright
     np.testing.assert_allclose(ee_trace[-1], ee, atol=5e-4)
     assert np.max(idx.cable_max_length - ten) < 1e-4  # taut throughout
@@ -220,16 +230,16 @@ def test_mjx_matches_c_mujoco(cdpr_rollout, cdpr_model, impl):
         q = out["qpos"][w]
         assert np.all(np.isfinite(q))
         a = idx.ee_qpos_adr
-        np.testing.assert_allclose(q[:, a:a + 3], qpos_c[:, a:a + 3], atol=1e-5)
+        np.testing.assert_allclose(q[:, a : a + 3], qpos_c[:, a : a + 3], atol=1e-5)
         np.testing.assert_allclose(q[:, idx.slider_qpos_adr], qpos_c[:, idx.slider_qpos_adr], atol=1e-5)
         np.testing.assert_allclose(q[:, idx.yaw_qpos_adr], qpos_c[:, idx.yaw_qpos_adr], atol=1e-4)
         np.testing.assert_allclose(q[:, idx.gripper_qpos_adr], qpos_c[:, idx.gripper_qpos_adr], atol=1e-5)
         for b in idx.object_qpos_adr:
-            np.testing.assert_allclose(q[:, b:b + 3], qpos_c[:, b:b + 3], atol=1e-5)
+            np.testing.assert_allclose(q[:, b : b + 3], qpos_c[:, b : b + 3], atol=1e-5)
     # the scenario really moved things: yaw reached, gripper closed, EE moved ~5 cm
     assert qpos_c[-1, idx.yaw_qpos_adr] == pytest.approx(0.6, abs=0.01)
     assert np.all(qpos_c[-1, idx.gripper_qpos_adr] < 0.002)
-    assert np.linalg.norm(qpos_c[-1, a:a + 3] - qpos_c[0, a:a + 3]) > 0.04
+    assert np.linalg.norm(qpos_c[-1, a : a + 3] - qpos_c[0, a : a + 3]) > 0.04
 
 
 def test_timestep_and_integrator_are_stable(cdpr_model):
@@ -241,13 +251,14 @@ def test_timestep_and_integrator_are_stable(cdpr_model):
     ee = np.array([0.1, -0.1, 0.42])
     qvel = np.zeros(m.nv)
     v = idx.ee_qvel_adr
-    qvel[v:v + 6] = [0.3, -0.2, 0.4, 3.0, -2.0, 1.0]
+    qvel[v : v + 6] = [0.3, -0.2, 0.4, 3.0, -2.0, 1.0]
     qvel[idx.yaw_dof_adr] = 5.0
-    qvel[m.jnt_dofadr[m.joint("ee_stabiliser").id]:][:3] = [4.0, -4.0, 1.0]
+    qvel[m.jnt_dofadr[m.joint("ee_stabiliser").id] :][:3] = [4.0, -4.0, 1.0]
     qvel[m.jnt_dofadr[idx.gripper_joint_ids[0]]] = 0.2
     T = 60  # 3 s
-    _, q, ten, ee_trace = sc.c_closed_loop(m, idx, ee, idx.park_positions, np.tile(ee, (T, 1)), np.zeros(T),
-                                           np.zeros(T), substeps, qvel=qvel)
+    _, q, ten, ee_trace = sc.c_closed_loop(
+        m, idx, ee, idx.park_positions, np.tile(ee, (T, 1)), np.zeros(T), np.zeros(T), substeps, qvel=qvel
+    )
     assert np.all(np.isfinite(q))
     err = np.linalg.norm(ee_trace - ee, axis=1)
     assert err[-1] < 1e-3
@@ -265,15 +276,16 @@ def test_timestep_and_integrator_are_stable(cdpr_model):
         mm, ii = robot.build_model(timestep=dt)
         _, qq, _, ee_dt = sc.c_closed_loop(mm, ii, ee, ii.park_positions, moves, yaw, grip, ii.n_substeps(0.05))
         k = ii.n_substeps(0.05)
-        traces.append((ee_dt[k - 1::k], qq[k - 1::k, ii.yaw_qpos_adr]))  # at sub-action ends
+        traces.append((ee_dt[k - 1 :: k], qq[k - 1 :: k, ii.yaw_qpos_adr]))  # at sub-action ends
     np.testing.assert_allclose(traces[0][0], traces[1][0], atol=1e-3)
     np.testing.assert_allclose(traces[0][1], traces[1][1], atol=0.01)
 
     # a long hold does not drift: the cables take up the load within 0.2 s of a reset (< 0.6 mm sag),
     # then the EE stays within 0.1 mm for 10 s
     T = 200
-    _, q, ten, ee_trace = sc.c_closed_loop(m, idx, ee, idx.park_positions, np.tile(ee, (T, 1)), np.zeros(T),
-                                           np.zeros(T), substeps)
+    _, q, ten, ee_trace = sc.c_closed_loop(
+        m, idx, ee, idx.park_positions, np.tile(ee, (T, 1)), np.zeros(T), np.zeros(T), substeps
+    )
     err = np.linalg.norm(ee_trace - ee, axis=1)
     assert err.max() < 6e-4 and err[20:].max() < 1e-4, (err.max(), err[20:].max())
     assert np.max(np.abs(q[-1] - q[20])) < 1e-4
@@ -291,12 +303,15 @@ def test_config_object_supplies_settings():
     class Cfg:
         timestep = 0.005
         object_collisions = False
+
     m, idx = robot.build_model(Cfg())
     assert m.opt.timestep == 0.005 and idx.n_substeps(0.05) == 10
     apple, bowl = idx.object_collision_geom_ids[0], idx.object_collision_geom_ids[2]
     assert not (m.geom_contype[apple] & m.geom_conaffinity[bowl])
-    assert m.geom_contype[apple] & m.geom_conaffinity[idx.table_geom_id] or \
-        m.geom_contype[idx.table_geom_id] & m.geom_conaffinity[apple]
+    assert (
+        m.geom_contype[apple] & m.geom_conaffinity[idx.table_geom_id]
+        or m.geom_contype[idx.table_geom_id] & m.geom_conaffinity[apple]
+    )
 
 
 @pytest.mark.parametrize("victim", ["cdpr.xml", "objects/mug.xml", "objects/meshes/pear_body.obj"])

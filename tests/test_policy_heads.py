@@ -1,4 +1,5 @@
 """Tanh-Gaussian chunk distribution vs torch.distributions; model output contract; bad inputs; FLOPs."""
+
 import dataclasses
 
 import jax
@@ -16,9 +17,10 @@ CFG = get_config("tiny", llm={"layers": 1}, dino={"depth": 2}, siglip={"depth": 
 
 
 def torch_tanh_normal(mean, log_std):
-    base = torch.distributions.Normal(torch.tensor(np.asarray(mean), dtype=torch.float64),
-                                      torch.tensor(np.asarray(np.broadcast_to(log_std, mean.shape)),
-                                                   dtype=torch.float64).exp())
+    base = torch.distributions.Normal(
+        torch.tensor(np.asarray(mean), dtype=torch.float64),
+        torch.tensor(np.asarray(np.broadcast_to(log_std, mean.shape)), dtype=torch.float64).exp(),
+    )
     return torch.distributions.TransformedDistribution(base, [torch.distributions.TanhTransform()])
 
 
@@ -71,7 +73,8 @@ def test_entropy_matches_monte_carlo(params):
     np.testing.assert_allclose(ours, monte_carlo, rtol=0.02, atol=0.5)
     # wider std -> higher entropy while the mean is near 0
     assert float(distribution.entropy(jnp.zeros((1, 8, 5)), jnp.full((8, 5), -1.0))[0]) > float(
-        distribution.entropy(jnp.zeros((1, 8, 5)), jnp.full((8, 5), -2.0))[0])
+        distribution.entropy(jnp.zeros((1, 8, 5)), jnp.full((8, 5), -2.0))[0]
+    )
 
 
 def test_deterministic_is_tanh_of_mean(params):
@@ -109,13 +112,16 @@ def test_model_output_contract(model, inputs):
     assert value.shape == (2,) and float(jnp.abs(value).max()) == 0.0
 
 
-@pytest.mark.parametrize("shape,dtype,message", [
-    ((2, 2, 24, 24, 3), np.uint8, "expects 32x32"),
-    ((2, 2, 32, 32, 4), np.uint8, "3 channels"),
-    ((2, 2, 32, 32, 3), np.float32, "uint8"),
-    ((2, 3, 32, 32, 3), np.uint8, "num_images=2"),
-    ((2, 32, 32, 3), np.uint8, "(B, n_images, H, W, 3)"),
-])
+@pytest.mark.parametrize(
+    "shape,dtype,message",
+    [
+        ((2, 2, 24, 24, 3), np.uint8, "expects 32x32"),
+        ((2, 2, 32, 32, 4), np.uint8, "3 channels"),
+        ((2, 2, 32, 32, 3), np.float32, "uint8"),
+        ((2, 3, 32, 32, 3), np.uint8, "num_images=2"),
+        ((2, 32, 32, 3), np.uint8, "(B, n_images, H, W, 3)"),
+    ],
+)
 def test_bad_images_raise_clear_errors(model, inputs, shape, dtype, message):
     _, tokens, mask, proprio = inputs
     with pytest.raises(ValueError, match=message.replace("(", r"\(").replace(")", r"\)")):
@@ -168,12 +174,19 @@ def test_small_config_forward_shapes_with_three_images():
     abstract = nnx.eval_shape(lambda: OpenVLAOFT(cfg, rngs=nnx.Rngs(0)))
     graphdef, state = nnx.split(abstract)
     spec = jax.ShapeDtypeStruct
-    out = jax.eval_shape(lambda s, *a: nnx.merge(graphdef, s)(*a), state, spec((3, 3, 64, 64, 3), jnp.uint8),
-                         spec((3, 24), jnp.int32), spec((3, 24), bool), spec((3, 5), jnp.float32))
+    out = jax.eval_shape(
+        lambda s, *a: nnx.merge(graphdef, s)(*a),
+        state,
+        spec((3, 3, 64, 64, 3), jnp.uint8),
+        spec((3, 24), jnp.int32),
+        spec((3, 24), bool),
+        spec((3, 5), jnp.float32),
+    )
     assert out.mean.shape == (3, cfg.chunk, cfg.action_dim)
     # from scratch: every weight trains
     assert len(jax.tree.leaves(nnx.state(abstract, abstract.trainable_filter()))) == len(
-        jax.tree.leaves(nnx.state(abstract, nnx.Param)))
+        jax.tree.leaves(nnx.state(abstract, nnx.Param))
+    )
 
 
 def test_flops_match_xla_cost_analysis(inputs):

@@ -1,4 +1,5 @@
 """Converter vs the published manifest, and load_pretrained on a tiny synthetic HF snapshot."""
+
 import dataclasses
 import json
 import os
@@ -14,8 +15,15 @@ from safetensors.numpy import load_file, save_file
 
 from policies import OpenVLAOFT, get_config, prompts
 from policies.tokenizer import build_word_tokenizer
-from policies.weights import (export_safetensors, export_state_dict, expected_shapes, from_state_dict, is_unused,
-                              load_pretrained, unused_checkpoint_patterns)
+from policies.weights import (
+    expected_shapes,
+    export_safetensors,
+    export_state_dict,
+    from_state_dict,
+    is_unused,
+    load_pretrained,
+    unused_checkpoint_patterns,
+)
 
 torch = pytest.importorskip("torch")
 MANIFEST = "/work/shared/reference/openvla-7b-manifest.json"
@@ -55,21 +63,27 @@ def test_expected_names_and_shapes_equal_manifest(manifest, suffix, action_dim, 
     # depth-2), both final ViT norms, SigLIP's attention-pool head, and the LM head (no token logits in OFT)
     assert len(unused) == 14 + 12 + 4 + 13 + 1
     assert {k for k in unused if k.startswith("vision_backbone.featurizer.blocks.")} == {
-        k for k in base if k.startswith("vision_backbone.featurizer.blocks.23.")}
+        k for k in base if k.startswith("vision_backbone.featurizer.blocks.23.")
+    }
     assert "language_model.lm_head.weight" in unused
     for pattern in unused_checkpoint_patterns(cfg):
         assert any(re.fullmatch(pattern, k) for k in unused), pattern
-    ours_base = {k: v for k, v in ours.items() if k in base or not k.startswith(
-        ("action_head.", "proprio_projector.", "value_head.", "log_std")) and ".scale." not in k
-        and ".shift." not in k}
+    ours_base = {
+        k: v
+        for k, v in ours.items()
+        if k in base
+        or not k.startswith(("action_head.", "proprio_projector.", "value_head.", "log_std"))
+        and ".scale." not in k
+        and ".shift." not in k
+    }
     assert set(ours_base) == set(base) - unused
     for name, (shape, dtype) in ours_base.items():
         assert shape == tuple(base[name]["shape"]), name
         assert dtype == base[name]["dtype"], name  # bf16 base weights, as published
 
-    head = _shapes(manifest[f"oft_action_head_{suffix}"], lambda k: "action_head." + k[len("module."):])
+    head = _shapes(manifest[f"oft_action_head_{suffix}"], lambda k: "action_head." + k[len("module.") :])
     assert {k: v[0] for k, v in ours.items() if k.startswith("action_head.")} == head
-    proprio = _shapes(manifest[f"oft_proprio_projector_{suffix}"], lambda k: "proprio_projector." + k[len("module."):])
+    proprio = _shapes(manifest[f"oft_proprio_projector_{suffix}"], lambda k: "proprio_projector." + k[len("module.") :])
     assert {k: v[0] for k, v in ours.items() if k.startswith("proprio_projector.")} == proprio
     film = {k: v for k, v in _film_shapes(manifest["oft_film_extra"]).items() if not is_unused(k, cfg)}
     assert len(film) == 4 * (23 + 26)  # FiLM of the unused last blocks is skipped with them
@@ -109,7 +123,8 @@ def write_snapshot(folder, model, cfg=CFG):
     base["language_model.lm_head.weight"] = rng.normal(size=(cfg.llm.vocab_size, cfg.llm.hidden)).astype(np.float32)
     base["vision_backbone.featurizer.norm.weight"] = np.ones(cfg.dino.width, np.float32)
     base[f"vision_backbone.fused_featurizer.blocks.{cfg.siglip.depth - 1}.norm1.weight"] = np.ones(
-        cfg.siglip.width, np.float32)
+        cfg.siglip.width, np.float32
+    )
     names = sorted(base)
     shards = {"model-00001-of-00002.safetensors": names[::2], "model-00002-of-00002.safetensors": names[1::2]}
     weight_map = {}
@@ -119,15 +134,27 @@ def write_snapshot(folder, model, cfg=CFG):
     with open(os.path.join(folder, "model.safetensors.index.json"), "w") as f:
         json.dump({"metadata": {}, "weight_map": weight_map}, f)
     with open(os.path.join(folder, "config.json"), "w") as f:
-        json.dump({"model_type": "openvla", "text_config": {
-            "hidden_size": cfg.llm.hidden, "num_hidden_layers": cfg.llm.layers, "vocab_size": cfg.llm.vocab_size,
-            "num_attention_heads": cfg.llm.heads, "intermediate_size": cfg.llm.mlp_dim}}, f)
+        json.dump(
+            {
+                "model_type": "openvla",
+                "text_config": {
+                    "hidden_size": cfg.llm.hidden,
+                    "num_hidden_layers": cfg.llm.layers,
+                    "vocab_size": cfg.llm.vocab_size,
+                    "num_attention_heads": cfg.llm.heads,
+                    "intermediate_size": cfg.llm.mlp_dim,
+                },
+            },
+            f,
+        )
     with open(os.path.join(folder, "dataset_statistics.json"), "w") as f:
         json.dump({"cdpr": {"action": {"q01": [-1] * 5, "q99": [1] * 5}}}, f)
     build_word_tokenizer().save_pretrained(folder)
-    for group, file in (("action_head", "action_head--100_checkpoint.pt"),
-                        ("proprio_projector", "proprio_projector--100_checkpoint.pt")):
-        side = {"module." + k[len(group) + 1:]: torch.tensor(v) for k, v in state.items() if k.startswith(group + ".")}
+    for group, file in (
+        ("action_head", "action_head--100_checkpoint.pt"),
+        ("proprio_projector", "proprio_projector--100_checkpoint.pt"),
+    ):
+        side = {"module." + k[len(group) + 1 :]: torch.tensor(v) for k, v in state.items() if k.startswith(group + ".")}
         torch.save(side, os.path.join(folder, file))
     return weight_map
 
@@ -258,7 +285,7 @@ def test_film_backbone_file_merges_peft_lora(tmp_path, batch):
         if m.group(2) == "attn.qkv.weight":
             a = rng.normal(size=(cfg.lora_rank, value.shape[1])).astype(np.float32)
             b = rng.normal(size=(value.shape[0], cfg.lora_rank)).astype(np.float32)
-            layer = inner[:-len(".weight")]
+            layer = inner[: -len(".weight")]
             side[f"{layer}.base_layer.weight"] = torch.tensor(value - scale * b @ a)
             side[f"{layer}.lora_A.default.weight"] = torch.tensor(a)
             side[f"{layer}.lora_B.default.weight"] = torch.tensor(b)
@@ -267,8 +294,10 @@ def test_film_backbone_file_merges_peft_lora(tmp_path, batch):
     torch.save(side, os.path.join(folder, "vision_backbone--100_checkpoint.pt"))
     loaded = load_pretrained(folder, cfg).model
     got = export_state_dict(loaded)
-    for name in ("vision_backbone.featurizer.blocks.0.attn.qkv.weight",
-                 "vision_backbone.fused_featurizer.blocks.0.scale.weight"):
+    for name in (
+        "vision_backbone.featurizer.blocks.0.attn.qkv.weight",
+        "vision_backbone.fused_featurizer.blocks.0.scale.weight",
+    ):
         np.testing.assert_allclose(got[name], state[name], rtol=1e-5, atol=1e-5, err_msg=name)
     with pytest.raises(ValueError, match="use_film=False"):
         load_pretrained(folder, CFG)
@@ -280,9 +309,14 @@ def test_openvla_7b_forward_shapes_and_trainable_size():
     abstract = nnx.eval_shape(lambda: OpenVLAOFT(cfg, rngs=nnx.Rngs(0)))
     graphdef, state = nnx.split(abstract)
     spec = jax.ShapeDtypeStruct
-    out = jax.eval_shape(lambda s, *a: nnx.merge(graphdef, s)(*a), state,
-                         spec((2, cfg.num_images, 224, 224, 3), jnp.uint8), spec((2, 20), jnp.int32),
-                         spec((2, 20), bool), spec((2, cfg.proprio_dim), jnp.float32))
+    out = jax.eval_shape(
+        lambda s, *a: nnx.merge(graphdef, s)(*a),
+        state,
+        spec((2, cfg.num_images, 224, 224, 3), jnp.uint8),
+        spec((2, 20), jnp.int32),
+        spec((2, 20), bool),
+        spec((2, cfg.proprio_dim), jnp.float32),
+    )
     assert out.mean.shape == (2, cfg.chunk, cfg.action_dim) and out.value.shape == (2,)
     trainable = sum(x.size for x in jax.tree.leaves(nnx.state(abstract, abstract.trainable_filter())))
     assert abs(trainable / 309e6 - 1) < 0.01, trainable

@@ -1,4 +1,5 @@
 """LoRA: identity at init, gradients only through the trainable filter, merge -> export -> reload."""
+
 import dataclasses
 
 import jax
@@ -58,11 +59,12 @@ def test_trainable_filter_selects_lora_and_heads_only(lora_model):
     lora = _paths(nnx.state(lora_model, LoRAParam))
     assert lora and lora <= paths
     heads = {p for p in paths if p not in lora}
-    assert heads and all(p.startswith(("['action_head']", "['value_head']", "['log_std']",
-                                       "['proprio_projector']")) for p in heads)
+    assert heads and all(
+        p.startswith(("['action_head']", "['value_head']", "['log_std']", "['proprio_projector']")) for p in heads
+    )
     n_lora_layers = sum(1 for _ in (p for p in lora if p.endswith("['lora_a']")))
     # every dense layer of towers (qkv, proj, fc1, fc2), projector (3) and LLM (7 per layer)
-    expected = ((CFG.dino.num_blocks_used + CFG.siglip.num_blocks_used) * 4 + 3 + CFG.llm.layers * 7)
+    expected = (CFG.dino.num_blocks_used + CFG.siglip.num_blocks_used) * 4 + 3 + CFG.llm.layers * 7
     assert n_lora_layers == expected
     frozen = _paths(nnx.state(lora_model, nnx.Not(lora_model.trainable_filter())))
     assert any("embed_tokens" in p for p in frozen) and any("['kernel']" in p and "q_proj" in p for p in frozen)
@@ -76,7 +78,7 @@ def test_gradients_reach_only_trainable_state(batch):
     def loss_fn(trainable):
         out = nnx.merge(graphdef, trainable, frozen)(*batch)
         action = jnp.full(out.mean.shape, 0.3)
-        return -distribution.log_prob(out.mean, out.log_std, action).mean() + jnp.mean(out.value ** 2)
+        return -distribution.log_prob(out.mean, out.log_std, action).mean() + jnp.mean(out.value**2)
 
     value_and_grad = jax.jit(jax.value_and_grad(loss_fn))
     loss, grads = value_and_grad(trainable)
@@ -87,10 +89,12 @@ def test_gradients_reach_only_trainable_state(batch):
     assert norms["['action_head']['fc2']['kernel']"] > 0
     assert norms["['value_head']['fc2']['kernel']"] > 0
     # B gets gradient at init (A's is zero because B = 0), in every tower and the LLM
-    for key in ("['language_model']['layers'][0]['q_proj']['lora_b']",
-                "['vision_backbone']['featurizer']['blocks'][0]['qkv']['lora_b']",
-                "['vision_backbone']['fused_featurizer']['blocks'][0]['fc2']['lora_b']",
-                "['projector']['fc1']['lora_b']"):
+    for key in (
+        "['language_model']['layers'][0]['q_proj']['lora_b']",
+        "['vision_backbone']['featurizer']['blocks'][0]['qkv']['lora_b']",
+        "['vision_backbone']['fused_featurizer']['blocks'][0]['fc2']['lora_b']",
+        "['projector']['fc1']['lora_b']",
+    ):
         assert norms[key] > 0, key
 
     optimizer = optax.chain(optax.clip_by_global_norm(1.0), optax.sgd(1e-3))
@@ -103,7 +107,7 @@ def test_gradients_reach_only_trainable_state(batch):
 def test_merge_export_reload_reproduces_lora_output(batch):
     model = OpenVLAOFT(CFG, rngs=nnx.Rngs(2))
     key = jax.random.key(3)
-    for path, var in nnx.to_flat_state(nnx.state(model, LoRAParam)):
+    for _, var in nnx.to_flat_state(nnx.state(model, LoRAParam)):
         key, sub = jax.random.split(key)
         var.set_value(0.1 * jax.random.normal(sub, var.get_value().shape))
     lora_out = forward(model, *batch)

@@ -42,10 +42,17 @@ CFG = get_config("tiny")
 def torch_dino(cfg):
     vit = cfg.dino
     conf = transformers.Dinov2WithRegistersConfig(
-        hidden_size=vit.width, num_hidden_layers=vit.depth, num_attention_heads=vit.heads,
-        mlp_ratio=vit.mlp_dim // vit.width, hidden_act="gelu", layer_norm_eps=vit.ln_eps,
-        image_size=cfg.image_size, patch_size=cfg.patch_size, qkv_bias=True,
-        num_register_tokens=vit.num_registers)
+        hidden_size=vit.width,
+        num_hidden_layers=vit.depth,
+        num_attention_heads=vit.heads,
+        mlp_ratio=vit.mlp_dim // vit.width,
+        hidden_act="gelu",
+        layer_norm_eps=vit.ln_eps,
+        image_size=cfg.image_size,
+        patch_size=cfg.patch_size,
+        qkv_bias=True,
+        num_register_tokens=vit.num_registers,
+    )
     conf._attn_implementation = "eager"
     return perturb(transformers.Dinov2WithRegistersModel(conf).eval())
 
@@ -53,9 +60,16 @@ def torch_dino(cfg):
 def torch_siglip(cfg):
     vit = cfg.siglip
     conf = transformers.SiglipVisionConfig(
-        hidden_size=vit.width, intermediate_size=vit.mlp_dim, num_hidden_layers=vit.depth,
-        num_attention_heads=vit.heads, image_size=cfg.image_size, patch_size=cfg.patch_size,
-        hidden_act="gelu", layer_norm_eps=vit.ln_eps, vision_use_head=False)
+        hidden_size=vit.width,
+        intermediate_size=vit.mlp_dim,
+        num_hidden_layers=vit.depth,
+        num_attention_heads=vit.heads,
+        image_size=cfg.image_size,
+        patch_size=cfg.patch_size,
+        hidden_act="gelu",
+        layer_norm_eps=vit.ln_eps,
+        vision_use_head=False,
+    )
     conf._attn_implementation = "eager"
     return perturb(transformers.SiglipVisionModel(conf).eval())
 
@@ -63,10 +77,18 @@ def torch_siglip(cfg):
 def torch_llama(cfg):
     llm = cfg.llm
     conf = transformers.LlamaConfig(
-        vocab_size=llm.vocab_size, hidden_size=llm.hidden, intermediate_size=llm.mlp_dim,
-        num_hidden_layers=llm.layers, num_attention_heads=llm.heads, num_key_value_heads=llm.heads,
-        rms_norm_eps=llm.rms_eps, rope_parameters={"rope_type": "default", "rope_theta": llm.rope_theta},
-        attention_bias=False, mlp_bias=False, hidden_act="silu")
+        vocab_size=llm.vocab_size,
+        hidden_size=llm.hidden,
+        intermediate_size=llm.mlp_dim,
+        num_hidden_layers=llm.layers,
+        num_attention_heads=llm.heads,
+        num_key_value_heads=llm.heads,
+        rms_norm_eps=llm.rms_eps,
+        rope_parameters={"rope_type": "default", "rope_theta": llm.rope_theta},
+        attention_bias=False,
+        mlp_bias=False,
+        hidden_act="silu",
+    )
     conf._attn_implementation = "eager"
     return perturb(transformers.LlamaModel(conf).eval())
 
@@ -85,8 +107,7 @@ class TorchMLPResNet(torch.nn.Module):
         super().__init__()
         self.layer_norm1 = torch.nn.LayerNorm(in_dim)
         self.fc1 = torch.nn.Linear(in_dim, hidden)
-        self.mlp_resnet_blocks = torch.nn.ModuleList(
-            [TorchMLPResNetBlock(hidden) for _ in range(blocks)])
+        self.mlp_resnet_blocks = torch.nn.ModuleList([TorchMLPResNetBlock(hidden) for _ in range(blocks)])
         self.layer_norm2 = torch.nn.LayerNorm(hidden)
         self.fc2 = torch.nn.Linear(hidden, out_dim)
 
@@ -107,10 +128,12 @@ def linear_dict(prefix, linear):
 def dino_state(model, prefix="vision_backbone.featurizer"):
     """HF Dinov2WithRegisters -> timm names. HF keeps a cls position; timm folds it into cls_token."""
     emb = model.embeddings
-    out = {f"{prefix}.cls_token": np_(emb.cls_token + emb.position_embeddings[:, :1]),
-           f"{prefix}.reg_token": np_(emb.register_tokens),
-           f"{prefix}.pos_embed": np_(emb.position_embeddings[:, 1:]),
-           **linear_dict(f"{prefix}.patch_embed.proj", emb.patch_embeddings.projection)}
+    out = {
+        f"{prefix}.cls_token": np_(emb.cls_token + emb.position_embeddings[:, :1]),
+        f"{prefix}.reg_token": np_(emb.register_tokens),
+        f"{prefix}.pos_embed": np_(emb.position_embeddings[:, 1:]),
+        **linear_dict(f"{prefix}.patch_embed.proj", emb.patch_embeddings.projection),
+    }
     for i, layer in enumerate(model.encoder.layer):
         b, att = f"{prefix}.blocks.{i}", layer.attention
         out |= linear_dict(f"{b}.norm1", layer.norm1) | linear_dict(f"{b}.norm2", layer.norm2)
@@ -126,8 +149,10 @@ def dino_state(model, prefix="vision_backbone.featurizer"):
 
 def siglip_state(model, prefix="vision_backbone.fused_featurizer"):
     vm = model
-    out = {f"{prefix}.pos_embed": np_(vm.embeddings.position_embedding.weight)[None],
-           **linear_dict(f"{prefix}.patch_embed.proj", vm.embeddings.patch_embedding)}
+    out = {
+        f"{prefix}.pos_embed": np_(vm.embeddings.position_embedding.weight)[None],
+        **linear_dict(f"{prefix}.patch_embed.proj", vm.embeddings.patch_embedding),
+    }
     for i, layer in enumerate(vm.encoder.layers):
         b, att = f"{prefix}.blocks.{i}", layer.self_attn
         out |= linear_dict(f"{b}.norm1", layer.layer_norm1) | linear_dict(f"{b}.norm2", layer.layer_norm2)
@@ -152,15 +177,26 @@ class TorchOFT:
         hidden = cfg.llm.hidden
         self.dino, self.siglip, self.llama = torch_dino(cfg), torch_siglip(cfg), torch_llama(cfg)
         lin = torch.nn.Linear
-        self.projector = perturb(torch.nn.ModuleDict(
-            {"fc1": lin(cfg.vision_dim, cfg.projector_dim), "fc2": lin(cfg.projector_dim, hidden),
-             "fc3": lin(hidden, hidden)}))
+        self.projector = perturb(
+            torch.nn.ModuleDict(
+                {
+                    "fc1": lin(cfg.vision_dim, cfg.projector_dim),
+                    "fc2": lin(cfg.projector_dim, hidden),
+                    "fc3": lin(hidden, hidden),
+                }
+            )
+        )
         self.proprio = perturb(torch.nn.ModuleDict({"fc1": lin(cfg.proprio_dim, hidden), "fc2": lin(hidden, hidden)}))
-        self.head = perturb(TorchMLPResNet(cfg.action_dim * hidden, cfg.head_hidden, cfg.action_dim,
-                                           cfg.head_blocks))
-        self.value = perturb(torch.nn.ModuleDict({"norm": torch.nn.LayerNorm(cfg.action_dim * hidden),
-                                                  "fc1": lin(cfg.action_dim * hidden, cfg.head_hidden),
-                                                  "fc2": lin(cfg.head_hidden, 1)}))
+        self.head = perturb(TorchMLPResNet(cfg.action_dim * hidden, cfg.head_hidden, cfg.action_dim, cfg.head_blocks))
+        self.value = perturb(
+            torch.nn.ModuleDict(
+                {
+                    "norm": torch.nn.LayerNorm(cfg.action_dim * hidden),
+                    "fc1": lin(cfg.action_dim * hidden, cfg.head_hidden),
+                    "fc2": lin(cfg.head_hidden, 1),
+                }
+            )
+        )
         self.log_std = np.full((cfg.chunk, cfg.action_dim), -0.7, np.float32)
 
     def state_dict(self):
@@ -180,8 +216,9 @@ class TorchOFT:
         norm = lambda m, s: (x - torch.tensor(m)[:, None, None]) / torch.tensor(s)[:, None, None]  # noqa: E731
         dino = self.dino(norm(DINO_MEAN, DINO_STD), output_hidden_states=True).hidden_states[self.cfg.dino.depth - 1]
         sig = self.siglip(norm(SIGLIP_MEAN, SIGLIP_STD), output_hidden_states=True).hidden_states[
-            self.cfg.siglip.depth - 1]
-        return torch.cat([dino[:, self.cfg.dino.num_prefix_tokens:], sig], dim=-1)
+            self.cfg.siglip.depth - 1
+        ]
+        return torch.cat([dino[:, self.cfg.dino.num_prefix_tokens :], sig], dim=-1)
 
     def project(self, feats):
         gelu = torch.nn.functional.gelu
@@ -191,8 +228,9 @@ class TorchOFT:
     def hidden(self, embeds):
         length = embeds.shape[1]
         mask = torch.zeros(1, 1, length, length)
-        return self.llama(inputs_embeds=embeds, attention_mask=mask,
-                          position_ids=torch.arange(length)[None]).last_hidden_state
+        return self.llama(
+            inputs_embeds=embeds, attention_mask=mask, position_ids=torch.arange(length)[None]
+        ).last_hidden_state
 
     @torch.no_grad()
     def forward(self, images, token_ids, proprio):
@@ -200,20 +238,31 @@ class TorchOFT:
         cfg = self.cfg
         embed = self.llama.embed_tokens
         image_tokens = self.project(self.features(images)).reshape(1, -1, cfg.llm.hidden)
-        prop = self.proprio["fc2"](torch.nn.functional.gelu(self.proprio["fc1"](
-            torch.tensor(np.asarray(proprio), dtype=torch.float32))))[None, None]
+        prop = self.proprio["fc2"](
+            torch.nn.functional.gelu(self.proprio["fc1"](torch.tensor(np.asarray(proprio), dtype=torch.float32)))
+        )[None, None]
         ids = torch.tensor(token_ids)[None]
         n_act = cfg.num_action_tokens
-        embeds = torch.cat([embed(ids[:, :1]), image_tokens, prop, embed(ids[:, 1:]),
-                            torch.zeros(1, n_act, cfg.llm.hidden), embed(torch.tensor([[cfg.eos_id]]))], dim=1)
+        embeds = torch.cat(
+            [
+                embed(ids[:, :1]),
+                image_tokens,
+                prop,
+                embed(ids[:, 1:]),
+                torch.zeros(1, n_act, cfg.llm.hidden),
+                embed(torch.tensor([[cfg.eos_id]])),
+            ],
+            dim=1,
+        )
         h = self.hidden(embeds)[0]
         n_prefix = image_tokens.shape[1] + 1
         marker = n_prefix + len(token_ids) - 1
-        actions = h[marker:marker + n_act].reshape(cfg.chunk, cfg.action_dim * cfg.llm.hidden)
+        actions = h[marker : marker + n_act].reshape(cfg.chunk, cfg.action_dim * cfg.llm.hidden)
         mean = self.head(actions)
         v = self.value
-        value = v["fc2"](torch.nn.functional.gelu(v["fc1"](v["norm"](h[marker + 1:marker + 1 + cfg.action_dim]
-                                                                      .reshape(-1)))))
+        value = v["fc2"](
+            torch.nn.functional.gelu(v["fc1"](v["norm"](h[marker + 1 : marker + 1 + cfg.action_dim].reshape(-1))))
+        )
         return np_(mean), float(value[0])
 
 
@@ -229,8 +278,9 @@ def model(reference):
 
 @pytest.fixture(scope="module")
 def images():
-    return np.random.default_rng(0).integers(0, 256, (2, CFG.num_images, CFG.input_size, CFG.input_size, 3),
-                                             dtype=np.uint8)
+    return np.random.default_rng(0).integers(
+        0, 256, (2, CFG.num_images, CFG.input_size, CFG.input_size, 3), dtype=np.uint8
+    )
 
 
 def test_vision_towers_depth2_features(reference, model, images):
@@ -293,6 +343,13 @@ def test_preprocess_resize_matches_pil_bicubic():
     rng = np.random.default_rng(3)
     image = rng.integers(0, 256, (1, 48, 48, 3), dtype=np.uint8)
     ours = np.asarray(preprocess(jnp.asarray(image), 32, (0.0,) * 3, (1.0,) * 3))[0]
-    ref = np.stack([np.asarray(Image.fromarray(image[0, :, :, c].astype(np.float32) / 255.0, mode="F")
-                               .resize((32, 32), Image.BICUBIC)) for c in range(3)], -1)
+    ref = np.stack(
+        [
+            np.asarray(
+                Image.fromarray(image[0, :, :, c].astype(np.float32) / 255.0, mode="F").resize((32, 32), Image.BICUBIC)
+            )
+            for c in range(3)
+        ],
+        -1,
+    )
     assert np.abs(ours - ref).max() < 2e-3

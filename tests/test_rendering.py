@@ -1,5 +1,6 @@
 """Batch rendering (MJX-Warp) of both cameras through the env: dtype/size, scene dependence,
 wrist motion, parked objects invisible, placed objects visible where the scene put them."""
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -73,15 +74,24 @@ def test_parked_objects_invisible_and_placed_objects_visible(warp_env):
     rows = np.arange(N)
     parked_pos = scene.object_pos.at[rows, target].set(park[target])
     removed = warp_env.reset_to(scene.replace(object_pos=parked_pos), jnp.asarray(instructions))
-    diff = np.abs(np.asarray(base.obs["pixels/overview"]).astype(int)
-                  - np.asarray(removed.obs["pixels/overview"]).astype(int)).max(-1) > 12
+    diff = (
+        np.abs(
+            np.asarray(base.obs["pixels/overview"]).astype(int) - np.asarray(removed.obs["pixels/overview"]).astype(int)
+        ).max(-1)
+        > 12
+    )
     cam = env.index.overview_cam_id
     data = base.pipeline_state.data
     for w in range(N):
         assert diff[w].any(), f"object {target[w]} not visible in world {w}"
         centre = np.asarray(scene.object_pos[w, target[w]]) + np.array([0, 0, 0.03])
-        row, col = project(np.asarray(data.cam_xpos[w, cam]), np.asarray(data.cam_xmat[w, cam]).reshape(3, 3),
-                           float(env.mj_model.cam_fovy[cam]), centre, SIZE)
+        row, col = project(
+            np.asarray(data.cam_xpos[w, cam]),
+            np.asarray(data.cam_xmat[w, cam]).reshape(3, 3),
+            float(env.mj_model.cam_fovy[cam]),
+            centre,
+            SIZE,
+        )
         changed = np.argwhere(diff[w])
         nearest = np.min(np.hypot(changed[:, 0] - row, changed[:, 1] - col))
         assert nearest <= 2.0, (w, row, col, changed.mean(0))
@@ -90,6 +100,7 @@ def test_parked_objects_invisible_and_placed_objects_visible(warp_env):
 
 def test_renderer_rejects_jax_impl_and_unknown_camera(warp_env):
     from mujoco import mjx
+
     with pytest.raises(ValueError, match="impl='jax'"):
         EnvConfig(impl="jax", render=True)
     m = warp_env.env.mj_model
@@ -104,6 +115,7 @@ def test_video_rollout_writes_side_by_side_mp4(tmp_path):
     import imageio.v2 as imageio
 
     from mjx_cdpr import video
+
     cfg = EnvConfig(impl="warp", render=True, image_size=32, episode_decisions=1)
     actions = np.zeros((1, 8, 5), np.float32)
     actions[:, :, 0] = -0.9

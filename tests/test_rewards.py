@@ -1,4 +1,5 @@
 """Reward terms on constructed values."""
+
 import jax.numpy as jnp
 import numpy as np
 import pytest

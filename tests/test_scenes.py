@@ -1,4 +1,5 @@
 """Scene sampler: bounds, gaps, EE distance, distinctness, required objects, seed streams, DR."""
+
 import jax
 import jax.numpy as jnp
 import numpy as np

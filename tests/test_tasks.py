@@ -1,4 +1,5 @@
 """Instructions, prompts, goals and success predicates on constructed states."""
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -33,8 +34,9 @@ def test_prompt_text():
     assert tasks.prompt("move left") == "In: What action should the robot take to move left?\nOut:"
 
 
-@pytest.mark.parametrize("name,axis", [("move left", (-1, 0)), ("move right", (1, 0)),
-                                       ("move forward", (0, 1)), ("move backward", (0, -1))])
+@pytest.mark.parametrize(
+    "name,axis", [("move left", (-1, 0)), ("move right", (1, 0)), ("move forward", (0, 1)), ("move backward", (0, -1))]
+)
 def test_directional_goal_and_success_edges(name, axis):
     idx = tasks.instruction_id(name)
     axis3 = jnp.array([*axis, 0.0])

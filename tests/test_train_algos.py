@@ -1,4 +1,5 @@
 """Trainer algorithms on fixed numbers: GAE, PPO and GRPO losses/advantages, config validation."""
+
 import math
 
 import jax
@@ -7,7 +8,7 @@ import numpy as np
 import pytest
 
 from train import gae, grpo, ppo
-from train.config import ConfigError, PPOSection, GRPOSection, TrainConfig, apply_overrides, load_config
+from train.config import ConfigError, GRPOSection, PPOSection, TrainConfig, apply_overrides, load_config
 
 
 def reference_gae(rewards, values, last_value, dones, truncs, boots, gamma, lam):
@@ -31,9 +32,9 @@ def reference_gae(rewards, values, last_value, dones, truncs, boots, gamma, lam)
 def test_gae_matches_reference_with_terminations_and_truncations():
     rewards = np.array([[1.0, 0.5], [0.0, 2.0], [3.0, -1.0], [0.5, 0.25]])
     values = np.array([[0.2, 0.1], [0.4, 0.3], [0.6, -0.2], [0.1, 0.7]])
-    dones = np.array([[0, 0], [1, 0], [0, 1], [0, 0]], float)   # world 0 terminates at t=1
+    dones = np.array([[0, 0], [1, 0], [0, 1], [0, 0]], float)  # world 0 terminates at t=1
     truncs = np.array([[0, 0], [0, 0], [0, 1], [0, 0]], float)  # world 1 is truncated at t=2
-    boots = np.array([[0, 0], [0, 0], [0, 5.0], [0, 0]])          # V(final obs) of the truncated step
+    boots = np.array([[0, 0], [0, 0], [0, 5.0], [0, 0]])  # V(final obs) of the truncated step
     last = np.array([0.9, -0.4])
     adv, ret = gae.compute_gae(*map(jnp.asarray, (rewards, values, last, dones, truncs, boots)), 0.99, 0.95)
     expected = reference_gae(rewards, values, last, dones, truncs, boots, 0.99, 0.95)
@@ -79,7 +80,7 @@ def test_group_advantages_use_exactly_each_group():
     scores = jnp.array([[1.0, 3.0], [10.0, 10.0], [0.0, 100.0]])
     adv = grpo.group_advantages(scores, clip=6.0)
     np.testing.assert_allclose(adv[0], [-1.0, 1.0], rtol=1e-6)
-    np.testing.assert_allclose(adv[1], [0.0, 0.0])       # std 0 -> floored, no NaN
+    np.testing.assert_allclose(adv[1], [0.0, 0.0])  # std 0 -> floored, no NaN
     np.testing.assert_allclose(adv[2], [-1.0, 1.0], rtol=1e-6)
     # Changing another group's members leaves a group's advantages untouched.
     changed = scores.at[2].set(jnp.array([5.0, -7.0]))
@@ -146,12 +147,13 @@ def test_bad_config_values_fail_fast():
 
 def test_gradient_accumulation_equals_the_full_batch_gradient():
     from train.update import accumulated_grads
+
     w = {"a": jnp.array([0.5, -1.0]), "b": jnp.array(2.0)}
     batch = {"x": jnp.arange(8.0).reshape(4, 2), "y": jnp.array([1.0, -2.0, 0.5, 3.0])}
 
     def loss_fn(params, mb):
         err = mb["x"] @ params["a"] + params["b"] - mb["y"]
-        return jnp.mean(err ** 2), {"err": jnp.mean(err)}
+        return jnp.mean(err**2), {"err": jnp.mean(err)}
 
     full_loss, _, full_grads = accumulated_grads(loss_fn, w, batch, 1)
     acc_loss, _, acc_grads = accumulated_grads(loss_fn, w, batch, 2)
@@ -163,6 +165,7 @@ def test_gradient_accumulation_equals_the_full_batch_gradient():
 def test_value_gradients_do_not_shrink_the_policy_step():
     """Policy and value-head gradients are clipped by their own norms (make_optimizer)."""
     from train.update import make_optimizer
+
     params = {"action_head": jnp.ones(3), "value_head": jnp.ones(2)}
     opt = make_optimizer(1e-2, max_grad_norm=1.0, value_lr=1e-2)
     policy_grad = jnp.array([0.3, -0.2, 0.1])
@@ -170,8 +173,9 @@ def test_value_gradients_do_not_shrink_the_policy_step():
     def policy_update(value_grad, steps=3):
         state, p = opt.init(params), params
         for _ in range(steps):  # Adam's moments see the clipped gradients: several steps tell them apart
-            updates, state = opt.update({"action_head": policy_grad * (1 + 0.5 * _), "value_head": value_grad},
-                                        state, p)
+            updates, state = opt.update(
+                {"action_head": policy_grad * (1 + 0.5 * _), "value_head": value_grad}, state, p
+            )
             p = jax.tree.map(jnp.add, p, updates)
         return p["action_head"]
 
@@ -183,12 +187,22 @@ def test_value_gradients_do_not_shrink_the_policy_step():
 def test_truncation_bootstrap_can_be_turned_off():
     """ppo.bootstrap_truncation=false: a truncated step's return stops there, like a termination."""
     from train.rollout import Transition
+
     T, B = 3, 1
     ones = jnp.ones((T, B))
     trunc = jnp.array([[0.0], [1.0], [0.0]])
-    tr = Transition(obs={"proprio": jnp.zeros((T, B, 5))}, action=jnp.zeros((T, B, 8, 5)), log_prob=jnp.zeros((T, B)),
-                    value=0.5 * ones, reward=ones, done=trunc, truncation=trunc, success=0 * ones,
-                    bootstrap_value=10.0 * trunc, episode_return=0 * ones)
+    tr = Transition(
+        obs={"proprio": jnp.zeros((T, B, 5))},
+        action=jnp.zeros((T, B, 8, 5)),
+        log_prob=jnp.zeros((T, B)),
+        value=0.5 * ones,
+        reward=ones,
+        done=trunc,
+        truncation=trunc,
+        success=0 * ones,
+        bootstrap_value=10.0 * trunc,
+        episode_return=0 * ones,
+    )
     last = jnp.zeros(B)
     on = ppo.ppo_batch(tr, last, PPOSection(gamma=0.9, lam=1.0))
     off = ppo.ppo_batch(tr, last, PPOSection(gamma=0.9, lam=1.0, bootstrap_truncation=False))

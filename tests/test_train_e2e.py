@@ -1,22 +1,22 @@
 """End-to-end trainer tests on the real env (impl="jax", no rendering) and the tiny policy."""
+
 import json
 import pathlib
 import shutil
-import warnings
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import train_test_config
+from train_pointmass import PointMassEnv
 
-from conftest import TRAIN_ENV_FACTORY, train_test_config
 from train import checkpoint as ckpt
 from train.cli import init_from_checkpoint, main, train
 from train.config import ConfigError
 from train.metrics_log import curve_mismatches, largest_differences, read_metrics
 from train.metrics_log import main as metrics_log_main
 from train.sharding import make_mesh
-from train_pointmass import PointMassEnv
 
 TIMING = ("sps", "update_time", "wall_time")
 
@@ -70,9 +70,9 @@ def test_half_written_checkpoint_is_skipped_with_a_warning(ppo_run, tmp_path):
     source = pathlib.Path(ppo_run["run_dir"]) / "checkpoints"
     shutil.copytree(source, tmp_path / "checkpoints")
     latest = tmp_path / "checkpoints" / "latest"
-    (latest / "4.orbax-checkpoint-tmp-1234567").mkdir()           # a save killed before its rename
+    (latest / "4.orbax-checkpoint-tmp-1234567").mkdir()  # a save killed before its rename
     (latest / "4.orbax-checkpoint-tmp-1234567" / "partial").write_bytes(b"\0" * 10)
-    for f in (latest / "3").rglob("*"):                             # newest finished save made unreadable
+    for f in (latest / "3").rglob("*"):  # newest finished save made unreadable
         if f.is_file() and "state" in f.parts:
             f.write_bytes(b"garbage")
     trainer = ppo_run["trainer"]
@@ -89,6 +89,7 @@ def test_one_and_four_devices_give_the_same_learning_curve(tmp_path):
     compiles of the real env would dominate the suite's time on 2 CPU cores; the shared real-env run
     already uses the 4-device mesh)."""
     from train.trainer import Trainer
+
     runs = {}
     for name, n, fsdp in (("1 device", 1, False), ("4 devices", 4, False), ("4 devices, fsdp", 4, True)):
         cfg = train_test_config(tmp_path / name, mesh={"fsdp": fsdp})
@@ -105,8 +106,12 @@ def test_one_and_four_devices_give_the_same_learning_curve(tmp_path):
         assert runs[name].keys() == want.keys()
         for key in want:
             np.testing.assert_allclose(runs[name][key], want[key], rtol=5e-4, atol=5e-6, err_msg=f"{name}: {key}")
-    assert curve_mismatches(tmp_path / "1 device", [tmp_path / "4 devices", tmp_path / "4 devices, fsdp"],
-                            rtol=2e-3, atol=1e-6) == []
+    assert (
+        curve_mismatches(
+            tmp_path / "1 device", [tmp_path / "4 devices", tmp_path / "4 devices, fsdp"], rtol=2e-3, atol=1e-6
+        )
+        == []
+    )
     assert len(read_metrics(tmp_path / "4 devices, fsdp")) == cfg.num_updates
 
 
@@ -114,10 +119,12 @@ def test_trainer_trains_the_pretrained_snapshot(tmp_path):
     """policy.pretrained (a local HF-layout snapshot): the trainer's base and action head are the snapshot's,
     its tokenizer tokenises the prompts, the value head is fresh, and the loaded run trains."""
     from flax import nnx
+    from test_policy_import import write_snapshot
+
     from policies import OpenVLAOFT
     from policies.weights import export_state_dict
-    from test_policy_import import write_snapshot
     from train.trainer import Trainer, policy_config
+
     plain = train_test_config(tmp_path / "run", num_updates=1)
     pcfg = policy_config(plain, plain.env_config(), value_head=True)
     source = OpenVLAOFT(pcfg, rngs=nnx.Rngs(11))
@@ -129,7 +136,7 @@ def test_trainer_trains_the_pretrained_snapshot(tmp_path):
     for name, value in want.items():
         np.testing.assert_array_equal(np.asarray(loaded[name]), value, err_msg=name)
     fresh = export_state_dict(OpenVLAOFT(pcfg, rngs=nnx.Rngs(0)), groups=("base",))
-    assert any(not np.array_equal(fresh[n], want[n]) for n in want if n in fresh)     # not the random init
+    assert any(not np.array_equal(fresh[n], want[n]) for n in want if n in fresh)  # not the random init
     reference = Trainer(plain, base_env_factory=PointMassEnv)
     np.testing.assert_array_equal(trainer.agent.token_table, reference.agent.token_table)
     before = jax.device_get(ckpt.flat_params(trainer.trainable))
@@ -141,20 +148,26 @@ def test_trainer_trains_the_pretrained_snapshot(tmp_path):
 
 def test_policy_folders_fail_fast(tmp_path):
     from train.trainer import Trainer
+
     with pytest.raises(ConfigError, match="policy.pretrained"):
         train_test_config(tmp_path / "run", policy={"pretrained": str(tmp_path / "no-such-snapshot")})
     with pytest.raises(ConfigError, match="policy.tokenizer"):
         train_test_config(tmp_path / "run", policy={"pretrained": str(tmp_path), "tokenizer": str(tmp_path)})
     with pytest.raises(ConfigError, match="no built-in tokenizer: set policy.pretrained"):
-        Trainer(train_test_config(tmp_path / "run", policy={"name": "openvla-7b", "overrides": {}}),
-                base_env_factory=PointMassEnv)
+        Trainer(
+            train_test_config(tmp_path / "run", policy={"name": "openvla-7b", "overrides": {}}),
+            base_env_factory=PointMassEnv,
+        )
 
 
 def test_curve_comparison_flags_a_differing_run(tmp_path):
     for name, returns in (("a", [0.1, 0.5]), ("b", [0.1, 0.5 + 1e-7]), ("c", [0.1, 0.6])):
         (tmp_path / name).mkdir()
         (tmp_path / name / "metrics.jsonl").write_text(
-            "".join(json.dumps({"update": u, "episode_return": r, "sps": 10.0 * u}) + "\n" for u, r in enumerate(returns)))
+            "".join(
+                json.dumps({"update": u, "episode_return": r, "sps": 10.0 * u}) + "\n" for u, r in enumerate(returns)
+            )
+        )
     assert curve_mismatches(tmp_path / "a", [tmp_path / "b"]) == []
     (problem,) = curve_mismatches(tmp_path / "a", [tmp_path / "b", tmp_path / "c"])
     assert "update 1 episode_return" in problem and str(tmp_path / "c") in problem
@@ -166,6 +179,7 @@ def test_curve_comparison_flags_a_differing_run(tmp_path):
 
 def test_grpo_continues_from_the_ppo_checkpoint(ppo_run, tmp_path):
     from train.trainer import Trainer
+
     """Loads the real-env PPO checkpoint into a GRPO trainer (stand-in env for the GRPO update itself)."""
     cfg = train_test_config(tmp_path / "grpo", stage="grpo", num_updates=1, grpo={"mode": "step"})
     trainer = Trainer(cfg, base_env_factory=PointMassEnv)
@@ -173,9 +187,9 @@ def test_grpo_continues_from_the_ppo_checkpoint(ppo_run, tmp_path):
     init_from_checkpoint(trainer, ppo_run["run_dir"])
     loaded = jax.device_get(ckpt.flat_params(trainer.trainable))
     saved, _ = ckpt.load_params(pathlib.Path(ppo_run["run_dir"]) / "checkpoints")
-    assert not any(k.startswith("value_head") for k in loaded)           # GRPO has no value head
+    assert not any(k.startswith("value_head") for k in loaded)  # GRPO has no value head
     assert set(loaded) <= set(saved)
-    for name in loaded:                                                  # nothing re-initialised
+    for name in loaded:  # nothing re-initialised
         np.testing.assert_array_equal(loaded[name], np.asarray(saved[name]), err_msg=name)
     assert any(not np.array_equal(fresh[n], loaded[n]) for n in loaded)
     metrics = trainer.step(0)
@@ -190,6 +204,7 @@ def test_group_resets_and_branches_are_bit_identical(ppo_run):
     """Real env: episode groups (same key + instruction) reset identically; step-group branches are
     bit-identical copies of each world's state."""
     from train.grpo import branch
+
     env = ppo_run["trainer"].env
     n = env.num_worlds
     keys = jnp.repeat(jax.random.split(jax.random.PRNGKey(5), n // 2), 2, axis=0)
@@ -207,9 +222,11 @@ def test_group_resets_and_branches_are_bit_identical(ppo_run):
 def test_step_group_candidates_from_identical_states_score_identically():
     """Identical actions from the branched copies give identical rewards (stand-in env: stepping the
     real env is covered by the training runs)."""
+    from train_pointmass import PointMassEnv
+
     from train.envs import BatchedEnv
     from train.grpo import branch
-    from train_pointmass import PointMassEnv
+
     cfg = train_test_config("unused").env_config()
     env = BatchedEnv(cfg, 4, base_env_factory=PointMassEnv)
     state = env.reset(jax.random.split(jax.random.PRNGKey(3), 4))

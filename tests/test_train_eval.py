@@ -1,9 +1,12 @@
 """The validator on scripted policies (real env): oracle (privileged state) near 100%, random near chance."""
+
 import json
 import pathlib
 
 from conftest import TRAIN_ENV_FACTORY, train_test_config
-from train.evaluate import evaluate_run, main as eval_main
+
+from train.evaluate import evaluate_run
+from train.evaluate import main as eval_main
 
 COUNTS = dict(directions=4, per_object=1, batch_size=12)  # 4 x 4 + 8 x 1 = 24 episodes, two batches
 
@@ -11,14 +14,22 @@ COUNTS = dict(directions=4, per_object=1, batch_size=12)  # 4 x 4 + 8 x 1 = 24 e
 def test_validator_counts_oracle_and_random(ppo_run, tmp_path):
     cfg = train_test_config(tmp_path / "unused")
     metrics = pathlib.Path(ppo_run["run_dir"]) / "metrics.jsonl"
-    oracle = evaluate_run(cfg, None, tmp_path / "oracle", policy_kind="oracle", metrics_path=metrics,
-                          base_env_factory=TRAIN_ENV_FACTORY, **COUNTS)
+    oracle = evaluate_run(
+        cfg,
+        None,
+        tmp_path / "oracle",
+        policy_kind="oracle",
+        metrics_path=metrics,
+        base_env_factory=TRAIN_ENV_FACTORY,
+        **COUNTS,
+    )
     table = oracle["per_instruction"]
     assert len(table) == 12 and table["move left"]["episodes"] == 4 and table["move to apple"]["episodes"] == 1
     assert oracle["direction_mean"] >= 90.0, table
     assert oracle["move_to_object"]["rate"] >= 75.0, table
-    rand = evaluate_run(cfg, None, tmp_path / "random", policy_kind="random", base_env_factory=TRAIN_ENV_FACTORY,
-                        **COUNTS)
+    rand = evaluate_run(
+        cfg, None, tmp_path / "random", policy_kind="random", base_env_factory=TRAIN_ENV_FACTORY, **COUNTS
+    )
     assert rand["direction_mean"] <= 30.0, rand["per_instruction"]
     assert rand["move_to_object"]["rate"] <= 40.0, rand["per_instruction"]
     for out in (tmp_path / "oracle", tmp_path / "random"):
@@ -31,8 +42,24 @@ def test_validator_counts_oracle_and_random(ppo_run, tmp_path):
 
 def test_validator_cli_writes_its_outputs(ppo_run, tmp_path):
     out = tmp_path / "eval"
-    status = eval_main(["--run", ppo_run["run_dir"], "--policy", "oracle", "--directions", "4", "--per-object", "1",
-                        "--videos", "0", "--batch-size", "12", "--out", str(out)])
+    status = eval_main(
+        [
+            "--run",
+            ppo_run["run_dir"],
+            "--policy",
+            "oracle",
+            "--directions",
+            "4",
+            "--per-object",
+            "1",
+            "--videos",
+            "0",
+            "--batch-size",
+            "12",
+            "--out",
+            str(out),
+        ]
+    )
     assert status == 0  # console scripts exit with main()'s return value
     report = json.loads((out / "eval.json").read_text())
     assert sum(v["episodes"] for v in report["per_instruction"].values()) == 24
@@ -46,14 +73,27 @@ def test_validator_videos_of_the_learned_policy(ppo_run, tmp_path):
 
     from mjx_cdpr import video
     from train.evaluate import write_videos
+
     trainer = ppo_run["trainer"]
     env_cfg = trainer.env_cfg.replace(image_size=24, episode_decisions=1)
     video._one_world_env.cache_clear()
-    written = write_videos(tmp_path, env_cfg, trainer.env.instructions[:2], trainer.agent,
-                           (trainer.trainable, trainer.frozen), count=2, seed=0, use_pixels=False)
-    assert [pathlib.Path(p).name for p in written] == ["move_left_0.mp4", "move_left_1.mp4",
-                                                       "move_right_0.mp4", "move_right_1.mp4"]
-    frames = [[frame for frame in imageio.get_reader(p)] for p in written]   # (list() asks len(): inf)
+    written = write_videos(
+        tmp_path,
+        env_cfg,
+        trainer.env.instructions[:2],
+        trainer.agent,
+        (trainer.trainable, trainer.frozen),
+        count=2,
+        seed=0,
+        use_pixels=False,
+    )
+    assert [pathlib.Path(p).name for p in written] == [
+        "move_left_0.mp4",
+        "move_left_1.mp4",
+        "move_right_0.mp4",
+        "move_right_1.mp4",
+    ]
+    frames = [[frame for frame in imageio.get_reader(p)] for p in written]  # (list() asks len(): inf)
     assert all(len(f) > 1 and f[0].shape == (24, 48, 3) for f in frames)
-    assert any(not (a[0] == b[0]).all() for a, b in zip(frames, frames[1:]))     # different scenes
+    assert any(not (a[0] == b[0]).all() for a, b in zip(frames, frames[1:]))  # different scenes
     assert video._one_world_env.cache_info().misses == 1

@@ -1,5 +1,6 @@
 """MJX-Warp data holds scratch buffers shared by all worlds (contacts, constraint rows): per-world
 selection (auto-reset) and GRPO's state branching must leave them whole and sized for the batch."""
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -21,6 +22,7 @@ def test_select_where_keeps_leaves_without_a_world_axis():
 def warp_batched_env():
     from mjx_cdpr import EnvConfig
     from train.envs import BatchedEnv
+
     env = BatchedEnv(EnvConfig(impl="warp", render=False, domain_randomization=False), 2)
     state = jax.jit(env.reset)(jax.random.split(jax.random.PRNGKey(0), 2))
     return env, state
@@ -33,13 +35,16 @@ def test_branch_then_pick_round_trips_per_world_state_and_resizes_shared_buffers
     big = env._base_for(2 * group)._data_template
     for leaf, template in zip(jax.tree.leaves(branched.pipeline_state.data), jax.tree.leaves(big)):
         assert leaf.shape == template.shape or leaf.shape[0] == 2 * group
-    np.testing.assert_array_equal(branched.pipeline_state.data.qpos[group:2 * group],
-                                  np.repeat(state.pipeline_state.data.qpos[1:2], group, axis=0))
+    np.testing.assert_array_equal(
+        branched.pipeline_state.data.qpos[group : 2 * group],
+        np.repeat(state.pipeline_state.data.qpos[1:2], group, axis=0),
+    )
     picked = env.pick_branch(branched, group, jnp.array([2, 0]))
     assert jax.tree.structure(picked) == jax.tree.structure(state)
     small = env._base_for(2)._data_template
-    for a, b, template in zip(jax.tree.leaves(picked.pipeline_state.data), jax.tree.leaves(state.pipeline_state.data),
-                              jax.tree.leaves(small)):
+    for a, b, template in zip(
+        jax.tree.leaves(picked.pipeline_state.data), jax.tree.leaves(state.pipeline_state.data), jax.tree.leaves(small)
+    ):
         if b.shape == template.shape:  # shared scratch buffer: fresh, sized for 2 worlds
             assert a.shape == b.shape
         else:

@@ -1,5 +1,6 @@
 """A tiny pure-JAX stand-in for CDPREnv (Contract 1 shapes): a point mass told to move in one of four
 directions. Used only to test the trainer's algorithms on a cheap, fast env."""
+
 from __future__ import annotations
 
 import jax
@@ -11,8 +12,7 @@ AXES = jnp.array([[-1.0, 0.0], [1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
 
 
 class PointMassEnv(Env):
-    def __init__(self, cfg, num_worlds: int = 1, step_size: float = 0.015, goal: float = 0.25,
-                 success: float = 0.20):
+    def __init__(self, cfg, num_worlds: int = 1, step_size: float = 0.015, goal: float = 0.25, success: float = 0.20):
         self.cfg = cfg
         self.instructions = DIRECTIONS
         self._step, self._goal, self._success = step_size, goal, success
@@ -40,8 +40,14 @@ class PointMassEnv(Env):
         zero = jnp.zeros(())
         info = {"success": zero, "privileged": self._privileged(start, start, target, instruction)}
         metrics = {"success": zero, "distance": jnp.linalg.norm(target - start)}
-        return State(pipeline_state={"pos": start}, obs=self._obs(start, instruction), reward=zero, done=zero,
-                     metrics=metrics, info=info)
+        return State(
+            pipeline_state={"pos": start},
+            obs=self._obs(start, instruction),
+            reward=zero,
+            done=zero,
+            metrics=metrics,
+            info=info,
+        )
 
     def step(self, state, action):
         action = jnp.reshape(action, (self.cfg.chunk, 5))
@@ -54,8 +60,14 @@ class PointMassEnv(Env):
         reward = 10.0 * progress + success
         info = dict(state.info, success=success, privileged=self._privileged(pos, start, target, instruction))
         metrics = {"success": success, "distance": jnp.linalg.norm(target - pos)}
-        return state.replace(pipeline_state={"pos": pos}, obs=self._obs(pos, instruction), reward=reward,
-                             done=success, metrics=metrics, info=info)
+        return state.replace(
+            pipeline_state={"pos": pos},
+            obs=self._obs(pos, instruction),
+            reward=reward,
+            done=success,
+            metrics=metrics,
+            info=info,
+        )
 
     @staticmethod
     def _obs(pos, instruction):
@@ -65,5 +77,10 @@ class PointMassEnv(Env):
     @staticmethod
     def _privileged(pos, start, target, instruction):
         lift = lambda p: jnp.concatenate([p, jnp.array([0.4])])
-        return {"ee_pos": lift(pos), "start_pos": lift(start), "target_pos": lift(target),
-                "object_pos": jnp.zeros((3, 3)), "instruction": instruction}
+        return {
+            "ee_pos": lift(pos),
+            "start_pos": lift(start),
+            "target_pos": lift(target),
+            "object_pos": jnp.zeros((3, 3)),
+            "instruction": instruction,
+        }

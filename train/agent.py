@@ -5,10 +5,12 @@ instruction table, which obs keys are images) and the distribution functions.
 Parameters travel separately as (trainable, frozen) nnx.State pytrees, so jitted
 code differentiates w.r.t. `trainable` only.
 """
+
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -20,8 +22,8 @@ IMAGE_KEYS = ("pixels/overview", "pixels/wrist")
 @dataclasses.dataclass(frozen=True, eq=False)
 class Agent:
     graphdef: Any
-    token_table: jax.Array        # (num_instructions, L) int32
-    mask_table: jax.Array         # (num_instructions, L) bool/int
+    token_table: jax.Array  # (num_instructions, L) int32
+    mask_table: jax.Array  # (num_instructions, L) bool/int
     num_images: int
     image_size: int
     sample_fn: Callable
@@ -93,16 +95,25 @@ def is_value_head_path(path: str) -> bool:
 def param_labels(trainable):
     """'value' for value-head leaves (own learning rate), 'policy' for the rest."""
     return jax.tree_util.tree_map_with_path(
-        lambda p, _: "value" if is_value_head_path(path_string(p)) else "policy", trainable,
-        is_leaf=lambda x: isinstance(x, nnx.Variable))
+        lambda p, _: "value" if is_value_head_path(path_string(p)) else "policy",
+        trainable,
+        is_leaf=lambda x: isinstance(x, nnx.Variable),
+    )
 
 
 def build_agent(model, instructions, tokenize: Callable, distribution, num_images: int, image_size: int):
     """tokenize(instructions) -> (tokens (n, L), mask (n, L))."""
     graphdef, trainable, frozen = split_model(model)
     tokens, mask = tokenize(instructions)
-    agent = Agent(graphdef=graphdef, token_table=jnp.asarray(tokens, jnp.int32), mask_table=jnp.asarray(mask),
-                  num_images=num_images, image_size=image_size, sample_fn=distribution.sample,
-                  log_prob_fn=distribution.log_prob, entropy_fn=distribution.entropy,
-                  deterministic_fn=distribution.deterministic)
+    agent = Agent(
+        graphdef=graphdef,
+        token_table=jnp.asarray(tokens, jnp.int32),
+        mask_table=jnp.asarray(mask),
+        num_images=num_images,
+        image_size=image_size,
+        sample_fn=distribution.sample,
+        log_prob_fn=distribution.log_prob,
+        entropy_fn=distribution.entropy,
+        deterministic_fn=distribution.deterministic,
+    )
     return agent, trainable, frozen

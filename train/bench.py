@@ -7,6 +7,7 @@ beside the sequential C-MuJoCo stack the paper used, measured in one run.
 Writes `bench/results/<device>-<date>.json` and `.md`; the JSON is rewritten after every figure,
 so a run that dies keeps what it measured. Compile time is reported apart from run time.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -18,8 +19,9 @@ import platform
 import re
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -52,19 +54,36 @@ class Sizes:
     decisions: int
     baseline_worlds: int
     baseline_seconds: float
-    iteration_worlds: tuple[int, ...]    # per device
+    iteration_worlds: tuple[int, ...]  # per device
     device_counts: tuple[int, ...] = (1,)
 
 
 def default_sizes(on_gpu: bool) -> Sizes:
     if on_gpu:
-        return Sizes(worlds=(256, 1024, 4096, 8192, 16384), render_worlds=(1024, 4096),
-                     image_sizes=(64, 128, 224), policies=POLICIES, batch_sizes=(16, 64, 256),
-                     matmul_n=8192, decisions=8, baseline_worlds=12, baseline_seconds=6.0,
-                     iteration_worlds=(1024,))
-    return Sizes(worlds=(16, 64), render_worlds=(8,), image_sizes=(32, 64), policies=("tiny",),
-                 batch_sizes=(4, 16), matmul_n=1024, decisions=2, baseline_worlds=4,
-                 baseline_seconds=3.0, iteration_worlds=(8,))
+        return Sizes(
+            worlds=(256, 1024, 4096, 8192, 16384),
+            render_worlds=(1024, 4096),
+            image_sizes=(64, 128, 224),
+            policies=POLICIES,
+            batch_sizes=(16, 64, 256),
+            matmul_n=8192,
+            decisions=8,
+            baseline_worlds=12,
+            baseline_seconds=6.0,
+            iteration_worlds=(1024,),
+        )
+    return Sizes(
+        worlds=(16, 64),
+        render_worlds=(8,),
+        image_sizes=(32, 64),
+        policies=("tiny",),
+        batch_sizes=(4, 16),
+        matmul_n=1024,
+        decisions=2,
+        baseline_worlds=4,
+        baseline_seconds=3.0,
+        iteration_worlds=(8,),
+    )
 
 
 def _ints(text: str) -> tuple[int, ...]:
@@ -84,19 +103,24 @@ def _choices(allowed: tuple[str, ...]) -> Callable[[str], tuple[str, ...]]:
         if unknown or not values:
             raise argparse.ArgumentTypeError(f"unknown {unknown or text!r}; choose from {', '.join(allowed)}")
         return values
+
     return parse
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(prog="mjx-cdpr-bench", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        prog="mjx-cdpr-bench", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     p.add_argument("--parts", type=_choices(PARTS), default=PARTS, help=f"comma list of {PARTS}")
     p.add_argument("--impls", type=_choices(IMPLS), default=IMPLS)
     p.add_argument("--worlds", type=_ints, help="world counts for physics")
     p.add_argument("--iteration-worlds", type=_ints, help="world counts per device for the iteration")
-    p.add_argument("--devices", type=_ints,
-                   help="device counts for the iteration's data-parallel scaling (default: 1, 2, 4, ... "
-                        "up to all local devices); each runs iteration-worlds x devices worlds")
+    p.add_argument(
+        "--devices",
+        type=_ints,
+        help="device counts for the iteration's data-parallel scaling (default: 1, 2, 4, ... "
+        "up to all local devices); each runs iteration-worlds x devices worlds",
+    )
     p.add_argument("--render-worlds", type=_ints, help="world counts for rendering")
     p.add_argument("--image-sizes", type=_ints, help="camera resolutions (px)")
     p.add_argument("--policies", type=_choices(POLICIES), help="policy configs")
@@ -104,15 +128,24 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--decisions", type=_ints, help="decisions per timed call (scan length)")
     p.add_argument("--out", type=Path, default=Path("bench/results"), help="output folder")
     p.add_argument("--tag", default="", help="suffix for the output file names")
-    p.add_argument("--combine", type=Path, nargs="+", metavar="JSON",
-                   help="merge saved result files of one device (e.g. a run and its baseline) into one table")
-    p.add_argument("--no-baseline-render", action="store_true",
-                   help="baseline: step C MuJoCo only, skip the mujoco.Renderer (OpenGL) frames")
+    p.add_argument(
+        "--combine",
+        type=Path,
+        nargs="+",
+        metavar="JSON",
+        help="merge saved result files of one device (e.g. a run and its baseline) into one table",
+    )
+    p.add_argument(
+        "--no-baseline-render",
+        action="store_true",
+        help="baseline: step C MuJoCo only, skip the mujoco.Renderer (OpenGL) frames",
+    )
     return p.parse_args(argv)
 
 
 def device_name() -> str:
     import jax
+
     dev = jax.devices()[0]
     if dev.platform == "cpu":
         return f"cpu-{os.cpu_count()}core"
@@ -121,6 +154,7 @@ def device_name() -> str:
 
 def block(tree):
     import jax
+
     return jax.block_until_ready(tree)
 
 
@@ -145,17 +179,25 @@ class Results:
         self.json_path = out_dir / f"{stem}.json"
         self.md_path = out_dir / f"{stem}.md"
         import jax
-        self.meta = {"device": device, "date": stamp, "jax": jax.__version__,
-                     "python": platform.python_version(), "host_cpus": os.cpu_count(),
-                     "devices": [str(d) for d in jax.devices()]}
+
+        self.meta = {
+            "device": device,
+            "date": stamp,
+            "jax": jax.__version__,
+            "python": platform.python_version(),
+            "host_cpus": os.cpu_count(),
+            "devices": [str(d) for d in jax.devices()],
+        }
         self.rows: list[dict] = []
         self.notes: list[str] = []
 
     def add(self, part: str, name: str, value: float, unit: str, **extra) -> dict:
         row = {"part": part, "name": name, "value": float(value), "unit": unit, **extra}
         self.rows.append(row)
-        print(f"[bench] {part:9s} {name:48s} {value:14,.4g} {unit}  "
-              + " ".join(f"{k}={v}" for k, v in extra.items()), flush=True)
+        print(
+            f"[bench] {part:9s} {name:48s} {value:14,.4g} {unit}  " + " ".join(f"{k}={v}" for k, v in extra.items()),
+            flush=True,
+        )
         self.flush()
         return row
 
@@ -169,8 +211,10 @@ class Results:
 
     def finalize(self) -> None:
         """Ratios to the sequential baseline and target checks."""
-        base = {"physics steps/s": self.get("baseline", "sequential physics steps/s"),
-                "control steps/s": self.get("baseline", "sequential control steps/s")}
+        base = {
+            "physics steps/s": self.get("baseline", "sequential physics steps/s"),
+            "control steps/s": self.get("baseline", "sequential control steps/s"),
+        }
         for r in self.rows:
             if r["part"] == "baseline":
                 continue
@@ -201,6 +245,7 @@ class Results:
         def best(pred):
             vals = [r["value"] for r in self.rows if pred(r)]
             return max(vals) if vals else None
+
         if key == "physics/control_steps_per_s@8192":
             return best(lambda r: r["part"] == "physics" and r["unit"] == "control steps/s" and r.get("worlds") == 8192)
         if key.startswith("render/frames_per_s@"):
@@ -208,42 +253,80 @@ class Results:
             return best(lambda r: r["part"] == "render" and r.get("image_size") == size)
         if key.startswith(("policy/mfu/", "update/mfu/")):
             part, _, name = key.split("/")
-            return max((r["mfu"] for r in self.rows if r["part"] == part and r.get("policy") == name
-                        and r.get("mfu") is not None), default=None)
+            return max(
+                (
+                    r["mfu"]
+                    for r in self.rows
+                    if r["part"] == part and r.get("policy") == name and r.get("mfu") is not None
+                ),
+                default=None,
+            )
         if key.startswith("iteration/scaling_efficiency/"):
             policy, devices = key.split("/")[-1].split("@")
-            return max((r["scaling_efficiency"] for r in self.rows if r["part"] == "iteration"
-                        and r.get("policy") == policy and r.get("devices") == int(devices)
-                        and "scaling_efficiency" in r), default=None)
+            return max(
+                (
+                    r["scaling_efficiency"]
+                    for r in self.rows
+                    if r["part"] == "iteration"
+                    and r.get("policy") == policy
+                    and r.get("devices") == int(devices)
+                    and "scaling_efficiency" in r
+                ),
+                default=None,
+            )
         if key.startswith("iteration/"):
             size = int(key.split("@")[1])
-            return best(lambda r: r["part"] == "iteration" and r.get("image_size") == size
-                        and r.get("policy") == "small" and r.get("devices", 1) == 1)
+            return best(
+                lambda r: (
+                    r["part"] == "iteration"
+                    and r.get("image_size") == size
+                    and r.get("policy") == "small"
+                    and r.get("devices", 1) == 1
+                )
+            )
         if key == "sim_render_vs_sequential":
-            vals = [r["ratio_vs_sequential"] for r in self.rows
-                    if r["part"] == "sim_render" and "ratio_vs_sequential" in r]
+            vals = [
+                r["ratio_vs_sequential"] for r in self.rows if r["part"] == "sim_render" and "ratio_vs_sequential" in r
+            ]
             return max(vals) if vals else None
         return None
 
     def flush(self) -> None:
-        payload = {"meta": self.meta, "results": self.rows, "notes": self.notes,
-                   "targets": getattr(self, "targets", [])}
+        payload = {
+            "meta": self.meta,
+            "results": self.rows,
+            "notes": self.notes,
+            "targets": getattr(self, "targets", []),
+        }
         tmp = self.json_path.with_suffix(".json.tmp")
         tmp.write_text(json.dumps(payload, indent=1, default=float))
         os.replace(tmp, self.json_path)
 
     def write_markdown(self) -> None:
-        lines = [f"# Benchmark: {self.meta['device']}, {self.meta['date']}", "",
-                 f"jax {self.meta['jax']}, Python {self.meta['python']}, {self.meta['host_cpus']} host CPUs.", "",
-                 "| part | figure | value | unit | vs sequential | details |", "|---|---|---:|---|---:|---|"]
+        lines = [
+            f"# Benchmark: {self.meta['device']}, {self.meta['date']}",
+            "",
+            f"jax {self.meta['jax']}, Python {self.meta['python']}, {self.meta['host_cpus']} host CPUs.",
+            "",
+            "| part | figure | value | unit | vs sequential | details |",
+            "|---|---|---:|---|---:|---|",
+        ]
         for r in self.rows:
             ratio = f"{r['ratio_vs_sequential']:.1f}x" if "ratio_vs_sequential" in r else ""
-            details = ", ".join(f"{k}={v:.3g}" if isinstance(v, float) else f"{k}={v}" for k, v in r.items()
-                                if k not in ("part", "name", "value", "unit", "ratio_vs_sequential"))
+            details = ", ".join(
+                f"{k}={v:.3g}" if isinstance(v, float) else f"{k}={v}"
+                for k, v in r.items()
+                if k not in ("part", "name", "value", "unit", "ratio_vs_sequential")
+            )
             lines.append(f"| {r['part']} | {r['name']} | {r['value']:,.4g} | {r['unit']} | {ratio} | {details} |")
         if self.targets:
-            lines += ["", "## Targets (issue 5, one H100)", "", "| target | required | achieved | met |",
-                      "|---|---:|---:|---|"]
+            lines += [
+                "",
+                "## Targets (issue 5, one H100)",
+                "",
+                "| target | required | achieved | met |",
+                "|---|---:|---:|---|",
+            ]
             for t in self.targets:
                 ach = "not measured" if t["achieved"] is None else f"{t['achieved']:,.3g}"
                 met = "" if t["achieved"] is None else ("yes" if t["met"] else f"no ({t['fraction_of_target']:.0%})")
@@ -256,8 +339,10 @@ class Results:
 def add_scaling_efficiency(rows: list[dict]) -> None:
     """Iteration rows on d devices get scaling_efficiency = per-device rate / the 1-device rate of the
     same policy, resolution and worlds per device."""
+
     def case(r):
         return r.get("policy"), r.get("image_size"), r.get("worlds_per_device")
+
     single = {case(r): r["value"] for r in rows if r["part"] == "iteration" and r.get("devices") == 1}
     for r in rows:
         if r["part"] == "iteration" and r.get("devices") and case(r) in single:
@@ -272,6 +357,7 @@ def bench_matmul(res: Results, sizes: Sizes) -> float:
     """Achieved bf16 matmul FLOP/s on this device: the denominator of model FLOPs utilisation."""
     import jax
     import jax.numpy as jnp
+
     n = sizes.matmul_n
     a = jax.random.normal(jax.random.key(0), (n, n), jnp.bfloat16)
     b = jax.random.normal(jax.random.key(1), (n, n), jnp.bfloat16)
@@ -288,6 +374,7 @@ def bench_baseline(res: Results, sizes: Sizes, render: bool = True) -> None:
     import jax
     import mujoco
     from mujoco import rollout
+
     from mjx_cdpr import CDPREnv, EnvConfig, robot, scenes
 
     config = EnvConfig(impl="warp", render=False)
@@ -316,10 +403,17 @@ def bench_baseline(res: Results, sizes: Sizes, render: bool = True) -> None:
                 mujoco.mj_step(m, d)
             steps += substeps
     seq_rate = steps / (time.perf_counter() - t0)
-    res.add("baseline", "sequential physics steps/s", seq_rate, "physics steps/s",
-            worlds=sizes.baseline_worlds, threads=1)
-    res.add("baseline", "sequential control steps/s", seq_rate / substeps, "control steps/s",
-            worlds=sizes.baseline_worlds, threads=1)
+    res.add(
+        "baseline", "sequential physics steps/s", seq_rate, "physics steps/s", worlds=sizes.baseline_worlds, threads=1
+    )
+    res.add(
+        "baseline",
+        "sequential control steps/s",
+        seq_rate / substeps,
+        "control steps/s",
+        worlds=sizes.baseline_worlds,
+        threads=1,
+    )
 
     nthread = os.cpu_count() or 1
     n_rollout = max(nthread * 4, sizes.baseline_worlds)
@@ -333,8 +427,9 @@ def bench_baseline(res: Results, sizes: Sizes, render: bool = True) -> None:
         t0 = time.perf_counter()
         pool.rollout(m, datas, state0, nstep=nstep)
         thr_rate = n_rollout * nstep / (time.perf_counter() - t0)
-    res.add("baseline", "mujoco.rollout physics steps/s", thr_rate, "physics steps/s",
-            worlds=n_rollout, threads=nthread)
+    res.add(
+        "baseline", "mujoco.rollout physics steps/s", thr_rate, "physics steps/s", worlds=n_rollout, threads=nthread
+    )
 
     for size in sizes.image_sizes if render else ():
         try:
@@ -355,14 +450,18 @@ def bench_baseline(res: Results, sizes: Sizes, render: bool = True) -> None:
         res.add("baseline", f"sequential camera frames/s@{size}", rate, "camera frames/s", image_size=size)
         # Physics + rendering as the paper's loop ran it: per decision, chunk sub-actions then 2 frames.
         per_decision = config.chunk * substeps / seq_rate + 2 / rate
-        res.add("baseline", f"sequential sim+render control steps/s@{size}", config.chunk / per_decision,
-                "control steps/s", image_size=size)
+        res.add(
+            "baseline",
+            f"sequential sim+render control steps/s@{size}",
+            config.chunk / per_decision,
+            "control steps/s",
+            image_size=size,
+        )
 
 
 def _env_rollout_fn(env, decisions: int):
     """jit(scan over `decisions` env steps with random actions) on an already batched env."""
     import jax
-    import jax.numpy as jnp
 
     def run(state, key):
         def body(carry, k):
@@ -370,14 +469,17 @@ def _env_rollout_fn(env, decisions: int):
             action = jax.random.uniform(k, (s.reward.shape[0], env.action_size), minval=-1, maxval=1)
             s = env.step(s, action)
             return s, s.reward.mean()
+
         keys = jax.random.split(key, decisions)
         state, rewards = jax.lax.scan(body, state, keys)
         return state, rewards
+
     return jax.jit(run)
 
 
 def bench_physics(res: Results, sizes: Sizes, impls: tuple[str, ...]) -> None:
     import jax
+
     from mjx_cdpr import EnvConfig, make_env
 
     for impl in impls:
@@ -391,14 +493,30 @@ def bench_physics(res: Results, sizes: Sizes, impls: tuple[str, ...]) -> None:
             compile_s, seconds, _ = time_call(run, state, jax.random.key(1), repeats=2)
             substeps = env.unwrapped.n_substeps
             control = n * sizes.decisions * config.chunk / seconds
-            res.add("physics", f"{impl} control steps/s @{n}", control, "control steps/s", impl=impl,
-                    worlds=n, compile_s=compile_s, reset_s=reset_s)
-            res.add("physics", f"{impl} physics steps/s @{n}", control * substeps, "physics steps/s",
-                    impl=impl, worlds=n, substeps=substeps)
+            res.add(
+                "physics",
+                f"{impl} control steps/s @{n}",
+                control,
+                "control steps/s",
+                impl=impl,
+                worlds=n,
+                compile_s=compile_s,
+                reset_s=reset_s,
+            )
+            res.add(
+                "physics",
+                f"{impl} physics steps/s @{n}",
+                control * substeps,
+                "physics steps/s",
+                impl=impl,
+                worlds=n,
+                substeps=substeps,
+            )
 
 
 def bench_render(res: Results, sizes: Sizes) -> None:
     import jax
+
     from mjx_cdpr import EnvConfig, make_env, scenes
 
     for size in sizes.image_sizes:
@@ -415,14 +533,28 @@ def bench_render(res: Results, sizes: Sizes) -> None:
                 return inner.renderer.render(scenes.apply_visuals(inner.mx, visuals), data)
 
             compile_s, seconds, _ = time_call(render, ps.scene.visuals, ps.data, repeats=5)
-            res.add("render", f"2 cameras @{size}px, {n} worlds", 2 * n / seconds, "camera frames/s",
-                    image_size=size, worlds=n, compile_s=compile_s)
+            res.add(
+                "render",
+                f"2 cameras @{size}px, {n} worlds",
+                2 * n / seconds,
+                "camera frames/s",
+                image_size=size,
+                worlds=n,
+                compile_s=compile_s,
+            )
             # Simulation + rendering per decision, as the RL loop runs it.
             run = _env_rollout_fn(env, sizes.decisions)
             compile_s, seconds, _ = time_call(run, state, jax.random.key(1), repeats=2)
             control = n * sizes.decisions * config.chunk / seconds
-            row = res.add("sim_render", f"sim+render control steps/s @{size}px, {n} worlds", control,
-                          "control steps/s", image_size=size, worlds=n, compile_s=compile_s)
+            row = res.add(
+                "sim_render",
+                f"sim+render control steps/s @{size}px, {n} worlds",
+                control,
+                "control steps/s",
+                image_size=size,
+                worlds=n,
+                compile_s=compile_s,
+            )
             base = res.get("baseline", f"sequential sim+render control steps/s@{size}")
             if base:
                 row["ratio_vs_sequential"] = control / base["value"]
@@ -430,6 +562,7 @@ def bench_render(res: Results, sizes: Sizes) -> None:
 
 def _peak_memory_gb() -> float | None:
     import jax
+
     stats = jax.devices()[0].memory_stats() or {}
     peak = stats.get("peak_bytes_in_use")
     return None if peak is None else peak / 2**30
@@ -443,6 +576,7 @@ def random_model(pcfg, seed: int = 0):
     import jax
     import jax.numpy as jnp
     from flax import nnx
+
     from policies import OpenVLAOFT
 
     graphdef, abstract = nnx.split(nnx.eval_shape(lambda: OpenVLAOFT(pcfg, rngs=nnx.Rngs(seed))))
@@ -451,9 +585,12 @@ def random_model(pcfg, seed: int = 0):
     @jax.jit
     def draw():
         keys = jax.random.split(jax.random.key(seed, impl="rbg"), len(leaves))
-        return [jax.random.uniform(k, x.shape, jnp.float32, -0.02, 0.02).astype(x.dtype)
-                if jnp.issubdtype(x.dtype, jnp.floating) else jnp.zeros(x.shape, x.dtype)
-                for k, x in zip(keys, leaves)]
+        return [
+            jax.random.uniform(k, x.shape, jnp.float32, -0.02, 0.02).astype(x.dtype)
+            if jnp.issubdtype(x.dtype, jnp.floating)
+            else jnp.zeros(x.shape, x.dtype)
+            for k, x in zip(keys, leaves)
+        ]
 
     return nnx.merge(graphdef, jax.tree.unflatten(treedef, draw()))
 
@@ -462,6 +599,7 @@ def bench_policy(res: Results, sizes: Sizes, matmul_rate: float | None) -> None:
     import jax
     import jax.numpy as jnp
     from flax import nnx
+
     from policies import get_config
     from policies.flops import forward_flops
 
@@ -490,41 +628,71 @@ def bench_policy(res: Results, sizes: Sizes, matmul_rate: float | None) -> None:
                 break
             flops = forward_flops(pcfg, batch, seq)
             mfu = flops / seconds / matmul_rate if matmul_rate else None
-            res.add("policy", f"{name} forward samples/s @batch {batch}", batch / seconds, "samples/s",
-                    policy=name, batch=batch, compile_s=compile_s, mfu=mfu, peak_memory_gb=_peak_memory_gb())
+            res.add(
+                "policy",
+                f"{name} forward samples/s @batch {batch}",
+                batch / seconds,
+                "samples/s",
+                policy=name,
+                batch=batch,
+                compile_s=compile_s,
+                mfu=mfu,
+                peak_memory_gb=_peak_memory_gb(),
+            )
         del state
 
 
 def _train_config(policy: str, num_worlds: int, image_size: int, stage: str = "ppo", extra=()):
     from train.config import load_config
-    overrides = [f"env.num_worlds={num_worlds}", f"policy.name={policy}", f"stage={stage}",
-                 "env.impl=warp", "env.render=true", f"env.image_size={image_size}", *extra]
+
+    overrides = [
+        f"env.num_worlds={num_worlds}",
+        f"policy.name={policy}",
+        f"stage={stage}",
+        "env.impl=warp",
+        "env.render=true",
+        f"env.image_size={image_size}",
+        *extra,
+    ]
     return load_config("gpu", overrides)
 
 
 def _synthetic_batch(pcfg, env_cfg, batch: int, candidates: int, stage: str):
     """A training minibatch of the shapes the rollout stores (uint8 images, ids, proprio, actions)."""
     import jax.numpy as jnp
+
     size = env_cfg.image_size
     obs = {f"pixels/{cam}": jnp.full((batch, size, size, 3), 127, jnp.uint8) for cam in ("overview", "wrist")}
     obs.update(proprio=jnp.zeros((batch, 5), jnp.float32), instruction=jnp.zeros((batch,), jnp.int32))
     zeros = jnp.zeros((batch,), jnp.float32)
     if stage == "ppo":
-        return {"obs": obs, "action": jnp.zeros((batch, env_cfg.chunk, 5), jnp.float32), "log_prob": zeros,
-                "value": zeros, "advantages": jnp.linspace(-1, 1, batch), "returns": zeros}
+        return {
+            "obs": obs,
+            "action": jnp.zeros((batch, env_cfg.chunk, 5), jnp.float32),
+            "log_prob": zeros,
+            "value": zeros,
+            "advantages": jnp.linspace(-1, 1, batch),
+            "returns": zeros,
+        }
     shape = (batch, candidates)
-    return {"obs": obs, "action": jnp.zeros(shape + (env_cfg.chunk, 5), jnp.float32),
-            "log_prob": jnp.zeros(shape), "advantages": jnp.ones(shape), "mask": jnp.ones(shape)}
+    return {
+        "obs": obs,
+        "action": jnp.zeros(shape + (env_cfg.chunk, 5), jnp.float32),
+        "log_prob": jnp.zeros(shape),
+        "advantages": jnp.ones(shape),
+        "mask": jnp.ones(shape),
+    }
 
 
 def bench_update(res: Results, sizes: Sizes, matmul_rate: float | None) -> None:
     """PPO and GRPO gradient updates (one minibatch step, forward + backward + AdamW) in samples/s."""
     import jax
+
     from mjx_cdpr import tasks
     from policies.flops import forward_flops
+    from policies.tokenizer import build_word_tokenizer
     from train import grpo as grpo_lib
     from train import ppo as ppo_lib
-    from policies.tokenizer import build_word_tokenizer
     from train.trainer import build_policy
     from train.update import make_optimizer, sgd_epochs
 
@@ -537,8 +705,14 @@ def bench_update(res: Results, sizes: Sizes, matmul_rate: float | None) -> None:
             instructions = tasks.instruction_set(env_cfg.instructions)
             try:
                 # Random weights: the built-in word tokenizer's ids are in every config's vocabulary.
-                agent, trainable, frozen, pcfg = build_policy(cfg, env_cfg, instructions, value_head=stage == "ppo",
-                                                              make_model=random_model, tokenizer=build_word_tokenizer())
+                agent, trainable, frozen, pcfg = build_policy(
+                    cfg,
+                    env_cfg,
+                    instructions,
+                    value_head=stage == "ppo",
+                    make_model=random_model,
+                    tokenizer=build_word_tokenizer(),
+                )
             except Exception as err:
                 res.note(f"update {name}/{stage}: could not build the policy: {type(err).__name__}: {err}")
                 break
@@ -550,25 +724,39 @@ def bench_update(res: Results, sizes: Sizes, matmul_rate: float | None) -> None:
             # program as constants (14 GB for the 7B base).
             @jax.jit
             def update(trainable, frozen, opt_state, batch, key):
-                loss_fn = (ppo_lib.make_ppo_loss(agent, frozen, section) if stage == "ppo"
-                           else grpo_lib.make_grpo_loss(agent, frozen, trainable, section))
-                return sgd_epochs(loss_fn, optimizer, trainable, opt_state, batch, key, epochs=1, minibatches=1,
-                                  accum=1)
+                loss_fn = (
+                    ppo_lib.make_ppo_loss(agent, frozen, section)
+                    if stage == "ppo"
+                    else grpo_lib.make_grpo_loss(agent, frozen, trainable, section)
+                )
+                return sgd_epochs(
+                    loss_fn, optimizer, trainable, opt_state, batch, key, epochs=1, minibatches=1, accum=1
+                )
 
             for batch in sizes.batch_sizes:
                 data = _synthetic_batch(pcfg, env_cfg, batch, cfg.grpo.group_size, stage)
                 try:
-                    compile_s, seconds, _ = time_call(update, trainable, frozen, opt_state, data, jax.random.key(0),
-                                                      repeats=3)
+                    compile_s, seconds, _ = time_call(
+                        update, trainable, frozen, opt_state, data, jax.random.key(0), repeats=3
+                    )
                 except Exception as err:  # out of memory at this batch
                     res.note(f"update {name}/{stage} batch {batch}: {type(err).__name__}: {str(err)[:200]}")
                     break
                 # Convention: forward + backward = 3x the forward's model FLOPs.
                 flops = 3 * forward_flops(pcfg, batch, agent.token_table.shape[1])
                 mfu = flops / seconds / matmul_rate if matmul_rate else None
-                res.add("update", f"{name} {stage} update samples/s @batch {batch}", batch / seconds, "samples/s",
-                        policy=name, stage=stage, batch=batch, compile_s=compile_s, mfu=mfu,
-                        peak_memory_gb=_peak_memory_gb())
+                res.add(
+                    "update",
+                    f"{name} {stage} update samples/s @batch {batch}",
+                    batch / seconds,
+                    "samples/s",
+                    policy=name,
+                    stage=stage,
+                    batch=batch,
+                    compile_s=compile_s,
+                    mfu=mfu,
+                    peak_memory_gb=_peak_memory_gb(),
+                )
 
 
 def bench_iteration(res: Results, sizes: Sizes, matmul_rate: float | None) -> None:
@@ -576,6 +764,7 @@ def bench_iteration(res: Results, sizes: Sizes, matmul_rate: float | None) -> No
     over each device count with a fixed number of worlds per device (weak scaling)."""
     from train.sharding import make_mesh
     from train.trainer import Trainer
+
     on_gpu = sizes.matmul_n > 2048
     size = 128 if on_gpu else sizes.image_sizes[0]
     policy = "small" if on_gpu else "tiny"
@@ -594,12 +783,24 @@ def bench_iteration(res: Results, sizes: Sizes, matmul_rate: float | None) -> No
             seconds = (time.perf_counter() - t0) / repeats
             control = trainer.env_steps_per_update * cfg.env_config().chunk / seconds
             rollout_s = _rollout_seconds(trainer)
-            res.add("iteration", f"{policy} PPO iteration @{size}px, {n} worlds on {devices} device(s)", control,
-                    "control steps/s", policy=policy, image_size=size, worlds=n, devices=devices,
-                    worlds_per_device=per_device, control_steps_per_s_per_device=control / devices,
-                    compile_s=compile_s, seconds_per_update=seconds, rollout_seconds=rollout_s,
-                    update_seconds=seconds - rollout_s, rollout_share=rollout_s / seconds,
-                    peak_memory_gb=_peak_memory_gb())
+            res.add(
+                "iteration",
+                f"{policy} PPO iteration @{size}px, {n} worlds on {devices} device(s)",
+                control,
+                "control steps/s",
+                policy=policy,
+                image_size=size,
+                worlds=n,
+                devices=devices,
+                worlds_per_device=per_device,
+                control_steps_per_s_per_device=control / devices,
+                compile_s=compile_s,
+                seconds_per_update=seconds,
+                rollout_seconds=rollout_s,
+                update_seconds=seconds - rollout_s,
+                rollout_share=rollout_s / seconds,
+                peak_memory_gb=_peak_memory_gb(),
+            )
             del trainer
 
 
@@ -634,8 +835,9 @@ def combine(paths: list[Path], out_dir: Path, tag: str) -> Results:
 def device_counts() -> tuple[int, ...]:
     """1, 2, 4, ... and all local devices: the default scaling sweep."""
     import jax
+
     total = jax.device_count()
-    return tuple(sorted({2 ** k for k in range(total.bit_length()) if 2 ** k <= total} | {total}))
+    return tuple(sorted({2**k for k in range(total.bit_length()) if 2**k <= total} | {total}))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -645,13 +847,20 @@ def main(argv: list[str] | None = None) -> int:
         print(f"[bench] wrote {res.json_path} and {res.md_path}")
         return 0
     import jax
+
     from mjx_cdpr.rendering import quiet_warp
+
     quiet_warp()
     on_gpu = jax.devices()[0].platform == "gpu"
     sizes = default_sizes(on_gpu)
-    overrides = {"worlds": args.worlds, "render_worlds": args.render_worlds, "image_sizes": args.image_sizes,
-                 "policies": args.policies, "batch_sizes": args.batch_sizes,
-                 "decisions": args.decisions[0] if args.decisions else None}
+    overrides = {
+        "worlds": args.worlds,
+        "render_worlds": args.render_worlds,
+        "image_sizes": args.image_sizes,
+        "policies": args.policies,
+        "batch_sizes": args.batch_sizes,
+        "decisions": args.decisions[0] if args.decisions else None,
+    }
     overrides.update(iteration_worlds=args.iteration_worlds, device_counts=args.devices or device_counts())
     if max(overrides["device_counts"]) > jax.device_count():
         raise SystemExit(f"--devices {args.devices}: this process sees {jax.device_count()} device(s)")

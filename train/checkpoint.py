@@ -14,6 +14,7 @@ update's keys are fold_in(seed, update) and every rollout starts from a fresh re
 from those keys, so resuming at update u re-derives exactly what the uninterrupted
 run would have used.
 """
+
 from __future__ import annotations
 
 import pathlib
@@ -40,6 +41,7 @@ def flat_params(state) -> dict:
 def unflat_params(like, flat: dict, *, allow_missing=()):
     """An nnx.State shaped like `like` with values from a flat dict; error on any missing or misshaped
     entry (except paths starting with one of `allow_missing`, which keep `like`'s values)."""
+
     def fill(path, leaf):
         name = path_string(path).replace("/", ".")
         current = leaf[...] if isinstance(leaf, nnx.Variable) else leaf
@@ -49,10 +51,12 @@ def unflat_params(like, flat: dict, *, allow_missing=()):
             raise KeyError(f"checkpoint has no parameter {name!r}")
         value = flat[name]
         if tuple(np.shape(value)) != tuple(current.shape):
-            raise ValueError(f"checkpoint parameter {name!r} has shape {tuple(np.shape(value))}, model wants "
-                             f"{tuple(current.shape)}")
+            raise ValueError(
+                f"checkpoint parameter {name!r} has shape {tuple(np.shape(value))}, model wants {tuple(current.shape)}"
+            )
         value = jax.numpy.asarray(value, current.dtype)
         return leaf.replace(value) if isinstance(leaf, nnx.Variable) else value
+
     return jax.tree_util.tree_map_with_path(fill, like, is_leaf=lambda x: isinstance(x, nnx.Variable))
 
 
@@ -67,27 +71,38 @@ class Checkpointer:
     def __init__(self, directory, keep: int = 3):
         self.directory = pathlib.Path(directory).absolute()
         options = dict(create=True, enable_async_checkpointing=False)
-        self.latest = ocp.CheckpointManager(self.directory / "latest",
-                                            options=ocp.CheckpointManagerOptions(max_to_keep=keep, **options))
+        self.latest = ocp.CheckpointManager(
+            self.directory / "latest", options=ocp.CheckpointManagerOptions(max_to_keep=keep, **options)
+        )
         self.best = ocp.CheckpointManager(
             self.directory / "best",
-            options=ocp.CheckpointManagerOptions(max_to_keep=1, best_fn=lambda m: m["eval_success"],
-                                                 best_mode="max", keep_checkpoints_without_metrics=False,
-                                                 **options))
+            options=ocp.CheckpointManagerOptions(
+                max_to_keep=1,
+                best_fn=lambda m: m["eval_success"],
+                best_mode="max",
+                keep_checkpoints_without_metrics=False,
+                **options,
+            ),
+        )
 
     def save(self, update: int, trainable, opt_state, meta: dict, eval_success: float | None = None):
         items = self._items(update, trainable, opt_state)
         args = ocp.args.Composite(state=ocp.args.StandardSave(items), meta=ocp.args.JsonSave(meta))
         self.latest.save(update, args=args)
         if eval_success is not None:
-            self.best.save(update, args=ocp.args.Composite(state=ocp.args.StandardSave(items),
-                                                           meta=ocp.args.JsonSave(meta)),
-                           metrics={"eval_success": float(eval_success)})
+            self.best.save(
+                update,
+                args=ocp.args.Composite(state=ocp.args.StandardSave(items), meta=ocp.args.JsonSave(meta)),
+                metrics={"eval_success": float(eval_success)},
+            )
 
     @staticmethod
     def _items(update, trainable, opt_state):
-        return {"params": flat_params(trainable), "opt_state": list(jax.tree.leaves(opt_state)),
-                "update": np.asarray(update, np.int64)}
+        return {
+            "params": flat_params(trainable),
+            "opt_state": list(jax.tree.leaves(opt_state)),
+            "update": np.asarray(update, np.int64),
+        }
 
     def close(self):
         self.latest.close()
@@ -96,8 +111,7 @@ class Checkpointer:
 
 def _warn_half_written(root: pathlib.Path):
     for tmp in sorted(root.glob("*.orbax-checkpoint-tmp*")):
-        warnings.warn(f"skipping half-written checkpoint {tmp} (an interrupted save)", RuntimeWarning,
-                      stacklevel=3)
+        warnings.warn(f"skipping half-written checkpoint {tmp} (an interrupted save)", RuntimeWarning, stacklevel=3)
 
 
 def restore_latest(directory, trainable_like, opt_state_like):
@@ -112,11 +126,15 @@ def restore_latest(directory, trainable_like, opt_state_like):
             target = Checkpointer._items(step, trainable_like, opt_state_like)
             abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, target)
             try:
-                restored = manager.restore(step, args=ocp.args.Composite(
-                    state=ocp.args.StandardRestore(abstract), meta=ocp.args.JsonRestore()))
+                restored = manager.restore(
+                    step, args=ocp.args.Composite(state=ocp.args.StandardRestore(abstract), meta=ocp.args.JsonRestore())
+                )
             except Exception as err:  # noqa: BLE001 - any unreadable save is skipped, newest first
-                warnings.warn(f"skipping unreadable checkpoint {root / str(step)}: {type(err).__name__}: {err}",
-                              RuntimeWarning, stacklevel=2)
+                warnings.warn(
+                    f"skipping unreadable checkpoint {root / str(step)}: {type(err).__name__}: {err}",
+                    RuntimeWarning,
+                    stacklevel=2,
+                )
                 continue
             state = restored["state"]
             trainable = unflat_params(trainable_like, state["params"])
@@ -134,18 +152,23 @@ def load_params(directory, *, prefer: str = "latest"):
         raise FileNotFoundError(f"--init-from {directory}: no such directory")
     root = base / prefer if (base / prefer).exists() else base / "checkpoints" / prefer
     if not root.exists():
-        raise FileNotFoundError(f"--init-from {directory}: no checkpoints found (looked for {prefer}/ and "
-                                f"checkpoints/{prefer}/)")
+        raise FileNotFoundError(
+            f"--init-from {directory}: no checkpoints found (looked for {prefer}/ and checkpoints/{prefer}/)"
+        )
     _warn_half_written(root)
     manager = ocp.CheckpointManager(root, options=ocp.CheckpointManagerOptions(read_only=True))
     try:
         for step in sorted(manager.all_steps(), reverse=True):
             try:
-                restored = manager.restore(step, args=ocp.args.Composite(
-                    state=ocp.args.StandardRestore(), meta=ocp.args.JsonRestore()))
+                restored = manager.restore(
+                    step, args=ocp.args.Composite(state=ocp.args.StandardRestore(), meta=ocp.args.JsonRestore())
+                )
             except Exception as err:  # noqa: BLE001
-                warnings.warn(f"skipping unreadable checkpoint {root / str(step)}: {type(err).__name__}: {err}",
-                              RuntimeWarning, stacklevel=2)
+                warnings.warn(
+                    f"skipping unreadable checkpoint {root / str(step)}: {type(err).__name__}: {err}",
+                    RuntimeWarning,
+                    stacklevel=2,
+                )
                 continue
             return dict(restored["state"]["params"]), restored["meta"]
     finally:

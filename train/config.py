@@ -6,6 +6,7 @@ API:
     TrainConfig.from_dict(d), .to_dict(), .env_config() -> mjx_cdpr EnvConfig
 Every bad value raises ConfigError naming the dotted key and what is allowed.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -61,8 +62,8 @@ class PolicySection:
 
 @dataclasses.dataclass(frozen=True)
 class PPOSection:
-    lr: float = 3e-4              # LoRA / action head / log-std
-    value_lr: float = 1e-3        # value head
+    lr: float = 3e-4  # LoRA / action head / log-std
+    value_lr: float = 1e-3  # value head
     gamma: float = 0.99
     lam: float = 0.95
     clip: float = 0.2
@@ -82,12 +83,12 @@ class PPOSection:
 
 @dataclasses.dataclass(frozen=True)
 class GRPOSection:
-    mode: str = "step"            # "step": candidates per decision (paper); "episode": whole-episode groups
+    mode: str = "step"  # "step": candidates per decision (paper); "episode": whole-episode groups
     group_size: int = 2
     lr: float = 1e-4
     clip: float = 0.2
     ent_coef: float = 0.01
-    kl_coef: float = 0.0          # k3 KL to the frozen starting policy; 0 = off (paper)
+    kl_coef: float = 0.0  # k3 KL to the frozen starting policy; 0 = off (paper)
     adv_clip: float = 6.0
     max_grad_norm: float = 1.0
     epochs: int = 4
@@ -98,21 +99,21 @@ class GRPOSection:
 
 @dataclasses.dataclass(frozen=True)
 class CheckpointSection:
-    every: int = 1                # updates between checkpoints
-    keep: int = 3                 # last k kept, plus the best by eval success
+    every: int = 1  # updates between checkpoints
+    keep: int = 3  # last k kept, plus the best by eval success
 
 
 @dataclasses.dataclass(frozen=True)
 class EvalSection:
-    every: int = 0                # updates between periodic evals (0: only at the end)
+    every: int = 0  # updates between periodic evals (0: only at the end)
     episodes_per_instruction: int = 8
     seed: int = 12345
 
 
 @dataclasses.dataclass(frozen=True)
 class MeshSection:
-    devices: int = 0              # 0: all local devices
-    fsdp: bool = False            # shard the frozen base params over the mesh
+    devices: int = 0  # 0: all local devices
+    fsdp: bool = False  # shard the frozen base params over the mesh
 
 
 @dataclasses.dataclass(frozen=True)
@@ -126,7 +127,7 @@ class TrainConfig:
     stage: str = "ppo"
     seed: int = 0
     num_updates: int = 10
-    decisions_per_update: int = 16   # rollout length per world (PPO; GRPO episode mode uses episode length)
+    decisions_per_update: int = 16  # rollout length per world (PPO; GRPO episode mode uses episode length)
     out_dir: str = "runs/default"
     env: dict = dataclasses.field(default_factory=lambda: {"num_worlds": 16, "impl": "jax", "render": False})
     policy: PolicySection = PolicySection()
@@ -143,6 +144,7 @@ class TrainConfig:
 
     def env_config(self):
         from mjx_cdpr.config import EnvConfig
+
         kwargs = {k: v for k, v in self.env.items() if k != "num_worlds"}
         if isinstance(kwargs.get("light_intensity_range"), list):
             kwargs["light_intensity_range"] = tuple(kwargs["light_intensity_range"])
@@ -157,13 +159,13 @@ class TrainConfig:
         return dataclasses.asdict(self)
 
     @classmethod
-    def from_dict(cls, tree: dict) -> "TrainConfig":
+    def from_dict(cls, tree: dict) -> TrainConfig:
         return _build(cls, tree, "").validate()
 
-    def replace(self, **changes) -> "TrainConfig":
+    def replace(self, **changes) -> TrainConfig:
         return dataclasses.replace(self, **changes).validate()
 
-    def validate(self) -> "TrainConfig":
+    def validate(self) -> TrainConfig:
         _check(self.stage in STAGES, "stage", self.stage, f"one of {STAGES}")
         _non_negative_int("seed", self.seed)
         _positive_int("num_updates", self.num_updates)
@@ -178,10 +180,18 @@ class TrainConfig:
         _check(isinstance(self.policy.overrides, dict), "policy.overrides", self.policy.overrides, "a mapping")
         for key in ("pretrained", "tokenizer"):
             folder = getattr(self.policy, key)
-            _check(isinstance(folder, str) and (not folder or os.path.isdir(folder)), f"policy.{key}", folder,
-                   "an existing local folder (or empty)")
-        _check(not (self.policy.pretrained and self.policy.tokenizer), "policy.tokenizer", self.policy.tokenizer,
-               "empty when policy.pretrained is given (the snapshot's tokenizer is used)")
+            _check(
+                isinstance(folder, str) and (not folder or os.path.isdir(folder)),
+                f"policy.{key}",
+                folder,
+                "an existing local folder (or empty)",
+            )
+        _check(
+            not (self.policy.pretrained and self.policy.tokenizer),
+            "policy.tokenizer",
+            self.policy.tokenizer,
+            "empty when policy.pretrained is given (the snapshot's tokenizer is used)",
+        )
         for section, name in ((self.ppo, "ppo"), (self.grpo, "grpo")):
             _number(f"{name}.lr", section.lr, 0, 1, lo_open=True)
             _number(f"{name}.clip", section.clip, 0, 1, lo_open=True)
@@ -196,12 +206,20 @@ class TrainConfig:
         _number("ppo.value_clip", self.ppo.value_clip, 0, lo_open=True)
         _number("ppo.vf_coef", self.ppo.vf_coef, 0)
         _check(self.grpo.mode in GRPO_MODES, "grpo.mode", self.grpo.mode, f"one of {GRPO_MODES}")
-        _check(isinstance(self.grpo.group_size, int) and self.grpo.group_size >= 2, "grpo.group_size",
-               self.grpo.group_size, "an int >= 2 (a group needs members to compare)")
+        _check(
+            isinstance(self.grpo.group_size, int) and self.grpo.group_size >= 2,
+            "grpo.group_size",
+            self.grpo.group_size,
+            "an int >= 2 (a group needs members to compare)",
+        )
         _number("grpo.kl_coef", self.grpo.kl_coef, 0)
         _number("grpo.adv_clip", self.grpo.adv_clip, 0, lo_open=True)
-        _check(self.grpo.continue_with in CONTINUE_WITH, "grpo.continue_with", self.grpo.continue_with,
-               f"one of {CONTINUE_WITH}")
+        _check(
+            self.grpo.continue_with in CONTINUE_WITH,
+            "grpo.continue_with",
+            self.grpo.continue_with,
+            f"one of {CONTINUE_WITH}",
+        )
         _positive_int("checkpoint.every", self.checkpoint.every)
         _positive_int("checkpoint.keep", self.checkpoint.keep)
         _non_negative_int("eval.every", self.eval.every)
@@ -217,16 +235,24 @@ class TrainConfig:
         else:
             section = self.grpo
             if self.grpo.mode == "episode":
-                _check(n % self.grpo.group_size == 0, "env.num_worlds", n,
-                       f"a multiple of grpo.group_size={self.grpo.group_size} (episode groups)")
+                _check(
+                    n % self.grpo.group_size == 0,
+                    "env.num_worlds",
+                    n,
+                    f"a multiple of grpo.group_size={self.grpo.group_size} (episode groups)",
+                )
                 samples = n * self.env_config().episode_decisions
                 what = "env.num_worlds * env.episode_decisions"
             else:
                 samples = n * self.decisions_per_update
                 what = "env.num_worlds * decisions_per_update"
         chunk = section.minibatches * section.grad_accum
-        _check(samples % chunk == 0, f"{self.stage}.minibatches", section.minibatches,
-               f"such that minibatches * grad_accum ({chunk}) divides {what} ({samples})")
+        _check(
+            samples % chunk == 0,
+            f"{self.stage}.minibatches",
+            section.minibatches,
+            f"such that minibatches * grad_accum ({chunk}) divides {what} ({samples})",
+        )
 
 
 def _build(cls, tree: Any, prefix: str):
@@ -235,8 +261,9 @@ def _build(cls, tree: Any, prefix: str):
     fields = {f.name: f for f in dataclasses.fields(cls)}
     unknown = sorted(set(tree) - set(fields))
     if unknown:
-        raise ConfigError(f"unknown config key(s) {[prefix + k for k in unknown]}; known: "
-                          f"{[prefix + k for k in fields]}")
+        raise ConfigError(
+            f"unknown config key(s) {[prefix + k for k in unknown]}; known: {[prefix + k for k in fields]}"
+        )
     kwargs = {}
     defaults = cls()
     for name, value in tree.items():
@@ -273,6 +300,7 @@ def _coerce(key: str, value: Any, default: Any):
 def apply_overrides(tree: dict, overrides) -> dict:
     """Apply "a.b.c=value" strings (value parsed as YAML) to a nested dict copy."""
     import copy
+
     tree = copy.deepcopy(tree)
     for item in overrides:
         if "=" not in item:

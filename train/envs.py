@@ -6,6 +6,7 @@ scene forever, and it overwrites the final observation that a truncated step mus
 bootstrap from. Reset keys come from the trainer's RNG stream, so each episode
 gets a fresh scene.
 """
+
 from __future__ import annotations
 
 import jax
@@ -35,6 +36,7 @@ class BatchedEnv:
         self._resizable = base_env_factory is None
         if base_env_factory is None:
             from mjx_cdpr import CDPREnv
+
             base_env = CDPREnv(env_cfg, num_worlds=num_worlds, split=split)
         else:
             base_env = base_env_factory(env_cfg, num_worlds)
@@ -53,6 +55,7 @@ class BatchedEnv:
                 self._bases[batch] = self.base
             else:
                 from mjx_cdpr import CDPREnv
+
                 self._bases[batch] = CDPREnv(self.cfg, num_worlds=batch, split=self.split)
         return self._bases[batch]
 
@@ -85,18 +88,20 @@ class BatchedEnv:
 
         # The templates' pytree metadata records the buffer sizes, so the result takes `new`'s structure.
         new_leaves, new_def = jax.tree.flatten(new)
-        leaves = [t_new if x.shape == t_old.shape else per_world(x)
-                  for x, t_old, t_new in zip(jax.tree.leaves(ps.data), jax.tree.leaves(old), new_leaves)]
+        leaves = [
+            t_new if x.shape == t_old.shape else per_world(x)
+            for x, t_old, t_new in zip(jax.tree.leaves(ps.data), jax.tree.leaves(old), new_leaves)
+        ]
         data = jax.tree.unflatten(new_def, leaves)
         rest = jax.tree.map(per_world, state.replace(pipeline_state=ps.replace(data=None)))
         return rest.replace(pipeline_state=rest.pipeline_state.replace(data=data))
 
     def branch(self, state, group_size: int):
         """(B, ...) -> (B * G, ...): G adjacent copies of every world (GRPO step groups)."""
-        return self._resize_shared(state, state.reward.shape[0] * group_size,
-                                   lambda x: branch_leaf(x, group_size))
+        return self._resize_shared(state, state.reward.shape[0] * group_size, lambda x: branch_leaf(x, group_size))
 
     def pick_branch(self, state, group_size: int, choice):
         """(B * G, ...) -> (B, ...) keeping candidate choice[b] of world b."""
-        return self._resize_shared(state, state.reward.shape[0] // group_size,
-                                   lambda x: pick_leaf(x, group_size, choice))
+        return self._resize_shared(
+            state, state.reward.shape[0] // group_size, lambda x: pick_leaf(x, group_size, choice)
+        )

@@ -7,6 +7,7 @@ Writes <out>/eval.md and eval.json (success per instruction, the four-direction 
 move-to-object success, with the paper's numbers beside them), videos/<instruction>_<k>.mp4
 (overview | wrist) and learning_curve.png from the run's metrics.jsonl.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -23,8 +24,13 @@ from train.envs import BatchedEnv
 DIRECTIONS = ("move left", "move right", "move forward", "move backward")
 PAPER = {  # spec cdpr.md section 7 (percent)
     "ppo": {"move left": 17.0, "move right": 43.0, "move forward": 62.0, "move backward": 15.0},
-    "ppo->grpo": {"move left": 52.0, "move right": 52.0, "move forward": 62.0, "move backward": 48.0,
-                  "move to <object>": 9.75},
+    "ppo->grpo": {
+        "move left": 52.0,
+        "move right": 52.0,
+        "move forward": 62.0,
+        "move backward": 48.0,
+        "move to <object>": 9.75,
+    },
 }
 SUB_ACTION_STEP = 0.015  # m per full-scale sub-action (spec cdpr.md section 3)
 
@@ -40,9 +46,11 @@ def oracle_actions(state, chunk: int):
 
 def scripted_policy(chunk: int):
     """params = 1.0: the oracle; 0.0: uniform random actions. One compiled runner serves both."""
+
     def act(params, state, key):
         noise = jax.random.uniform(key, (state.reward.shape[0], chunk, 5), minval=-1.0, maxval=1.0)
         return jnp.where(params > 0.5, oracle_actions(state, chunk), noise)
+
     return act
 
 
@@ -54,6 +62,7 @@ def learned_policy(agent, use_pixels: bool = True):
         del key
         obs = state.obs if use_pixels else {k: v for k, v in state.obs.items() if not k.startswith("pixels/")}
         return agent.act_deterministic(params, obs)
+
     return act
 
 
@@ -69,6 +78,7 @@ def cached_runner(key, build):
 
 def make_episode_runner(env: BatchedEnv, policy):
     """jit(run(params, keys (N, 2), instructions (N,), policy_key)) -> per-world success/return/distance."""
+
     def run(params, keys, instructions, policy_key):
         state = env.reset_with(keys, instructions)
         zeros = jnp.zeros(keys.shape[0], jnp.float32)
@@ -81,9 +91,11 @@ def make_episode_runner(env: BatchedEnv, policy):
             ret = ret + alive * state.reward
             return (state, alive * (1.0 - state.done), success, ret), None
 
-        (state, _, success, ret), _ = jax.lax.scan(step, (state, zeros + 1.0, zeros, zeros),
-                                                   jnp.arange(env.episode_length))
+        (state, _, success, ret), _ = jax.lax.scan(
+            step, (state, zeros + 1.0, zeros, zeros), jnp.arange(env.episode_length)
+        )
         return {"success": success, "return": ret, "distance": state.metrics["distance"]}
+
     return jax.jit(run)
 
 
@@ -106,13 +118,16 @@ def run_protocol(runner, params, instructions, *, directions: int, per_object: i
         idx = np.arange(start, start + batch_size) % ids.size  # last batch padded by wrapping around
         out = runner(params, keys[idx], jnp.asarray(ids[idx]), jax.random.fold_in(jax.random.PRNGKey(seed), start))
         n = min(batch_size, ids.size - start)
-        successes[start:start + n] = np.asarray(out["success"])[:n]
+        successes[start : start + n] = np.asarray(out["success"])[:n]
     table = {}
     for i, name in enumerate(instructions):
         mask = ids == i
         if mask.any():
-            table[name] = {"successes": int(successes[mask].sum()), "episodes": int(mask.sum()),
-                           "rate": float(100.0 * successes[mask].mean())}
+            table[name] = {
+                "successes": int(successes[mask].sum()),
+                "episodes": int(mask.sum()),
+                "rate": float(100.0 * successes[mask].mean()),
+            }
     return table
 
 
@@ -127,16 +142,20 @@ def summarize(table: dict) -> dict:
 
 
 def markdown_table(table: dict, summary: dict, label: str) -> str:
-    lines = [f"| Instruction | {label} (%) | successes | paper PPO (%) | paper PPO->GRPO (%) |",
-             "|---|---|---|---|---|"]
+    lines = [
+        f"| Instruction | {label} (%) | successes | paper PPO (%) | paper PPO->GRPO (%) |",
+        "|---|---|---|---|---|",
+    ]
 
     def paper(stage, name):
         value = PAPER[stage].get(name)
         return "" if value is None else f"{value:.2f}"
 
     for name, row in table.items():
-        lines.append(f"| {name.capitalize()} | {row['rate']:.2f} | {row['successes']}/{row['episodes']} | "
-                     f"{paper('ppo', name)} | {paper('ppo->grpo', name)} |")
+        lines.append(
+            f"| {name.capitalize()} | {row['rate']:.2f} | {row['successes']}/{row['episodes']} | "
+            f"{paper('ppo', name)} | {paper('ppo->grpo', name)} |"
+        )
     if summary.get("direction_mean") is not None:
         lines.append(f"| **Four-direction mean** | {summary['direction_mean']:.2f} | | 34.25 | 53.50 |")
     if "move_to_object" in summary:
@@ -147,6 +166,7 @@ def markdown_table(table: dict, summary: dict, label: str) -> str:
 
 def plot_learning_curve(metrics_path, png_path) -> bool:
     from train.metrics_log import read_metrics
+
     path = pathlib.Path(metrics_path)
     if not path.exists():
         return False
@@ -154,8 +174,10 @@ def plot_learning_curve(metrics_path, png_path) -> bool:
     if not records:
         return False
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
     fig, axes = plt.subplots(1, 2, figsize=(10, 4))
     for stage in sorted({r.get("stage", "ppo") for r in records}):
         rows = [r for r in records if r.get("stage", "ppo") == stage]
@@ -164,8 +186,12 @@ def plot_learning_curve(metrics_path, png_path) -> bool:
         axes[1].plot(steps, [r["episode_return"] for r in rows], label=f"{stage} episode return")
         evals = [r for r in rows if r.get("eval_success") is not None]
         if evals:
-            axes[0].plot([r["env_steps"] for r in evals], [r["eval_success"] for r in evals], "o--",
-                         label=f"{stage} eval success")
+            axes[0].plot(
+                [r["env_steps"] for r in evals],
+                [r["eval_success"] for r in evals],
+                "o--",
+                label=f"{stage} eval success",
+            )
     for ax, title in zip(axes, ("success rate", "episode return")):
         ax.set_xlabel("env decisions")
         ax.set_title(title)
@@ -179,6 +205,7 @@ def plot_learning_curve(metrics_path, png_path) -> bool:
 def write_videos(out_dir, env_cfg, instructions, agent, params, count: int, seed: int, use_pixels: bool):
     """`count` episodes per instruction, rendered with both views (mjx_cdpr.video)."""
     from mjx_cdpr import video
+
     out_dir = pathlib.Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     act = jax.jit(lambda p, obs: agent.act_deterministic(p, obs))
@@ -194,17 +221,32 @@ def write_videos(out_dir, env_cfg, instructions, agent, params, count: int, seed
     for i, name in enumerate(instructions):
         for k in range(count):
             path = out_dir / f"{name.replace(' ', '_').replace('<', '').replace('>', '')}_{k}.mp4"
-            video.render_rollout(path, cfg, jax.random.fold_in(jax.random.PRNGKey(seed + 1), i * 1000 + k),
-                                 policy=policy, instruction=i)
+            video.render_rollout(
+                path, cfg, jax.random.fold_in(jax.random.PRNGKey(seed + 1), i * 1000 + k), policy=policy, instruction=i
+            )
             written.append(str(path))
     return written
 
 
-def evaluate_run(cfg, trainable_flat, out_dir, *, policy_kind="learned", directions=100, per_object=50,
-                 videos=0, batch_size=64, seed=None, metrics_path=None, label=None, base_env_factory=None):
+def evaluate_run(
+    cfg,
+    trainable_flat,
+    out_dir,
+    *,
+    policy_kind="learned",
+    directions=100,
+    per_object=50,
+    videos=0,
+    batch_size=64,
+    seed=None,
+    metrics_path=None,
+    label=None,
+    base_env_factory=None,
+):
     """Full validator for a run config and its flat trainable params; returns the JSON report."""
     from train.checkpoint import unflat_params
     from train.trainer import build_policy
+
     out_dir = pathlib.Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     env_cfg = cfg.env_config()
@@ -219,38 +261,53 @@ def evaluate_run(cfg, trainable_flat, out_dir, *, policy_kind="learned", directi
         policy = learned_policy(agent, use_pixels=env_cfg.render)
     elif policy_kind in SCRIPTED:
         params = jnp.float32(SCRIPTED[policy_kind])
-        runner = cached_runner(("scripted", env_cfg, batch_size, base_env_factory),
-                               lambda: make_episode_runner(env, scripted_policy(env_cfg.chunk)))
+        runner = cached_runner(
+            ("scripted", env_cfg, batch_size, base_env_factory),
+            lambda: make_episode_runner(env, scripted_policy(env_cfg.chunk)),
+        )
     else:
         raise ValueError(f"--policy {policy_kind!r} must be one of learned, oracle, random")
     runner = runner or make_episode_runner(env, policy)
     seed = cfg.eval.seed if seed is None else seed
-    table = run_protocol(runner, params, env.instructions, directions=directions, per_object=per_object,
-                         batch_size=batch_size, seed=seed)
+    table = run_protocol(
+        runner, params, env.instructions, directions=directions, per_object=per_object, batch_size=batch_size, seed=seed
+    )
     summary = summarize(table)
     label = label or f"{cfg.stage.upper()} ({policy_kind})"
-    report = {"policy": policy_kind, "stage": cfg.stage, "seed": seed, "per_instruction": table, **summary,
-              "paper": PAPER}
+    report = {
+        "policy": policy_kind,
+        "stage": cfg.stage,
+        "seed": seed,
+        "per_instruction": table,
+        **summary,
+        "paper": PAPER,
+    }
     (out_dir / "eval.json").write_text(json.dumps(report, indent=2))
     (out_dir / "eval.md").write_text(markdown_table(table, summary, label))
     if metrics_path is not None:
-        report["learning_curve"] = str(out_dir / "learning_curve.png") if plot_learning_curve(
-            metrics_path, out_dir / "learning_curve.png") else None
+        report["learning_curve"] = (
+            str(out_dir / "learning_curve.png")
+            if plot_learning_curve(metrics_path, out_dir / "learning_curve.png")
+            else None
+        )
     if videos > 0 and agent is not None:
-        report["videos"] = write_videos(out_dir / "videos", env_cfg, env.instructions, agent, params, videos,
-                                        seed, use_pixels=env_cfg.render)
+        report["videos"] = write_videos(
+            out_dir / "videos", env_cfg, env.instructions, agent, params, videos, seed, use_pixels=env_cfg.render
+        )
     (out_dir / "eval.json").write_text(json.dumps(report, indent=2))
     return report
 
 
 def env_cfg_instructions(env_cfg):
     from mjx_cdpr.tasks import instruction_set
+
     return instruction_set(env_cfg.instructions)
 
 
 def parse_args(argv):
-    p = argparse.ArgumentParser(prog="mjx-cdpr-eval", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        prog="mjx-cdpr-eval", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     p.add_argument("--run", default=None, help="run directory written by mjx-cdpr-train (default: newest in runs/)")
     p.add_argument("--checkpoint", default="best", choices=("best", "latest"))
     p.add_argument("--policy", default="learned", choices=("learned", "oracle", "random"))
@@ -267,6 +324,7 @@ def main(argv=None):
     from train.checkpoint import load_params
     from train.cli import enable_compile_cache
     from train.config import TrainConfig, apply_overrides
+
     args = parse_args(sys.argv[1:] if argv is None else argv)
     enable_compile_cache()
     if args.directions < 0 or args.per_object < 0 or args.batch_size < 1:
@@ -285,9 +343,17 @@ def main(argv=None):
                 raise
             flat, _ = load_params(run / "checkpoints", prefer="latest")
     out = pathlib.Path(args.out) if args.out else run / "eval"
-    report = evaluate_run(cfg, flat, out, policy_kind=args.policy, directions=args.directions,
-                          per_object=args.per_object, videos=args.videos, batch_size=args.batch_size,
-                          metrics_path=run / "metrics.jsonl")
+    evaluate_run(
+        cfg,
+        flat,
+        out,
+        policy_kind=args.policy,
+        directions=args.directions,
+        per_object=args.per_object,
+        videos=args.videos,
+        batch_size=args.batch_size,
+        metrics_path=run / "metrics.jsonl",
+    )
     print((out / "eval.md").read_text())
     print(f"eval outputs: {out}")
     return 0  # the console script's exit status

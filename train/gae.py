@@ -4,6 +4,7 @@ Truncation is kept apart from termination: a terminated step bootstraps with 0,
 a truncated step with the value of its final (pre-reset) observation, and the
 advantage recursion is cut at every episode end.
 """
+
 from __future__ import annotations
 
 import jax
@@ -19,8 +20,9 @@ def next_values(values, last_value, dones, truncations, bootstrap_values):
     return jnp.where(dones > 0, ended_value, following) * (1.0 - terminated)
 
 
-def compute_gae(rewards, values, last_value, dones, truncations, bootstrap_values,
-                gamma: float = 0.99, lam: float = 0.95):
+def compute_gae(
+    rewards, values, last_value, dones, truncations, bootstrap_values, gamma: float = 0.99, lam: float = 0.95
+):
     """Returns (advantages, returns), both (T, B).
 
     rewards, values, dones, truncations, bootstrap_values: (T, B); last_value: (B,),

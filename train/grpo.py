@@ -9,6 +9,7 @@ Two group forms (rl.md):
 Loss: PPO-clip on the chunk log-prob + entropy bonus + optional k3 KL to the frozen
 starting policy.
 """
+
 from __future__ import annotations
 
 from typing import NamedTuple
@@ -50,14 +51,14 @@ def pick_branch(state, group_size: int, choice):
 
 
 class GroupBatch(NamedTuple):
-    obs: dict             # (T, B, ...)
-    action: jax.Array     # (T, B, K, chunk, 5): K candidates per obs (K = G step mode, 1 episode mode)
-    log_prob: jax.Array   # (T, B, K)
+    obs: dict  # (T, B, ...)
+    action: jax.Array  # (T, B, K, chunk, 5): K candidates per obs (K = G step mode, 1 episode mode)
+    log_prob: jax.Array  # (T, B, K)
     advantages: jax.Array  # (T, B, K)
-    mask: jax.Array       # (T, B, K) 1 where the sample counts
-    reward: jax.Array     # (T, B) reward of the path actually followed
-    done: jax.Array       # (T, B)
-    success: jax.Array    # (T, B)
+    mask: jax.Array  # (T, B, K) 1 where the sample counts
+    reward: jax.Array  # (T, B) reward of the path actually followed
+    done: jax.Array  # (T, B)
+    success: jax.Array  # (T, B)
     episode_return: jax.Array  # (T, B) return of the followed episode where it ended, else 0
 
 
@@ -71,7 +72,7 @@ def step_group_rollout(env, agent, params, state, candidate_keys, choice_keys, r
         out = agent.forward(params, state.obs)
         sample = jax.vmap(jax.vmap(lambda k, m: agent.sample_fn(k, m[None], out.log_std), (0, None)))
         action, log_prob = sample(cand_key, out.mean)
-        action, log_prob = action[:, :, 0], log_prob[:, :, 0]                    # (B, G, ...), (B, G)
+        action, log_prob = action[:, :, 0], log_prob[:, :, 0]  # (B, G, ...), (B, G)
         branch_fn = getattr(env, "branch", branch)  # envs with shared buffers (MJX-Warp) resize them
         stepped = env.step(branch_fn(state, group), action.reshape((-1,) + action.shape[2:]))
         rewards = stepped.reward.reshape(-1, group)
@@ -84,9 +85,16 @@ def step_group_rollout(env, agent, params, state, candidate_keys, choice_keys, r
         done = next_state.done.astype(jnp.float32)
         running_return = running_return + next_state.reward
         record = GroupBatch(
-            obs=policy_obs(state.obs), action=action, log_prob=log_prob, advantages=advantages,
-            mask=jnp.ones_like(log_prob), reward=next_state.reward, done=done, success=success_of(next_state),
-            episode_return=running_return * done)
+            obs=policy_obs(state.obs),
+            action=action,
+            log_prob=log_prob,
+            advantages=advantages,
+            mask=jnp.ones_like(log_prob),
+            reward=next_state.reward,
+            done=done,
+            success=success_of(next_state),
+            episode_return=running_return * done,
+        )
         next_state = auto_reset(env, next_state, done, reset_key)
         return (next_state, running_return * (1.0 - done)), record
 
@@ -109,19 +117,32 @@ def episode_group_rollout(env, agent, params, group_reset_keys, instructions, sa
         action, log_prob, _ = agent.act(params, state.obs, keys)
         next_state = env.step(state, action)
         done = next_state.done.astype(jnp.float32)
-        record = (policy_obs(state.obs), action, log_prob, next_state.reward * alive, done * alive,
-                  success_of(next_state) * alive, alive)
+        record = (
+            policy_obs(state.obs),
+            action,
+            log_prob,
+            next_state.reward * alive,
+            done * alive,
+            success_of(next_state) * alive,
+            alive,
+        )
         return (next_state, alive * (1.0 - done)), record
 
     alive = jnp.ones(sample_keys.shape[1], jnp.float32)
-    (state, _), (obs, action, log_prob, reward, done, success, mask) = jax.lax.scan(
-        step, (state, alive), sample_keys)
+    (state, _), (obs, action, log_prob, reward, done, success, mask) = jax.lax.scan(step, (state, alive), sample_keys)
     returns = jnp.sum(reward, axis=0)
     advantages = group_advantages(returns.reshape(-1, group), cfg.adv_clip).reshape(-1)
     batch = GroupBatch(
-        obs=obs, action=action[:, :, None], log_prob=log_prob[:, :, None],
-        advantages=(advantages[None, :] * mask)[:, :, None], mask=mask[:, :, None], reward=reward, done=done,
-        success=success, episode_return=done * returns[None, :])
+        obs=obs,
+        action=action[:, :, None],
+        log_prob=log_prob[:, :, None],
+        advantages=(advantages[None, :] * mask)[:, :, None],
+        mask=mask[:, :, None],
+        reward=reward,
+        done=done,
+        success=success,
+        episode_return=done * returns[None, :],
+    )
     return state, batch, returns
 
 
@@ -138,9 +159,13 @@ def grpo_loss_terms(log_prob, ref_log_prob, entropy, batch, cfg):
     log_ratio_ref = ref_log_prob - log_prob
     kl = jnp.sum((jnp.exp(log_ratio_ref) - log_ratio_ref - 1.0) * mask) / denom
     loss = policy_loss - cfg.ent_coef * entropy_mean + cfg.kl_coef * kl
-    stats = {"policy_loss": policy_loss, "entropy": entropy_mean, "kl_ref": kl,
-             "clip_fraction": jnp.sum((jnp.abs(ratio - 1.0) > cfg.clip) * mask) / denom,
-             "approx_kl": jnp.sum(((ratio - 1.0) - (log_prob - batch["log_prob"])) * mask) / denom}
+    stats = {
+        "policy_loss": policy_loss,
+        "entropy": entropy_mean,
+        "kl_ref": kl,
+        "clip_fraction": jnp.sum((jnp.abs(ratio - 1.0) > cfg.clip) * mask) / denom,
+        "approx_kl": jnp.sum(((ratio - 1.0) - (log_prob - batch["log_prob"])) * mask) / denom,
+    }
     return loss, stats
 
 
@@ -150,8 +175,13 @@ def candidate_log_probs(agent, out, actions):
 
 
 def grpo_batch(batch: GroupBatch) -> dict:
-    fields = {"obs": batch.obs, "action": batch.action, "log_prob": batch.log_prob,
-              "advantages": batch.advantages, "mask": batch.mask}
+    fields = {
+        "obs": batch.obs,
+        "action": batch.action,
+        "log_prob": batch.log_prob,
+        "advantages": batch.advantages,
+        "mask": batch.mask,
+    }
     return world_major(fields)
 
 
@@ -166,4 +196,5 @@ def make_grpo_loss(agent, frozen, ref_trainable, cfg):
             ref_log_prob = jax.lax.stop_gradient(log_prob)
         entropy = agent.entropy_fn(out.mean, out.log_std)
         return grpo_loss_terms(log_prob, ref_log_prob, entropy, batch, cfg)
+
     return loss_fn

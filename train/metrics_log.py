@@ -1,4 +1,5 @@
 """Run metrics: one JSON object per line (metrics.jsonl) plus TensorBoard scalars."""
+
 from __future__ import annotations
 
 import json
@@ -12,14 +13,18 @@ class MetricsLog:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         if resume_from_update is not None and self.path.exists():
             # Drop lines from updates after the checkpoint we resume from (they will be redone).
-            kept = [line for line in self.path.read_text().splitlines()
-                    if line.strip() and json.loads(line).get("update", -1) < resume_from_update]
+            kept = [
+                line
+                for line in self.path.read_text().splitlines()
+                if line.strip() and json.loads(line).get("update", -1) < resume_from_update
+            ]
             self.path.write_text("".join(line + "\n" for line in kept))
         elif resume_from_update is None:
             self.path.write_text("")
         self._writer = None
         if tensorboard:
             from tensorboardX import SummaryWriter
+
             self._writer = SummaryWriter(str(pathlib.Path(run_dir) / "tensorboard"))
 
     def write(self, record: dict):
@@ -88,6 +93,7 @@ def largest_differences(reference, other, metrics=CURVE_METRICS) -> dict[str, fl
 def main(argv=None) -> int:
     """python -m train.metrics_log REFERENCE_RUN OTHER_RUN... [--rtol R]: compare learning curves."""
     import argparse
+
     p = argparse.ArgumentParser(prog="python -m train.metrics_log", description=main.__doc__)
     p.add_argument("reference", type=pathlib.Path)
     p.add_argument("others", type=pathlib.Path, nargs="+")
@@ -103,8 +109,10 @@ def main(argv=None) -> int:
         print(f"{other}: largest relative difference " + ", ".join(f"{k} {v:.2e}" for k, v in diffs.items()))
     for line in problems:
         print(line)
-    print(f"{len(args.others)} run(s) vs {args.reference}: "
-          + ("curves agree" if not problems else f"{len(problems)} mismatch(es)"))
+    print(
+        f"{len(args.others)} run(s) vs {args.reference}: "
+        + ("curves agree" if not problems else f"{len(problems)} mismatch(es)")
+    )
     return 1 if problems else 0
 
 

@@ -1,4 +1,5 @@
 """PPO on chunk decisions: GAE targets, clipped surrogate, clipped value loss, entropy bonus."""
+
 from __future__ import annotations
 
 import jax.numpy as jnp
@@ -44,10 +45,23 @@ def ppo_batch(transitions: Transition, last_value, cfg) -> dict:
     """Flattens a (T, B) rollout into per-sample training arrays with GAE targets."""
     truncation = transitions.truncation if cfg.bootstrap_truncation else jnp.zeros_like(transitions.truncation)
     advantages, returns = compute_gae(
-        transitions.reward, transitions.value, last_value, transitions.done, truncation,
-        transitions.bootstrap_value, cfg.gamma, cfg.lam)
-    fields = {"obs": transitions.obs, "action": transitions.action, "log_prob": transitions.log_prob,
-              "value": transitions.value, "advantages": advantages, "returns": returns}
+        transitions.reward,
+        transitions.value,
+        last_value,
+        transitions.done,
+        truncation,
+        transitions.bootstrap_value,
+        cfg.gamma,
+        cfg.lam,
+    )
+    fields = {
+        "obs": transitions.obs,
+        "action": transitions.action,
+        "log_prob": transitions.log_prob,
+        "value": transitions.value,
+        "advantages": advantages,
+        "returns": returns,
+    }
     return world_major(fields)
 
 
@@ -57,4 +71,5 @@ def make_ppo_loss(agent, frozen, cfg):
         log_prob = agent.log_prob_fn(out.mean, out.log_std, batch["action"])
         entropy = agent.entropy_fn(out.mean, out.log_std)
         return ppo_loss_terms(log_prob, entropy, out.value, batch, cfg)
+
     return loss_fn

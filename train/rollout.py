@@ -4,6 +4,7 @@ Per decision: obs -> policy sample (one chunk) -> env step -> trainer auto-reset
 Keys are given per world and per step ((T, B, 2) arrays), so the same worlds get
 the same randomness however the batch is sharded over devices.
 """
+
 from __future__ import annotations
 
 from typing import NamedTuple
@@ -18,16 +19,16 @@ POLICY_OBS_KEYS = IMAGE_KEYS + ("proprio", "instruction")
 
 
 class Transition(NamedTuple):
-    obs: dict                 # uint8 images, int32 instruction ids, float32 proprio
-    action: jax.Array         # (B, chunk, 5) in (-1, 1)
-    log_prob: jax.Array       # (B,) chunk log-prob
-    value: jax.Array          # (B,)
-    reward: jax.Array         # (B,) sum over the chunk
-    done: jax.Array           # (B,) episode ended at this step (success or truncation)
-    truncation: jax.Array     # (B,) ended by the time limit (not a termination)
-    success: jax.Array        # (B,)
+    obs: dict  # uint8 images, int32 instruction ids, float32 proprio
+    action: jax.Array  # (B, chunk, 5) in (-1, 1)
+    log_prob: jax.Array  # (B,) chunk log-prob
+    value: jax.Array  # (B,)
+    reward: jax.Array  # (B,) sum over the chunk
+    done: jax.Array  # (B,) episode ended at this step (success or truncation)
+    truncation: jax.Array  # (B,) ended by the time limit (not a termination)
+    success: jax.Array  # (B,)
     bootstrap_value: jax.Array  # (B,) V(final obs) where truncated, else 0
-    episode_return: jax.Array   # (B,) return of the episode that ended here, else 0
+    episode_return: jax.Array  # (B,) return of the episode that ended here, else 0
 
 
 def policy_obs(obs: dict) -> dict:
@@ -36,9 +37,7 @@ def policy_obs(obs: dict) -> dict:
 
 def auto_reset(env, state, done, reset_keys):
     """Replace the worlds that finished by fresh resets; skips the reset when none did."""
-    return jax.lax.cond(jnp.any(done > 0),
-                        lambda: select_where(done, env.reset(reset_keys), state),
-                        lambda: state)
+    return jax.lax.cond(jnp.any(done > 0), lambda: select_where(done, env.reset(reset_keys), state), lambda: state)
 
 
 def world_major(tree):
@@ -65,14 +64,22 @@ def rollout(env, agent, params, state, sample_keys, reset_keys):
         next_state = env.step(state, action)
         done = next_state.done.astype(jnp.float32)
         truncation = next_state.info["truncation"].astype(jnp.float32)
-        bootstrap = jax.lax.cond(jnp.any(truncation > 0),
-                                 lambda: agent.value(params, next_state.obs),
-                                 lambda: jnp.zeros_like(value))
+        bootstrap = jax.lax.cond(
+            jnp.any(truncation > 0), lambda: agent.value(params, next_state.obs), lambda: jnp.zeros_like(value)
+        )
         running_return = running_return + next_state.reward
         transition = Transition(
-            obs=policy_obs(state.obs), action=action, log_prob=log_prob, value=value,
-            reward=next_state.reward, done=done, truncation=truncation, success=success_of(next_state),
-            bootstrap_value=bootstrap * truncation, episode_return=running_return * done)
+            obs=policy_obs(state.obs),
+            action=action,
+            log_prob=log_prob,
+            value=value,
+            reward=next_state.reward,
+            done=done,
+            truncation=truncation,
+            success=success_of(next_state),
+            bootstrap_value=bootstrap * truncation,
+            episode_return=running_return * done,
+        )
         next_state = auto_reset(env, next_state, done, reset_key)
         return (next_state, running_return * (1.0 - done)), transition
 

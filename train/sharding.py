@@ -7,13 +7,15 @@ purely local code (the MJX-Warp kernels never see a partitioned array); the upda
 is ordinary jit over sharded arrays (GSPMD), which makes it the same computation for
 any device count.
 """
+
 from __future__ import annotations
 
 import os
 
 import jax
 import numpy as np
-from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
+from jax.sharding import Mesh, NamedSharding
+from jax.sharding import PartitionSpec as P
 
 AXIS = "data"
 
@@ -69,6 +71,7 @@ def fsdp_shardings(tree, mesh: Mesh):
             if shape[a] % n == 0 and shape[a] >= n:
                 return NamedSharding(mesh, P(*([None] * a), AXIS))
         return NamedSharding(mesh, P())
+
     return jax.tree.map(spec, tree)
 
 

@@ -4,9 +4,8 @@
 -> rollout (shard_map over worlds) -> advantages -> epochs x minibatches of SGD.
 All randomness of update u comes from fold_in(seed, u) (see checkpoint.py on resume).
 """
-from __future__ import annotations
 
-import dataclasses
+from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
@@ -28,6 +27,7 @@ AXIS = sharding.AXIS
 
 def policy_config(cfg, env_cfg, value_head: bool):
     from policies import get_config
+
     overrides = dict(cfg.policy.overrides)
     overrides["chunk"] = env_cfg.chunk
     if env_cfg.render:
@@ -44,14 +44,16 @@ def policy_tokenizer(cfg, pcfg):
     """The tokenizer for a randomly initialised policy: policy.tokenizer's folder, else the built-in one."""
     from policies import tokenizer_for
     from policies.tokenizer import load_tokenizer
+
     if cfg.policy.tokenizer:
         return load_tokenizer(cfg.policy.tokenizer)
     try:
         return tokenizer_for(pcfg)
     except ValueError:
-        raise ConfigError(f"policy.name={cfg.policy.name!r} has no built-in tokenizer: set policy.pretrained=<local "
-                          "snapshot folder> (weights and tokenizer) or policy.tokenizer=<local tokenizer folder>"
-                          ) from None
+        raise ConfigError(
+            f"policy.name={cfg.policy.name!r} has no built-in tokenizer: set policy.pretrained=<local "
+            "snapshot folder> (weights and tokenizer) or policy.tokenizer=<local tokenizer folder>"
+        ) from None
 
 
 def build_policy(cfg, env_cfg, instructions, value_head: bool = True, make_model=None, tokenizer=None):
@@ -62,6 +64,7 @@ def build_policy(cfg, env_cfg, instructions, value_head: bool = True, make_model
     fast init); `tokenizer`: used instead of the config's."""
     from policies import OpenVLAOFT, distribution, prompts
     from policies.weights import load_pretrained
+
     pcfg = policy_config(cfg, env_cfg, value_head)
     if cfg.policy.pretrained:
         loaded = load_pretrained(cfg.policy.pretrained, pcfg, seed=cfg.policy.seed)
@@ -70,8 +73,13 @@ def build_policy(cfg, env_cfg, instructions, value_head: bool = True, make_model
         tokenizer = tokenizer or policy_tokenizer(cfg, pcfg)
         model = make_model(pcfg) if make_model else OpenVLAOFT(pcfg, rngs=nnx.Rngs(cfg.policy.seed))
     agent, trainable, frozen = build_agent(
-        model, instructions, lambda ins: prompts.tokenize_instructions(tokenizer, ins, cfg.policy.max_prompt_len),
-        distribution, pcfg.num_images, pcfg.input_size)
+        model,
+        instructions,
+        lambda ins: prompts.tokenize_instructions(tokenizer, ins, cfg.policy.max_prompt_len),
+        distribution,
+        pcfg.num_images,
+        pcfg.input_size,
+    )
     return agent, trainable, frozen, pcfg
 
 
@@ -89,23 +97,28 @@ class Trainer:
         if self.is_grpo and cfg.grpo.mode == "episode":
             groups = cfg.num_worlds // cfg.grpo.group_size
             if groups % self.num_devices:
-                raise ValueError(f"grpo episode mode: env.num_worlds / grpo.group_size = {groups} groups must be a "
-                                 f"multiple of the device count ({self.num_devices})")
+                raise ValueError(
+                    f"grpo episode mode: env.num_worlds / grpo.group_size = {groups} groups must be a "
+                    f"multiple of the device count ({self.num_devices})"
+                )
         self.agent, trainable, frozen, self.policy_cfg = build_policy(
-            cfg, self.env_cfg, self.env.instructions, value_head=not self.is_grpo)
+            cfg, self.env_cfg, self.env.instructions, value_head=not self.is_grpo
+        )
         self._initial_trainable = jax.device_get(trainable)
         section = cfg.grpo if self.is_grpo else cfg.ppo
         self.section = section
-        self.optimizer = make_optimizer(section.lr, section.max_grad_norm,
-                                        None if self.is_grpo else cfg.ppo.value_lr)
+        self.optimizer = make_optimizer(section.lr, section.max_grad_norm, None if self.is_grpo else cfg.ppo.value_lr)
         self.trainable, self.frozen = sharding.place_params(trainable, frozen, self.mesh, cfg.mesh.fsdp)
         # The frozen starting policy for GRPO's optional KL (a copy: the live params are donated).
         self.ref_trainable = jax.tree.map(jnp.copy, self.trainable) if self.is_grpo else None
         self.opt_state = sharding.replicate(self.optimizer.init(self.trainable), self.mesh)
         self.base_key = jax.random.PRNGKey(cfg.seed)
         replicated = sharding.replicated(self.mesh)
-        self._step = jax.jit(self._grpo_step if self.is_grpo else self._ppo_step, donate_argnums=(0, 1),
-                             out_shardings=(replicated, replicated, replicated))
+        self._step = jax.jit(
+            self._grpo_step if self.is_grpo else self._ppo_step,
+            donate_argnums=(0, 1),
+            out_shardings=(replicated, replicated, replicated),
+        )
 
     def reinitialize(self):
         """Back to the freshly initialised trainable params and optimiser state (as after __init__)."""
@@ -113,8 +126,9 @@ class Trainer:
 
     def set_trainable(self, trainable, opt_state=None, *, as_reference: bool = False):
         self.trainable = sharding.replicate(trainable, self.mesh)
-        self.opt_state = sharding.replicate(self.optimizer.init(self.trainable) if opt_state is None else opt_state,
-                                            self.mesh)
+        self.opt_state = sharding.replicate(
+            self.optimizer.init(self.trainable) if opt_state is None else opt_state, self.mesh
+        )
         if as_reference and self.is_grpo:
             self.ref_trainable = jax.tree.map(jnp.copy, self.trainable)
 
@@ -137,13 +151,23 @@ class Trainer:
     def step(self, update: int):
         """Runs update number `update` (0-based) in place; returns its metrics as floats."""
         self.trainable, self.opt_state, metrics = self._step(
-            self.trainable, self.opt_state, self.frozen, self.ref_trainable, jnp.asarray(update, jnp.int32))
+            self.trainable, self.opt_state, self.frozen, self.ref_trainable, jnp.asarray(update, jnp.int32)
+        )
         return {k: float(v) for k, v in jax.device_get(metrics).items()}
 
     def _sgd(self, loss_fn, trainable, opt_state, batch, key):
-        return sgd_epochs(loss_fn, self.optimizer, trainable, opt_state, batch, key,
-                          epochs=self.section.epochs, minibatches=self.section.minibatches,
-                          accum=self.section.grad_accum, batch_constraint=sharding.constrain_batch(self.mesh))
+        return sgd_epochs(
+            loss_fn,
+            self.optimizer,
+            trainable,
+            opt_state,
+            batch,
+            key,
+            epochs=self.section.epochs,
+            minibatches=self.section.minibatches,
+            accum=self.section.grad_accum,
+            batch_constraint=sharding.constrain_batch(self.mesh),
+        )
 
     def ppo_rollout(self, params, init_key, sample_key, reset_key):
         """The PPO step's rollout, sharded over worlds: fresh resets, then the update's decisions.
@@ -155,10 +179,10 @@ class Trainer:
             _, transitions, last_value = rollout(env, agent, params, env.reset(init_keys), sample_keys, reset_keys)
             return transitions, last_value
 
-        sharded = sharding.shard_worlds(local, self.mesh, in_specs=(P(), P(AXIS), P(None, AXIS), P(None, AXIS)),
-                                        out_specs=(P(None, AXIS), P(AXIS)))
-        return sharded(params, jax.random.split(init_key, n), world_keys(sample_key, t, n),
-                       world_keys(reset_key, t, n))
+        sharded = sharding.shard_worlds(
+            local, self.mesh, in_specs=(P(), P(AXIS), P(None, AXIS), P(None, AXIS)), out_specs=(P(None, AXIS), P(AXIS))
+        )
+        return sharded(params, jax.random.split(init_key, n), world_keys(sample_key, t, n), world_keys(reset_key, t, n))
 
     def _ppo_step(self, trainable, opt_state, frozen, ref_trainable, update):
         del ref_trainable
@@ -178,37 +202,57 @@ class Trainer:
         n, t = cfg.num_worlds, self.decisions_per_update
         keys = jax.random.split(self.update_key(update), 5)
         if cfg.grpo.mode == "step":
+
             def local(params, init_keys, cand_keys, choice_keys, reset_keys):
-                _, batch = grpo_lib.step_group_rollout(env, agent, params, env.reset(init_keys), cand_keys,
-                                                       choice_keys, reset_keys, cfg.grpo)
+                _, batch = grpo_lib.step_group_rollout(
+                    env, agent, params, env.reset(init_keys), cand_keys, choice_keys, reset_keys, cfg.grpo
+                )
                 return batch
+
             cand_keys = jax.vmap(lambda k: k.reshape(n, g, 2))(world_keys(keys[1], t, n * g))
             sharded = sharding.shard_worlds(
-                local, self.mesh, in_specs=(P(), P(AXIS), P(None, AXIS), P(None, AXIS), P(None, AXIS)),
-                out_specs=P(None, AXIS))
-            rollout_batch = sharded((trainable, frozen), jax.random.split(keys[0], n), cand_keys,
-                                    world_keys(keys[2], t, n), world_keys(keys[3], t, n))
+                local,
+                self.mesh,
+                in_specs=(P(), P(AXIS), P(None, AXIS), P(None, AXIS), P(None, AXIS)),
+                out_specs=P(None, AXIS),
+            )
+            rollout_batch = sharded(
+                (trainable, frozen),
+                jax.random.split(keys[0], n),
+                cand_keys,
+                world_keys(keys[2], t, n),
+                world_keys(keys[3], t, n),
+            )
         else:
             groups = n // g
             num_instr = len(env.instructions)
             instructions = (update * groups + jnp.arange(groups)) % num_instr  # uniform cycle over instructions
 
             def local(params, group_keys, group_instr, sample_keys):
-                _, batch, _ = grpo_lib.episode_group_rollout(env, agent, params, group_keys, group_instr,
-                                                             sample_keys, cfg.grpo)
+                _, batch, _ = grpo_lib.episode_group_rollout(
+                    env, agent, params, group_keys, group_instr, sample_keys, cfg.grpo
+                )
                 return batch
-            sharded = sharding.shard_worlds(local, self.mesh, in_specs=(P(), P(AXIS), P(AXIS), P(None, AXIS)),
-                                            out_specs=P(None, AXIS))
-            rollout_batch = sharded((trainable, frozen), jax.random.split(keys[0], groups),
-                                    instructions.astype(jnp.int32), world_keys(keys[1], t, n))
+
+            sharded = sharding.shard_worlds(
+                local, self.mesh, in_specs=(P(), P(AXIS), P(AXIS), P(None, AXIS)), out_specs=P(None, AXIS)
+            )
+            rollout_batch = sharded(
+                (trainable, frozen),
+                jax.random.split(keys[0], groups),
+                instructions.astype(jnp.int32),
+                world_keys(keys[1], t, n),
+            )
         batch = grpo_lib.grpo_batch(rollout_batch)
         loss_fn = grpo_lib.make_grpo_loss(agent, frozen, ref_trainable, cfg.grpo)
         trainable, opt_state, metrics = self._sgd(loss_fn, trainable, opt_state, batch, keys[4])
         finished = jnp.maximum(jnp.sum(rollout_batch.done), 1.0)
-        metrics.update({
-            "episodes": jnp.sum(rollout_batch.done),
-            "success": jnp.sum(rollout_batch.done * rollout_batch.success) / finished,
-            "episode_return": jnp.sum(rollout_batch.episode_return) / finished,
-            "reward_per_decision": jnp.mean(rollout_batch.reward),
-        })
+        metrics.update(
+            {
+                "episodes": jnp.sum(rollout_batch.done),
+                "success": jnp.sum(rollout_batch.done * rollout_batch.success) / finished,
+                "episode_return": jnp.sum(rollout_batch.episode_return) / finished,
+                "reward_per_decision": jnp.mean(rollout_batch.reward),
+            }
+        )
         return trainable, opt_state, metrics

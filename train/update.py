@@ -1,7 +1,8 @@
 """Optimiser and the epochs x shuffled-minibatches x gradient-accumulation loop, all inside jit."""
+
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 import jax
 import jax.numpy as jnp
@@ -15,8 +16,10 @@ def make_optimizer(lr: float, max_grad_norm: float, value_lr: float | None = Non
 
     Policy (LoRA, action head, log-std) and value-head gradients are clipped to `max_grad_norm` each,
     by their own global norms, so a growing value loss cannot scale the policy step down."""
+
     def clipped_adamw(rate):
         return optax.chain(optax.clip_by_global_norm(max_grad_norm), optax.adamw(rate, eps=1e-5, weight_decay=0.0))
+
     value_lr = lr if value_lr is None else value_lr
     return optax.multi_transform({"policy": clipped_adamw(lr), "value": clipped_adamw(value_lr)}, param_labels)
 
@@ -44,8 +47,19 @@ def accumulated_grads(loss_fn: Callable, trainable, batch, accum: int):
     return jax.tree.map(lambda x: x / accum, total)
 
 
-def sgd_epochs(loss_fn: Callable, optimizer, trainable, opt_state, batch, key, *, epochs: int,
-               minibatches: int, accum: int, batch_constraint: Callable = lambda x: x):
+def sgd_epochs(
+    loss_fn: Callable,
+    optimizer,
+    trainable,
+    opt_state,
+    batch,
+    key,
+    *,
+    epochs: int,
+    minibatches: int,
+    accum: int,
+    batch_constraint: Callable = lambda x: x,
+):
     """loss_fn(trainable, minibatch) -> (loss, metrics). `batch` leaves share the leading sample axis.
 
     Returns (trainable, opt_state, metrics averaged over all minibatch steps).
