@@ -12,7 +12,7 @@ per_gpu=${WORLDS_PER_GPU:-1024}
 config=${CONFIG:-gpu}
 py=${PYTHON:-python3}
 total=$($py -c 'import jax; print(jax.device_count())')
-devices=${DEVICES:-$($py -c "from train.bench import device_counts; print(','.join(map(str, device_counts())))")}
+devices=${DEVICES:-$($py -c "from train.bench.iteration import device_counts; print(','.join(map(str, device_counts())))")}
 echo "[multi_gpu] $total device(s); scaling over $devices; results to $out"
 
 # Weak scaling: WORLDS_PER_GPU worlds per device, small policy, two 128 px cameras.

@@ -4,8 +4,11 @@ API:
     EnvConfig(...)            frozen dataclass; construct with keyword overrides.
     EnvConfig.validate()      raises ValueError naming the bad field and its allowed range.
     EnvConfig.replace(**kw)   validated copy with some fields changed.
+    EnvConfig.stream_of(split)  the scene seed stream of "train", "val" or "test" (disjoint).
     OBJECT_NAMES              the eight object categories, in model order.
     ACTION_DIM                5 = (dx, dy, dz, dyaw, gripper) per sub-action.
+    PROPRIO_DIM               5 = (x, y, z, yaw, gripper opening) of the end-effector.
+    SPLITS                    ("train", "val", "test").
 """
 
 from __future__ import annotations
@@ -15,6 +18,9 @@ import math
 
 OBJECT_NAMES: tuple[str, ...] = ("apple", "baseball", "bowl", "cup", "mug", "peach", "pear", "plate")
 ACTION_DIM = 5
+PROPRIO_DIM = 5
+TARGET_OFFSET_DIM = 3  # privileged_obs: target - tool position, appended to proprio
+SPLITS = ("train", "val", "test")
 IMPLS = ("warp", "jax")
 INSTRUCTION_SETS = ("directions", "all")
 
@@ -61,9 +67,13 @@ class EnvConfig:
     light_direction_noise: float = 0.15
     camera_position_noise: float = 0.01
     camera_rotation_noise: float = 0.02
-    # Disjoint seed streams for scenes (jax.random.fold_in ids).
+    # Debugging only, never for reported results: proprio also holds the target's offset from the tool.
+    privileged_obs: bool = False
+    # Disjoint seed streams for scenes (jax.random.fold_in ids): training, validation (checkpoint
+    # selection, the training-time eval) and test (the final table only).
     train_stream: int = 0
-    eval_stream: int = 1
+    test_stream: int = 1
+    val_stream: int = 2
 
     def __post_init__(self):
         self.validate()
@@ -74,6 +84,15 @@ class EnvConfig:
     @property
     def action_size(self) -> int:
         return self.chunk * ACTION_DIM
+
+    @property
+    def proprio_size(self) -> int:
+        return PROPRIO_DIM + (TARGET_OFFSET_DIM if self.privileged_obs else 0)
+
+    def stream_of(self, split: str) -> int:
+        if split not in SPLITS:
+            raise ValueError(f"split={split!r} must be one of {SPLITS}")
+        return {"train": self.train_stream, "val": self.val_stream, "test": self.test_stream}[split]
 
     def validate(self) -> EnvConfig:
         def check(name: str, ok: bool, allowed: str):
@@ -153,9 +172,9 @@ class EnvConfig:
         check("light_direction_noise", 0 <= self.light_direction_noise <= 0.5, "in [0, 0.5] (unit-vector noise)")
         check("camera_position_noise", 0 <= self.camera_position_noise <= 0.05, "in [0, 0.05] m")
         check("camera_rotation_noise", 0 <= self.camera_rotation_noise <= 0.1, "in [0, 0.1] rad")
-        check(
-            "eval_stream",
-            self.eval_stream != self.train_stream,
-            f"different from train_stream={self.train_stream} (disjoint seed streams)",
-        )
+        check("privileged_obs", isinstance(self.privileged_obs, bool), "a bool")
+        streams = (self.train_stream, self.val_stream, self.test_stream)
+        for name in ("train_stream", "val_stream", "test_stream"):
+            check(name, isinstance(getattr(self, name), int), "an int")
+        check("test_stream", len(set(streams)) == 3, f"distinct from train_stream and val_stream {streams[:2]}")
         return self

@@ -1,7 +1,7 @@
 """Render one world's rollout to an mp4, overview and wrist views side by side.
 
 API:
-    rollout_frames(config, key, *, policy=None, actions=None, instruction=None, split="eval")
+    rollout_frames(config, key, *, policy=None, actions=None, instruction=None, split="test")
         -> (frames uint8 (T, H, 2W, 3), info dict with per-decision rewards/success)
         policy(obs, key) -> (chunk, 5) action chunk for one world (obs as in Contract 1), or
         actions: array (decisions, chunk, 5). One frame per sub-action (the chunk is replayed one
@@ -30,13 +30,16 @@ def _side_by_side(obs) -> np.ndarray:
 
 @functools.lru_cache(maxsize=2)
 def _one_world_env(config: EnvConfig, split: str):
-    """A one-world rendering env and its jitted reset / reset_with / step, built once per config
-    (the validator renders several episodes per instruction)."""
-    env = CDPREnv(config, num_worlds=1, split=split)
-    return env, jax.jit(jax.vmap(env.reset)), jax.jit(jax.vmap(env.reset_with)), jax.jit(jax.vmap(env.step))
+    """A one-world rendering env and its jitted reset / reset_with / step on `split`'s scenes, built once
+    per config (the validator renders several episodes per instruction)."""
+    env = CDPREnv(config, num_worlds=1)
+    stream = config.stream_of(split)
+    reset = jax.jit(jax.vmap(lambda k: env.reset(k, stream=stream)))
+    reset_with = jax.jit(jax.vmap(lambda k, i: env.reset_with(k, i, stream=stream)))
+    return env, reset, reset_with, jax.jit(jax.vmap(env.step))
 
 
-def rollout_frames(config: EnvConfig, key, *, policy=None, actions=None, instruction=None, split: str = "eval"):
+def rollout_frames(config: EnvConfig, key, *, policy=None, actions=None, instruction=None, split: str = "test"):
     if (policy is None) == (actions is None):
         raise ValueError("rollout_frames needs exactly one of policy= or actions=")
     chunk = config.chunk
@@ -51,6 +54,7 @@ def rollout_frames(config: EnvConfig, key, *, policy=None, actions=None, instruc
     else:
         state = reset_with(key_reset[None], jnp.asarray([env.instruction_index(instruction)], jnp.int32))
     frames, rewards, successes = [_side_by_side(state.obs)], [], []
+    path = [np.asarray(state.info["privileged"]["tool_pos"][0])]
     decisions = config.episode_decisions if actions is None else len(actions)
     for t in range(decisions):
         if actions is not None:
@@ -63,6 +67,7 @@ def rollout_frames(config: EnvConfig, key, *, policy=None, actions=None, instruc
         for sub in chunk_actions:
             state = step(state, jnp.asarray(sub)[None, None])
             frames.append(_side_by_side(state.obs))
+            path.append(np.asarray(state.info["privileged"]["tool_pos"][0]))
             decision_reward += float(state.reward[0])
             if float(state.done[0]) > 0:
                 break
@@ -70,7 +75,33 @@ def rollout_frames(config: EnvConfig, key, *, policy=None, actions=None, instruc
         successes.append(float(state.info["success"][0]))
         if successes[-1] > 0:
             break
-    return np.stack(frames), {"decision_rewards": rewards, "success": successes}
+    priv = jax.tree.map(lambda x: np.asarray(x[0]), state.info["privileged"])
+    cam = env.index.overview_cam_id
+    data = state.pipeline_state.data
+    overview = {
+        "pos": np.asarray(data.cam_xpos[0, cam]),
+        "mat": np.asarray(data.cam_xmat[0, cam]).reshape(3, 3),
+        "fovy": float(env.mj_model.cam_fovy[cam]),
+    }
+    info = {
+        "decision_rewards": rewards,
+        "success": successes,
+        "tool_path": np.stack(path),
+        "target_pos": priv["target_pos"],
+        "object_pos": priv["object_pos"],
+        "object_ids": priv["object_ids"],
+        "overview_camera": overview,
+    }
+    return np.stack(frames), info
+
+
+def project(camera: dict, points, size: int) -> np.ndarray:
+    """Pixel (row, col) of world points (..., 3) in a square `size` image of a camera (pos, mat, fovy)."""
+    local = (np.asarray(points) - camera["pos"]) @ camera["mat"]  # camera looks along -z, x right, y up
+    focal = (size / 2) / np.tan(np.deg2rad(camera["fovy"]) / 2)
+    col = size / 2 + focal * local[..., 0] / -local[..., 2]
+    row = size / 2 - focal * local[..., 1] / -local[..., 2]
+    return np.stack([row, col], axis=-1)
 
 
 def write_mp4(path, frames: np.ndarray, fps: float) -> None:

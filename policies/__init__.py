@@ -2,6 +2,7 @@
 
 from policies import distribution, prompts
 from policies.configs import CONFIG_NAMES, PolicyConfig, get_config
+from policies.init import random_init
 from policies.lora import LoRAParam, merge_lora
 from policies.model import OpenVLAOFT, PolicyOutput, trainable_filter
 from policies.tokenizer import build_word_tokenizer, load_tokenizer, tokenizer_for
@@ -18,6 +19,7 @@ __all__ = [
     "load_tokenizer",
     "merge_lora",
     "prompts",
+    "random_init",
     "tokenizer_for",
     "trainable_filter",
 ]

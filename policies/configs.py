@@ -168,30 +168,34 @@ def _openvla_7b() -> PolicyConfig:
 
 
 def _small() -> PolicyConfig:
+    """From scratch on one GPU in minutes: OpenVLA-OFT's layout (two towers, fused projector, Llama,
+    parallel decoding, heads) at about 1.1 GFLOP per decision with two 64 px cameras (8 px patches:
+    64 tokens a camera), computed in bfloat16 with float32 weights."""
     from policies.tokenizer import WORD_VOCAB_SIZE
 
     return PolicyConfig(
         name="small",
         dino=ViTConfig(
-            width=192,
-            depth=5,
-            heads=3,
-            mlp_dim=768,
+            width=128,
+            depth=3,
+            heads=2,
+            mlp_dim=512,
             num_registers=4,
             has_cls=True,
             layer_scale=True,
             mean=DINO_MEAN,
             std=DINO_STD,
         ),
-        siglip=ViTConfig(width=192, depth=5, heads=3, mlp_dim=768),
-        llm=LlamaConfig(vocab_size=WORD_VOCAB_SIZE, hidden=384, layers=4, heads=6, mlp_dim=1024),
+        siglip=ViTConfig(width=128, depth=3, heads=2, mlp_dim=512),
+        llm=LlamaConfig(vocab_size=WORD_VOCAB_SIZE, hidden=192, layers=4, heads=3, mlp_dim=576),
         image_size=64,
         patch_size=8,
         input_size=64,
-        projector_dim=768,
-        head_hidden=384,
+        projector_dim=384,
+        head_hidden=192,
         lora_rank=0,
         train_base=True,
+        dtype="bfloat16",
         bos_id=1,
         eos_id=2,
         pad_id=4,

@@ -24,11 +24,29 @@ import numpy as np
 from flax import nnx
 
 from policies.configs import PolicyConfig
+from policies.init import random_state
 from policies.lora import LoRALinear, LoRAParam
 from policies.model import OpenVLAOFT
 
 LINEAR, CONV, RAW = "linear", "conv", "raw"
 GROUPS = ("base", "action_head", "proprio_projector", "film", "value_head", "log_std")
+
+
+class CheckpointKeyError(KeyError, ValueError):
+    """A checkpoint key missing, unexpected or unreadable; a KeyError and a ValueError (one-line CLI error),
+    printed without KeyError's quotes."""
+
+    def __str__(self):
+        return str(self.args[0]) if self.args else ""
+
+
+def _first_line(err: BaseException) -> str:
+    text = str(err)
+    if "WeightsUnpickler error:" in text:  # torch.load(weights_only=True): the reason follows its boilerplate
+        reason = text.split("WeightsUnpickler error:", 1)[1].strip().splitlines()
+        return f"{type(err).__name__}: {reason[0] if reason else ''} (torch.load with weights_only=True)"
+    lines = text.strip().splitlines()
+    return f"{type(err).__name__}: {lines[0] if lines else ''}"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -194,15 +212,10 @@ def _abstract_split(cfg: PolicyConfig, seed: int):
     return nnx.split(_abstract(cfg, seed))
 
 
-@functools.partial(jax.jit, static_argnums=(0, 1))
-def _init_non_base(cfg: PolicyConfig, seed: int):
-    # Under jit the base initialisers are dead code: only LoRA and head weights get materialised.
-    return nnx.state(OpenVLAOFT(cfg, rngs=nnx.Rngs(seed)), _non_base_filter())
-
-
 class _Assembler:
-    """Builds a model without materialising random base weights: non-base parts (LoRA, heads) come from a
-    jitted init, base tensors are filled one by one (never two full copies)."""
+    """Builds a model without materialising random base weights: non-base parts (LoRA, heads) come from
+    policies.init's fast random draw (the jitted init of the whole 7B graph it replaces took 151 s on CPU),
+    base tensors are converted on the host and placed on the device one by one (never two full copies)."""
 
     def __init__(self, cfg: PolicyConfig, seed: int):
         self.cfg = cfg
@@ -211,7 +224,7 @@ class _Assembler:
         self.pure = nnx.to_pure_dict(self.state)
         self.entries = {e.name: e for e in checkpoint_entries(cfg)}
         self.filled: set[str] = set()
-        self._fill_from(nnx.to_pure_dict(_init_non_base(cfg, seed)), ())
+        self._fill_from(nnx.to_pure_dict(random_state(cfg, seed, _non_base_filter())), ())
 
     def _fill_from(self, tree, prefix):
         for key, value in tree.items():
@@ -221,10 +234,13 @@ class _Assembler:
                 _set_leaf(self.pure, prefix + (key,), value)
 
     def put(self, name: str, array, source: str):
+        """Converts one checkpoint tensor to the model's layout and dtype and places it on the default device:
+        a host array is converted on the host (one converted copy, then one device copy), a device array on
+        its device."""
         if name not in self.entries:
             if is_unused(name, self.cfg):
                 return
-            raise KeyError(f"{source}: unexpected key {name!r} (not part of config {self.cfg.name!r})")
+            raise CheckpointKeyError(f"{source}: unexpected key {name!r} (not part of config {self.cfg.name!r})")
         entry = self.entries[name]
         target = _leaf(self.pure, entry.path)
         expected = _checkpoint_shape(entry, target.shape)
@@ -232,22 +248,28 @@ class _Assembler:
             raise ValueError(
                 f"{source}: key {name!r} has shape {tuple(array.shape)}, config {self.cfg.name!r} expects {expected}"
             )
-        value = jnp.asarray(array).astype(target.dtype)
-        _set_leaf(self.pure, entry.path, _to_model_layout(entry, value))
+        if isinstance(array, jax.Array):
+            value = _to_model_layout(entry, array.astype(target.dtype))
+        else:
+            host = np.asarray(array)
+            if not (np.issubdtype(host.dtype, np.floating) or host.dtype == jnp.bfloat16):
+                raise ValueError(f"{source}: key {name!r} has dtype {host.dtype}, expected a floating-point tensor")
+            value = jax.device_put(np.ascontiguousarray(_to_model_layout(entry, host), dtype=target.dtype))
+        _set_leaf(self.pure, entry.path, value)
         self.filled.add(name)
 
     def finish(self, required_groups, source: str) -> OpenVLAOFT:
         missing = [n for n, e in self.entries.items() if e.group in required_groups and n not in self.filled]
         if missing:
             shown = ", ".join(missing[:8]) + (f" ... ({len(missing)} in all)" if len(missing) > 8 else "")
-            raise KeyError(f"{source}: missing key(s) {shown}")
+            raise CheckpointKeyError(f"{source}: missing key(s) {shown}")
         unset = [
             jax.tree_util.keystr(p)
             for p, leaf in jax.tree_util.tree_flatten_with_path(self.pure)[0]
             if isinstance(leaf, jax.ShapeDtypeStruct)
         ]
         if unset:
-            raise KeyError(f"{source}: no value for {unset[:8]}")
+            raise CheckpointKeyError(f"{source}: no value for {unset[:8]}")
         nnx.replace_by_pure_dict(self.state, self.pure)
         return nnx.merge(self.graphdef, self.state)
 
@@ -327,17 +349,32 @@ def _check_hf_config(path: str, cfg: PolicyConfig):
 
 
 def _torch_or_safetensors(path: str) -> dict[str, np.ndarray]:
+    """An OFT side file (small: heads, projector, FiLM) as {key: numpy}; a file that is not a flat state dict
+    of tensors is a one-line ValueError naming it (and the key, where one is at fault)."""
     _require(path, "side file")
     if path.endswith(".safetensors"):
         from safetensors.numpy import load_file
 
-        return load_file(path)
+        try:
+            return load_file(path)
+        except Exception as err:  # safetensors' SafetensorError for a truncated or corrupt file
+            raise ValueError(f"{path}: not a readable safetensors file ({_first_line(err)})") from None
     try:
         import torch
     except ImportError as err:
         raise ImportError(f"reading {path} needs torch (pip install torch)") from err
-    state = torch.load(path, map_location="cpu", weights_only=True)
-    return {k: v.float().numpy() if v.is_floating_point() else v.numpy() for k, v in state.items()}
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as err:  # a truncated zip, a pickle with objects weights_only refuses, not a .pt at all
+        raise ValueError(f"{path}: not a readable PyTorch state dict ({_first_line(err)})") from None
+    if not isinstance(state, dict):
+        raise ValueError(f"{path}: holds a {type(state).__name__}, expected a state dict {{name: tensor}}")
+    out = {}
+    for key, value in state.items():
+        if not isinstance(value, torch.Tensor):
+            raise ValueError(f"{path}: key {key!r} is a {type(value).__name__}, expected a tensor")
+        out[key] = value.float().numpy() if value.is_floating_point() else value.numpy()
+    return out
 
 
 def _strip_prefix(state: dict, prefix: str) -> dict:
@@ -400,22 +437,33 @@ def load_pretrained(
     expected = {e.name for e in checkpoint_entries(cfg) if e.group == "base"}
     missing = sorted(expected - set(weight_map))
     if missing:
-        raise KeyError(
+        raise CheckpointKeyError(
             f"{index_path}: missing key(s) {missing[:8]}" + (f" ({len(missing)} in all)" if len(missing) > 8 else "")
         )
     for shard in sorted(set(weight_map.values())):
         _require(os.path.join(path, shard), "checkpoint shard")
 
+    # Streaming: one shard open at a time, one tensor read at a time (numpy, on the host), converted and put
+    # on the device before the next is read; the model's tensors never exist twice in host memory.
     assembler = _Assembler(cfg, seed)
     for shard in sorted(set(weight_map.values())):
         shard_path = os.path.join(path, shard)
-        with safe_open(shard_path, framework="flax") as f:
+        try:
+            handle = safe_open(shard_path, framework="numpy")
+        except Exception as err:  # safetensors' SafetensorError: truncated file, corrupt header
+            raise ValueError(f"{shard_path}: not a readable safetensors shard ({_first_line(err)})") from None
+        with handle as f:
             for name in f.keys():
                 if weight_map.get(name) != shard:
-                    raise KeyError(f"{shard_path}: key {name!r} is not mapped to this shard in the index")
+                    raise CheckpointKeyError(f"{shard_path}: key {name!r} is not mapped to this shard in the index")
                 if name not in assembler.entries and is_unused(name, cfg):
                     continue
-                assembler.put(name, f.get_tensor(name), shard_path)
+                try:
+                    array = f.get_tensor(name)
+                except Exception as err:
+                    raise ValueError(f"{shard_path}: key {name!r} is unreadable ({_first_line(err)})") from None
+                assembler.put(name, array, shard_path)
+                del array
     required = ["base"]
     side_files = {
         "action_head": (_find_side_file(path, action_head, "action_head--*checkpoint.pt"), "module."),

@@ -19,13 +19,14 @@ ENV_TEST_WORLDS = 4
 
 
 class CompiledEnv:
-    """A CDPREnv, its batched form (make_env's stack) and their jitted functions."""
+    """A BatchedEnv (what the trainer, the validator and the benchmark use), its per-world CDPREnv and
+    their jitted functions."""
 
-    def __init__(self, env):
-        from mjx_cdpr.env import batch
+    def __init__(self, config, num_worlds):
+        from mjx_cdpr.batched import BatchedEnv
 
-        self.env = env
-        self.batched = batch(env)
+        self.batched = BatchedEnv(config, num_worlds)
+        self.env = env = self.batched.base
         self.reset = jax.jit(self.batched.reset)
         self.reset_with = jax.jit(self.batched.reset_with)
         self.step = jax.jit(self.batched.step)
@@ -38,10 +39,10 @@ class CompiledEnv:
 @pytest.fixture(scope="session")
 def warp_env():
     """impl="warp", 48 px rendering of both cameras, all 12 instructions, 3-decision episodes."""
-    from mjx_cdpr import CDPREnv, EnvConfig
+    from mjx_cdpr import EnvConfig
 
     cfg = EnvConfig(impl="warp", render=True, image_size=48, instructions="all", episode_decisions=3)
-    return CompiledEnv(CDPREnv(cfg, num_worlds=ENV_TEST_WORLDS))
+    return CompiledEnv(cfg, ENV_TEST_WORLDS)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -84,7 +85,13 @@ def train_test_config(out_dir, **sections):
         "ppo": {"lr": 3e-5, "epochs": 2, "minibatches": 2},
         "grpo": {"lr": 3e-5, "epochs": 1, "minibatches": 2, "group_size": 2},
         "checkpoint": {"every": 1, "keep": 2},
-        "eval": {"every": 0, "episodes_per_instruction": 2},
+        "eval": {
+            "every": 0,
+            "episodes_per_instruction": 2,
+            "test_directions": 2,
+            "test_per_object": 1,
+            "batch_size": 16,
+        },
         "log": {"tensorboard": True, "progress": False},
     }
     return TrainConfig.from_dict(_merge(tree, sections))
@@ -92,11 +99,11 @@ def train_test_config(out_dir, **sections):
 
 @pytest.fixture(scope="session")
 def ppo_run(tmp_path_factory):
-    """4 PPO updates on 8 worlds over all 4 forced CPU devices, checkpoint every update."""
-    from train.cli import train
+    """4 PPO updates on 8 worlds over all 4 forced CPU devices, checkpoint every update, then the test table."""
+    from train.loop import fit
 
     cfg = train_test_config(tmp_path_factory.mktemp("ppo_run") / "run")
-    result = train(cfg, resume=False, quiet=True, base_env_factory=TRAIN_ENV_FACTORY)
+    result = fit(cfg, resume=False, quiet=True, base_env_factory=TRAIN_ENV_FACTORY)
     result["cfg"] = cfg
     return result
 

@@ -4,7 +4,8 @@ import json
 
 import pytest
 
-from train import bench
+from train.bench import cli as bench
+from train.bench.results import Results
 
 
 @pytest.mark.parametrize(
@@ -59,7 +60,7 @@ def test_devices_beyond_the_local_count_fail_clearly(capsys):
 
 
 def test_scaling_efficiency_compares_per_device_rates(tmp_path):
-    res = bench.Results(tmp_path, "cpu", "s")
+    res = Results(tmp_path, "cpu", "s")
     for devices, rate in ((1, 1000.0), (2, 1900.0), (8, 7200.0)):
         res.add(
             "iteration",

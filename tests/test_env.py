@@ -30,7 +30,8 @@ def direction_oracle(instructions, magnitude=0.9, chunk=8):
         ({"object_xy_bound": 0.9}, "object_xy_bound"),
         ({"direction_success_distance": 0.3}, "direction_success_distance"),
         ({"light_intensity_range": (1.2, 0.8)}, "light_intensity_range"),
-        ({"eval_stream": 0}, "eval_stream"),
+        ({"test_stream": 0}, "test_stream"),
+        ({"val_stream": "2"}, "val_stream"),
         ({"ctrl_dt": -0.05}, "ctrl_dt"),
     ],
 )
@@ -105,7 +106,7 @@ def test_directional_oracle_succeeds_then_worlds_auto_reset(warp_env):
             np.testing.assert_allclose(np.asarray(state.obs["proprio"][w, :3]), fresh, atol=1e-5)
         finished |= success
     assert finished.all(), "a scripted move along the commanded axis must reach 0.20 m within 3 decisions"
-    assert state.info["episode_metrics"]["success"].shape == (N,)
+    assert state.info["steps"].shape == (N,)
     del start
 
 

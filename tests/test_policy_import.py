@@ -320,3 +320,111 @@ def test_openvla_7b_forward_shapes_and_trainable_size():
     assert out.mean.shape == (2, cfg.chunk, cfg.action_dim) and out.value.shape == (2,)
     trainable = sum(x.size for x in jax.tree.leaves(nnx.state(abstract, abstract.trainable_filter())))
     assert abs(trainable / 309e6 - 1) < 0.01, trainable
+
+
+# ------------------------------------------------------------------------------- streaming and broken files
+
+
+def test_load_pretrained_streams_tensor_by_tensor(snapshot, monkeypatch):
+    """Catches a loader that reads whole shards (or the whole checkpoint) into a state dict before placing
+    them: every tensor read must be on the device before the next one is read, one shard open at a time."""
+    import safetensors
+
+    from policies import weights
+
+    events = []
+    real_open, real_put = safetensors.safe_open, weights._Assembler.put
+
+    class Handle:
+        def __init__(self, path, framework, **kw):
+            self.path, self.inner = os.path.basename(path), real_open(path, framework=framework, **kw)
+
+        def __enter__(self):
+            events.append(("open", self.path))
+            self.file = self.inner.__enter__()
+            return self
+
+        def __exit__(self, *exc):
+            events.append(("close", self.path))
+            return self.inner.__exit__(*exc)
+
+        def keys(self):
+            return self.file.keys()
+
+        def get_tensor(self, name):
+            events.append(("read", name))
+            return self.file.get_tensor(name)
+
+    def put(self, name, array, source):
+        if source.endswith(".safetensors"):
+            events.append(("put", name))
+        return real_put(self, name, array, source)
+
+    monkeypatch.setattr(safetensors, "safe_open", Handle)
+    monkeypatch.setattr(weights._Assembler, "put", put)
+    model = load_pretrained(snapshot, dataclasses.replace(CFG, base_dtype="bfloat16")).model
+    reads = [i for i, (kind, _) in enumerate(events) if kind == "read"]
+    assert len(reads) > 10
+    for i in reads:
+        assert events[i + 1] == ("put", events[i][1]), events[i : i + 3]
+    opened = [kind for kind, _ in events if kind in ("open", "close")]
+    assert opened == ["open", "close"] * (len(opened) // 2) and len(opened) == 4  # two shards, one at a time
+    # the host-side conversion rounds as XLA does
+    name = "language_model.model.layers.0.self_attn.q_proj.weight"
+    with open(os.path.join(snapshot, "model.safetensors.index.json")) as f:
+        source = load_file(os.path.join(snapshot, json.load(f)["weight_map"][name]))[name]
+    np.testing.assert_array_equal(
+        np.asarray(model.language_model.layers[0].q_proj.kernel[...], np.float32),
+        np.asarray(jnp.asarray(source.T).astype(jnp.bfloat16), np.float32),
+    )
+
+
+def _one_line_error(excinfo) -> str:
+    message = str(excinfo.value)
+    assert "\n" not in message and isinstance(excinfo.value, ValueError), repr(message)
+    return message
+
+
+def test_broken_shard_is_one_error_line_naming_the_file(snapshot, tmp_path):
+    folder, weight_map = _copy(snapshot, tmp_path)
+    shard = os.path.join(folder, "model-00002-of-00002.safetensors")
+    with open(shard, "r+b") as f:  # truncated mid-tensor, as by an interrupted download
+        f.truncate(os.path.getsize(shard) // 2)
+    with pytest.raises(ValueError) as excinfo:
+        load_pretrained(folder, CFG)
+    assert "model-00002-of-00002.safetensors" in _one_line_error(excinfo)
+    with open(shard, "wb") as f:
+        f.write(b"\x00" * 64)
+    with pytest.raises(ValueError) as excinfo:
+        load_pretrained(folder, CFG)
+    assert "model-00002-of-00002.safetensors: not a readable safetensors shard" in _one_line_error(excinfo)
+
+
+def test_key_errors_are_one_line_value_errors_too(snapshot, tmp_path):
+    """mjx-cdpr-train prints ValueError / FileNotFoundError as one line: a missing key must be one."""
+    folder, weight_map = _copy(snapshot, tmp_path)
+    victim = "projector.fc2.bias"
+    shard = os.path.join(folder, weight_map[victim])
+    tensors = load_file(shard)
+    del tensors[victim]
+    save_file(tensors, shard)
+    with pytest.raises(ValueError) as excinfo:
+        load_pretrained(folder, CFG)
+    assert _one_line_error(excinfo).startswith(f"{folder}: missing key(s) {victim}")
+
+
+def test_bad_side_file_is_one_error_line_naming_file_and_key(snapshot, tmp_path):
+    folder, _ = _copy(snapshot, tmp_path)
+    path = os.path.join(folder, "action_head--100_checkpoint.pt")
+    side = torch.load(path, weights_only=True)
+    side["module.model.fc2.weight"] = [1.0, 2.0]  # not a tensor
+    torch.save(side, path)
+    with pytest.raises(ValueError) as excinfo:
+        load_pretrained(folder, CFG)
+    message = _one_line_error(excinfo)
+    assert "action_head--100_checkpoint.pt" in message and "'module.model.fc2.weight' is a list" in message
+    with open(path, "wb") as f:  # not a torch file at all
+        f.write(b"garbage" * 10)
+    with pytest.raises(ValueError) as excinfo:
+        load_pretrained(folder, CFG)
+    assert "action_head--100_checkpoint.pt: not a readable PyTorch state dict" in _one_line_error(excinfo)

@@ -6,18 +6,14 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mjx_cdpr import EnvConfig
+from mjx_cdpr import EnvConfig, video
 from mjx_cdpr.rendering import BatchRenderer
 
 N, SIZE = 4, 48
 
 
 def project(cam_pos, cam_mat, fovy_deg, point, size):
-    local = cam_mat.T @ (point - cam_pos)  # camera looks along -z, x right, y up
-    focal = (size / 2) / np.tan(np.deg2rad(fovy_deg) / 2)
-    col = size / 2 + focal * local[0] / -local[2]
-    row = size / 2 - focal * local[1] / -local[2]
-    return row, col
+    return tuple(video.project({"pos": cam_pos, "mat": cam_mat, "fovy": fovy_deg}, point, size))
 
 
 def test_images_are_uint8_of_configured_size_and_differ_between_scenes(warp_env):

@@ -80,7 +80,7 @@ def test_fallback_layout_is_valid():
 def test_seed_streams_are_disjoint_and_deterministic():
     key = jax.random.key(11)
     sample = jax.jit(lambda k, stream: scenes.sample_scene(scenes.scene_key(k, stream), CFG, LAYOUT))
-    train, again, evals = sample(key, CFG.train_stream), sample(key, CFG.train_stream), sample(key, CFG.eval_stream)
+    train, again, evals = sample(key, CFG.train_stream), sample(key, CFG.train_stream), sample(key, CFG.test_stream)
     jax.tree.map(np.testing.assert_array_equal, train, again)
     assert not np.allclose(train.ee_start, evals.ee_start)
 

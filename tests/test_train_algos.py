@@ -111,17 +111,6 @@ def test_grpo_loss_matches_reference_with_mask_and_kl():
     np.testing.assert_allclose(loss, pg - 0.1 * 2.0 + 0.04 * kl, rtol=1e-5)
 
 
-def test_branch_and_pick():
-    state = {"q": jnp.arange(6.0).reshape(3, 2), "t": jnp.array([7, 8, 9])}
-    copies = grpo.branch(state, 4)
-    assert copies["q"].shape == (12, 2)
-    for w in range(3):
-        for g in range(4):
-            np.testing.assert_array_equal(copies["q"][w * 4 + g], state["q"][w])
-    picked = grpo.pick_branch(jax.tree.map(lambda x: x * 1, copies), 4, jnp.array([3, 0, 2]))
-    np.testing.assert_array_equal(picked["t"], state["t"])
-
-
 def test_bad_config_values_fail_fast():
     with pytest.raises(ConfigError, match="ppo.lr"):
         load_config("cpu", ["ppo.lr=0"])
@@ -202,9 +191,10 @@ def test_truncation_bootstrap_can_be_turned_off():
         success=0 * ones,
         bootstrap_value=10.0 * trunc,
         episode_return=0 * ones,
+        nan_actions=0 * ones,
     )
     last = jnp.zeros(B)
-    on = ppo.ppo_batch(tr, last, PPOSection(gamma=0.9, lam=1.0))
+    on = ppo.ppo_batch(tr, last, PPOSection(gamma=0.9, lam=1.0, bootstrap_truncation=True))
     off = ppo.ppo_batch(tr, last, PPOSection(gamma=0.9, lam=1.0, bootstrap_truncation=False))
     np.testing.assert_allclose(on["returns"], [1 + 0.9 * (1 + 0.9 * 10), 1 + 0.9 * 10, 1], rtol=1e-6)
     np.testing.assert_allclose(off["returns"], [1 + 0.9, 1, 1], rtol=1e-6)

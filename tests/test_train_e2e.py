@@ -12,8 +12,9 @@ from conftest import train_test_config
 from train_pointmass import PointMassEnv
 
 from train import checkpoint as ckpt
-from train.cli import init_from_checkpoint, main, train
+from train.cli import main
 from train.config import ConfigError
+from train.loop import fit, init_from_checkpoint
 from train.metrics_log import curve_mismatches, largest_differences, read_metrics
 from train.metrics_log import main as metrics_log_main
 from train.sharding import make_mesh
@@ -50,9 +51,9 @@ def test_kill_and_resume_reproduces_the_uninterrupted_run(ppo_run, tmp_path):
             raise KeyboardInterrupt("simulated kill")
 
     with pytest.raises(KeyboardInterrupt):
-        train(cfg, resume=False, quiet=True, on_update=kill_after_second_update, trainer=trainer)
+        fit(cfg, resume=False, quiet=True, on_update=kill_after_second_update, trainer=trainer, final_eval=False)
     trainer.set_trainable(jax.tree.map(lambda x: x + 1.0, trainer.trainable))
-    resumed = train(cfg, resume=True, quiet=True, trainer=trainer)
+    resumed = fit(cfg, resume=True, quiet=True, trainer=trainer, final_eval=False)
     assert resumed["start"] == 2
     expected = [_strip(r) for r in ppo_run["records"]]
     got = [_strip(json.loads(x)) for x in (tmp_path / "run" / "metrics.jsonl").read_text().splitlines()]
@@ -66,21 +67,38 @@ def test_kill_and_resume_reproduces_the_uninterrupted_run(ppo_run, tmp_path):
                 np.testing.assert_allclose(have[key], want[key], rtol=1e-5, atol=1e-6, err_msg=key)
 
 
-def test_half_written_checkpoint_is_skipped_with_a_warning(ppo_run, tmp_path):
+def test_unreadable_checkpoint_is_moved_aside_and_cannot_block_later_saves(ppo_run, tmp_path):
+    """A half-written save is skipped; an unreadable newest save is moved to checkpoints/unreadable/ (left in
+    place, orbax would silently refuse every later save at or below its step) and its step saves again."""
     source = pathlib.Path(ppo_run["run_dir"]) / "checkpoints"
     shutil.copytree(source, tmp_path / "checkpoints")
     latest = tmp_path / "checkpoints" / "latest"
     (latest / "4.orbax-checkpoint-tmp-1234567").mkdir()  # a save killed before its rename
     (latest / "4.orbax-checkpoint-tmp-1234567" / "partial").write_bytes(b"\0" * 10)
     for f in (latest / "3").rglob("*"):  # newest finished save made unreadable
-        if f.is_file() and "state" in f.parts:
+        if f.is_file() and "params" in f.parts:
             f.write_bytes(b"garbage")
     trainer = ppo_run["trainer"]
     with pytest.warns(RuntimeWarning) as caught:
         restored = ckpt.restore_latest(tmp_path / "checkpoints", trainer.trainable, trainer.opt_state)
     messages = " ".join(str(w.message) for w in caught)
-    assert "half-written" in messages and "unreadable" in messages
+    assert "half-written" in messages and "unreadable" in messages and "moved" in messages
     assert restored is not None and restored[0] == 2
+    assert not (latest / "3").exists() and list((tmp_path / "checkpoints" / "unreadable").glob("latest-3-*"))
+    saver = ckpt.Checkpointer(tmp_path / "checkpoints", keep=3)
+    saver.save(3, restored[1], restored[2], {"update": 3})  # raises CheckpointError if orbax dropped it
+    saver.close()
+    assert ckpt.load_params(tmp_path / "checkpoints")[1]["update"] == 3
+
+
+def test_a_dropped_save_is_an_error(ppo_run, tmp_path):
+    """orbax refuses a step at or below one on disk without raising: the Checkpointer must."""
+    saver = ckpt.Checkpointer(tmp_path / "checkpoints", keep=3)
+    trainer = ppo_run["trainer"]
+    saver.save(5, trainer.trainable, trainer.opt_state, {})
+    with pytest.raises(ckpt.CheckpointError, match="update 4 was not written"):
+        saver.save(4, trainer.trainable, trainer.opt_state, {})
+    saver.close()
 
 
 def test_one_and_four_devices_give_the_same_learning_curve(tmp_path):
@@ -99,7 +117,7 @@ def test_one_and_four_devices_give_the_same_learning_curve(tmp_path):
             assert sharded, "fsdp left every frozen leaf replicated"
             big = max(sharded, key=lambda x: x.size)
             assert {s.data.size for s in big.addressable_shards} == {big.size // 4}
-        train(cfg, resume=False, quiet=True, trainer=trainer)
+        fit(cfg, resume=False, quiet=True, trainer=trainer, final_eval=False)
         runs[name] = jax.device_get(ckpt.flat_params(trainer.trainable))
     want = runs["1 device"]
     for name in ("4 devices", "4 devices, fsdp"):
@@ -203,8 +221,6 @@ def test_grpo_continues_from_the_ppo_checkpoint(ppo_run, tmp_path):
 def test_group_resets_and_branches_are_bit_identical(ppo_run):
     """Real env: episode groups (same key + instruction) reset identically; step-group branches are
     bit-identical copies of each world's state."""
-    from train.grpo import branch
-
     env = ppo_run["trainer"].env
     n = env.num_worlds
     keys = jnp.repeat(jax.random.split(jax.random.PRNGKey(5), n // 2), 2, axis=0)
@@ -212,29 +228,11 @@ def test_group_resets_and_branches_are_bit_identical(ppo_run):
     state = jax.jit(env.reset_with)(keys, instructions)
     for leaf in jax.tree.leaves(state):
         np.testing.assert_array_equal(np.asarray(leaf)[0::2], np.asarray(leaf)[1::2])
-    copies = branch(state, 3)
+    copies = env.branch(state, 3)
     for leaf, copied in zip(jax.tree.leaves(state), jax.tree.leaves(copies)):
         grouped = np.asarray(copied).reshape((n, 3) + np.shape(leaf)[1:])
         for g in range(3):
             np.testing.assert_array_equal(grouped[:, g], np.asarray(leaf))
-
-
-def test_step_group_candidates_from_identical_states_score_identically():
-    """Identical actions from the branched copies give identical rewards (stand-in env: stepping the
-    real env is covered by the training runs)."""
-    from train_pointmass import PointMassEnv
-
-    from train.envs import BatchedEnv
-    from train.grpo import branch
-
-    cfg = train_test_config("unused").env_config()
-    env = BatchedEnv(cfg, 4, base_env_factory=PointMassEnv)
-    state = env.reset(jax.random.split(jax.random.PRNGKey(3), 4))
-    action = jax.random.uniform(jax.random.PRNGKey(4), (4, cfg.chunk, 5), minval=-1, maxval=1)
-    stepped = env.step(branch(state, 3), jnp.repeat(action, 3, axis=0))
-    rewards = np.asarray(stepped.reward).reshape(4, 3)
-    np.testing.assert_array_equal(rewards[:, 0], rewards[:, 1])
-    np.testing.assert_array_equal(rewards[:, 0], rewards[:, 2])
 
 
 def test_cli_fails_fast_on_bad_input(tmp_path, capsys):

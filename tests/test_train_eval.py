@@ -32,10 +32,11 @@ def test_validator_counts_oracle_and_random(ppo_run, tmp_path):
     )
     assert rand["direction_mean"] <= 30.0, rand["per_instruction"]
     assert rand["move_to_object"]["rate"] <= 40.0, rand["per_instruction"]
-    for out in (tmp_path / "oracle", tmp_path / "random"):
-        report = json.loads((out / "eval.json").read_text())
-        assert report["paper"]["ppo->grpo"]["move left"] == 52.0
-        md = (out / "eval.md").read_text()
+    for out, report in ((tmp_path / "oracle", oracle), (tmp_path / "random", rand)):
+        assert json.loads((out / "test.json").read_text())["per_instruction"] == report["per_instruction"]
+        lo, hi = report["per_instruction"]["move left"]["ci95"]
+        assert lo <= report["per_instruction"]["move left"]["rate"] <= hi
+        md = (out / "test.md").read_text()
         assert "| Move left |" in md and "Four-direction mean" in md and "Move to <object>" in md
     assert (tmp_path / "oracle" / "learning_curve.png").stat().st_size > 1000
 
@@ -61,9 +62,9 @@ def test_validator_cli_writes_its_outputs(ppo_run, tmp_path):
         ]
     )
     assert status == 0  # console scripts exit with main()'s return value
-    report = json.loads((out / "eval.json").read_text())
+    report = json.loads((out / "test.json").read_text())
     assert sum(v["episodes"] for v in report["per_instruction"].values()) == 24
-    for name in ("eval.md", "eval.json", "learning_curve.png"):
+    for name in ("test.md", "test.json", "learning_curve.png"):
         assert (out / name).exists(), name
 
 
@@ -85,7 +86,6 @@ def test_validator_videos_of_the_learned_policy(ppo_run, tmp_path):
         (trainer.trainable, trainer.frozen),
         count=2,
         seed=0,
-        use_pixels=False,
     )
     assert [pathlib.Path(p).name for p in written] == [
         "move_left_0.mp4",

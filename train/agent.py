@@ -14,6 +14,7 @@ from typing import Any
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from flax import nnx
 
 IMAGE_KEYS = ("pixels/overview", "pixels/wrist")
@@ -102,9 +103,12 @@ def param_labels(trainable):
 
 
 def build_agent(model, instructions, tokenize: Callable, distribution, num_images: int, image_size: int):
-    """tokenize(instructions) -> (tokens (n, L), mask (n, L))."""
+    """tokenize(instructions) -> (tokens (n, L), mask (n, L)). The table is cut to its longest prompt:
+    padding columns only lengthen the sequence every forward pass runs over."""
     graphdef, trainable, frozen = split_model(model)
     tokens, mask = tokenize(instructions)
+    width = int(np.max(np.sum(np.asarray(mask), axis=1)))
+    tokens, mask = np.asarray(tokens)[:, :width], np.asarray(mask)[:, :width]
     agent = Agent(
         graphdef=graphdef,
         token_table=jnp.asarray(tokens, jnp.int32),

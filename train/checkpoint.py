@@ -1,9 +1,10 @@
 """Orbax checkpoints of the trainable state: last k plus the best, atomic, resumable.
 
 Layout under <run>/checkpoints/:
-    latest/<step>/   the last `keep` saves      best/<step>/   the best by eval success
-Each save holds `params` (trainable leaves by dotted path), `opt_state` (leaves in
-tree order), `update` and a JSON `meta` (config, policy fingerprint, metrics). Orbax
+    latest/<step>/   the last `keep` saves      best/<step>/   the best by validation success
+Each save holds `params` (trainable leaves by dotted path), `train_state` (optimiser leaves in
+tree order, `update`) and a JSON `meta` (policy fingerprint, metrics, update, what it started from);
+`params` alone is what evaluation and export read. Orbax
 writes into a temporary directory and renames it on completion, so a killed save
 leaves a `*.orbax-checkpoint-tmp*` folder, which restore skips with a warning; a
 finished folder that fails to load is skipped the same way and the previous one used.
@@ -17,6 +18,8 @@ run would have used.
 
 from __future__ import annotations
 
+import datetime
+import os
 import pathlib
 import warnings
 
@@ -67,6 +70,10 @@ def fingerprint(frozen) -> float:
     return float(sum(np.abs(np.asarray(x, np.float64)).sum() for x in picked if np.size(x)))
 
 
+class CheckpointError(RuntimeError):
+    """A save that did not reach the disk."""
+
+
 class Checkpointer:
     def __init__(self, directory, keep: int = 3):
         self.directory = pathlib.Path(directory).absolute()
@@ -78,31 +85,44 @@ class Checkpointer:
             self.directory / "best",
             options=ocp.CheckpointManagerOptions(
                 max_to_keep=1,
-                best_fn=lambda m: m["eval_success"],
+                best_fn=lambda m: m["val_success"],
                 best_mode="max",
                 keep_checkpoints_without_metrics=False,
                 **options,
             ),
         )
 
-    def save(self, update: int, trainable, opt_state, meta: dict, eval_success: float | None = None):
-        items = self._items(update, trainable, opt_state)
-        args = ocp.args.Composite(state=ocp.args.StandardSave(items), meta=ocp.args.JsonSave(meta))
-        self.latest.save(update, args=args)
-        if eval_success is not None:
+    def save(self, update: int, trainable, opt_state, meta: dict, val_success: float | None = None):
+        """Saves update `update`; a save orbax drops (a step at or below one on disk) is an error."""
+        saved = self.latest.save(update, args=self._args(update, trainable, opt_state, meta))
+        if not saved or update not in self.latest.all_steps():
+            raise CheckpointError(
+                f"checkpoint of update {update} was not written to {self.directory / 'latest'} (it holds steps "
+                f"{sorted(self.latest.all_steps())}): move that run aside or resume it"
+            )
+        if val_success is not None:
             self.best.save(
                 update,
-                args=ocp.args.Composite(state=ocp.args.StandardSave(items), meta=ocp.args.JsonSave(meta)),
-                metrics={"eval_success": float(eval_success)},
+                args=self._args(update, trainable, opt_state, meta),
+                metrics={"val_success": float(val_success)},
             )
 
     @staticmethod
     def _items(update, trainable, opt_state):
-        return {
-            "params": flat_params(trainable),
+        """`params` apart from the optimiser state, so evaluation and export read the weights alone."""
+        return flat_params(trainable), {
             "opt_state": list(jax.tree.leaves(opt_state)),
             "update": np.asarray(update, np.int64),
         }
+
+    @classmethod
+    def _args(cls, update, trainable, opt_state, meta):
+        params, train_state = cls._items(update, trainable, opt_state)
+        return ocp.args.Composite(
+            params=ocp.args.StandardSave(params),
+            train_state=ocp.args.StandardSave(train_state),
+            meta=ocp.args.JsonSave(dict(meta, update=int(update))),
+        )
 
     def close(self):
         self.latest.close()
@@ -115,62 +135,91 @@ def _warn_half_written(root: pathlib.Path):
 
 
 def restore_latest(directory, trainable_like, opt_state_like):
-    """(update, trainable, opt_state, meta) from the newest loadable save, or None if there is none."""
+    """(update, trainable, opt_state, meta) from the newest loadable save, or None if there is none.
+
+    A save that cannot be restored (corrupt, or of another shape: e.g. a PPO checkpoint in a GRPO run)
+    is moved to checkpoints/unreadable/, with a warning, so it cannot block later saves of its step."""
     root = pathlib.Path(directory).absolute() / "latest"
     if not root.exists():
         return None
     _warn_half_written(root)
     manager = ocp.CheckpointManager(root, options=ocp.CheckpointManagerOptions(read_only=True))
+    unreadable, found = [], None
     try:
         for step in sorted(manager.all_steps(), reverse=True):
-            target = Checkpointer._items(step, trainable_like, opt_state_like)
-            abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, target)
+            params, train_state = Checkpointer._items(step, trainable_like, opt_state_like)
+            abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, (params, train_state))
             try:
                 restored = manager.restore(
-                    step, args=ocp.args.Composite(state=ocp.args.StandardRestore(abstract), meta=ocp.args.JsonRestore())
+                    step,
+                    args=ocp.args.Composite(
+                        params=ocp.args.StandardRestore(abstract[0]),
+                        train_state=ocp.args.StandardRestore(abstract[1]),
+                        meta=ocp.args.JsonRestore(),
+                    ),
                 )
-            except Exception as err:  # noqa: BLE001 - any unreadable save is skipped, newest first
+            except Exception as err:  # noqa: BLE001 - any unreadable save is set aside, newest first
                 warnings.warn(
-                    f"skipping unreadable checkpoint {root / str(step)}: {type(err).__name__}: {err}",
+                    f"skipping unreadable checkpoint {root / str(step)}: {type(err).__name__}: {str(err)[:300]}",
                     RuntimeWarning,
                     stacklevel=2,
                 )
+                unreadable.append(step)
                 continue
-            state = restored["state"]
-            trainable = unflat_params(trainable_like, state["params"])
+            state = restored["train_state"]
+            trainable = unflat_params(trainable_like, restored["params"])
             opt_state = jax.tree.unflatten(jax.tree.structure(opt_state_like), state["opt_state"])
-            return int(state["update"]), trainable, opt_state, restored["meta"]
+            found = int(state["update"]), trainable, opt_state, restored["meta"]
+            break
     finally:
         manager.close()
-    return None
+    for step in unreadable:
+        aside = root.parent / "unreadable" / f"latest-{step}-{datetime.datetime.now():%Y%m%d-%H%M%S}"
+        aside.parent.mkdir(parents=True, exist_ok=True)
+        os.replace(root / str(step), aside)
+        warnings.warn(f"moved the unreadable checkpoint {root / str(step)} to {aside}", RuntimeWarning, stacklevel=2)
+    return found
 
 
 def load_params(directory, *, prefer: str = "latest"):
-    """(flat params dict, meta) of a run's newest loadable save (for --init-from), no target needed."""
+    """(flat params dict, meta) of a run's checkpoint, no target needed. `directory`: a run folder or its
+    checkpoints/ folder; `prefer`: "latest" (the newest loadable save), "best" (selected on validation
+    scenes; the latest when the run validated nothing) or a step number. meta["update"] is the step,
+    meta["selected"] the folder it came from (best or latest)."""
     base = pathlib.Path(directory).absolute()
     if not base.exists():
-        raise FileNotFoundError(f"--init-from {directory}: no such directory")
-    root = base / prefer if (base / prefer).exists() else base / "checkpoints" / prefer
-    if not root.exists():
-        raise FileNotFoundError(
-            f"--init-from {directory}: no checkpoints found (looked for {prefer}/ and checkpoints/{prefer}/)"
-        )
-    _warn_half_written(root)
-    manager = ocp.CheckpointManager(root, options=ocp.CheckpointManagerOptions(read_only=True))
-    try:
-        for step in sorted(manager.all_steps(), reverse=True):
-            try:
-                restored = manager.restore(
-                    step, args=ocp.args.Composite(state=ocp.args.StandardRestore(), meta=ocp.args.JsonRestore())
-                )
-            except Exception as err:  # noqa: BLE001
-                warnings.warn(
-                    f"skipping unreadable checkpoint {root / str(step)}: {type(err).__name__}: {err}",
-                    RuntimeWarning,
-                    stacklevel=2,
-                )
-                continue
-            return dict(restored["state"]["params"]), restored["meta"]
-    finally:
-        manager.close()
-    raise FileNotFoundError(f"--init-from {directory}: no loadable checkpoint in {root}")
+        raise FileNotFoundError(f"{directory}: no such directory")
+    checkpoints = base if (base / "latest").exists() or (base / "best").exists() else base / "checkpoints"
+    prefer = str(prefer)
+    if prefer.isdigit():
+        roots, steps = [checkpoints / "latest", checkpoints / "best"], [int(prefer)]
+    elif prefer in ("latest", "best"):
+        roots = [checkpoints / "best", checkpoints / "latest"] if prefer == "best" else [checkpoints / "latest"]
+        steps = None
+    else:
+        raise ValueError(f"checkpoint {prefer!r} must be best, latest or a step number")
+    for root in roots:
+        if not root.exists():
+            continue
+        _warn_half_written(root)
+        manager = ocp.CheckpointManager(root, options=ocp.CheckpointManagerOptions(read_only=True))
+        try:
+            for step in sorted(manager.all_steps(), reverse=True):
+                if steps is not None and step not in steps:
+                    continue
+                try:
+                    restored = manager.restore(
+                        step, args=ocp.args.Composite(params=ocp.args.StandardRestore(), meta=ocp.args.JsonRestore())
+                    )
+                except Exception as err:  # noqa: BLE001
+                    warnings.warn(
+                        f"skipping unreadable checkpoint {root / str(step)}: {type(err).__name__}: {err}",
+                        RuntimeWarning,
+                        stacklevel=2,
+                    )
+                    continue
+                return dict(restored["params"]), dict(restored["meta"], update=step, selected=root.name)
+        finally:
+            manager.close()
+    what = f"step {prefer}" if steps is not None else f"{prefer} checkpoint"
+    raise FileNotFoundError(f"{directory}: no loadable {what} (looked in {checkpoints})")

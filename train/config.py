@@ -55,9 +55,13 @@ class PolicySection:
     # Local folders only (nothing is downloaded). pretrained: an openvla-7b / OpenVLA-OFT snapshot
     # (config.json, safetensors shards, tokenizer, optional OFT side files); its tokenizer is used.
     # tokenizer: a tokenizer folder for a randomly initialised model (default: the built-in word
-    # tokenizer of tiny/small; openvla-7b needs one of the two).
+    # tokenizer of tiny/small; openvla-7b needs one of the two, or random_weights).
     pretrained: str = ""
     tokenizer: str = ""
+    # True: no snapshot on purpose, for measurement only (speed, memory; e.g. openvla-7b without its
+    # weights): a fast random init (policies.init.random_init) and, unless policy.tokenizer names a
+    # folder, the built-in word-level tokenizer; the log says so. What such a run learns means nothing.
+    random_weights: bool = False
 
 
 @dataclasses.dataclass(frozen=True)
@@ -77,8 +81,9 @@ class PPOSection:
     normalize_advantages: bool = True
     # False: a time-limit truncation ends the return like a termination. For policies that do not see
     # the episode's start or clock, a truncated state looks like a fresh one, and bootstrapping from it
-    # drives V towards R / (1 - gamma^T) (measured: value mean 0 -> 7.7 in 45 CPU updates).
-    bootstrap_truncation: bool = True
+    # drives V towards R / (1 - gamma^T) (measured: value mean 0 -> 7.7 in 45 CPU updates). True also
+    # renders each truncated world's final view and runs the policy on it once more per decision.
+    bootstrap_truncation: bool = False
 
 
 @dataclasses.dataclass(frozen=True)
@@ -105,8 +110,12 @@ class CheckpointSection:
 
 @dataclasses.dataclass(frozen=True)
 class EvalSection:
-    every: int = 0  # updates between periodic evals (0: only at the end)
-    episodes_per_instruction: int = 8
+    every: int = 0  # updates between validations (0: none; the last update is validated when > 0)
+    episodes_per_instruction: int = 8  # validation episodes per direction
+    episodes_per_object: int = 4  # validation episodes per move-to-<object> (runs that train on objects)
+    test_directions: int = 100  # the final table on test scenes: the paper's protocol
+    test_per_object: int = 50
+    batch_size: int = 800  # worlds per validator batch
     seed: int = 12345
 
 
@@ -127,6 +136,7 @@ class TrainConfig:
     stage: str = "ppo"
     seed: int = 0
     num_updates: int = 10
+    max_minutes: float = 0.0  # > 0: stop after the update that passes this wall time (then validate and test)
     decisions_per_update: int = 16  # rollout length per world (PPO; GRPO episode mode uses episode length)
     out_dir: str = "runs/default"
     env: dict = dataclasses.field(default_factory=lambda: {"num_worlds": 16, "impl": "jax", "render": False})
@@ -169,6 +179,7 @@ class TrainConfig:
         _check(self.stage in STAGES, "stage", self.stage, f"one of {STAGES}")
         _non_negative_int("seed", self.seed)
         _positive_int("num_updates", self.num_updates)
+        _number("max_minutes", self.max_minutes, 0)
         _positive_int("decisions_per_update", self.decisions_per_update)
         _check(isinstance(self.out_dir, str) and self.out_dir, "out_dir", self.out_dir, "a non-empty path")
         _check(isinstance(self.env, dict), "env", self.env, "a mapping of EnvConfig fields plus num_worlds")
@@ -191,6 +202,15 @@ class TrainConfig:
             "policy.tokenizer",
             self.policy.tokenizer,
             "empty when policy.pretrained is given (the snapshot's tokenizer is used)",
+        )
+        _check(
+            isinstance(self.policy.random_weights, bool), "policy.random_weights", self.policy.random_weights, "a bool"
+        )
+        _check(
+            not (self.policy.pretrained and self.policy.random_weights),
+            "policy.random_weights",
+            self.policy.random_weights,
+            "false when policy.pretrained is given (a snapshot's weights are not random)",
         )
         for section, name in ((self.ppo, "ppo"), (self.grpo, "grpo")):
             _number(f"{name}.lr", section.lr, 0, 1, lo_open=True)
@@ -224,6 +244,16 @@ class TrainConfig:
         _positive_int("checkpoint.keep", self.checkpoint.keep)
         _non_negative_int("eval.every", self.eval.every)
         _positive_int("eval.episodes_per_instruction", self.eval.episodes_per_instruction)
+        _non_negative_int("eval.episodes_per_object", self.eval.episodes_per_object)
+        _non_negative_int("eval.test_directions", self.eval.test_directions)
+        _non_negative_int("eval.test_per_object", self.eval.test_per_object)
+        _check(
+            self.eval.test_directions + self.eval.test_per_object > 0,
+            "eval.test_directions",
+            self.eval.test_directions,
+            "> 0 or eval.test_per_object > 0 (the final table needs episodes)",
+        )
+        _positive_int("eval.batch_size", self.eval.batch_size)
         _non_negative_int("mesh.devices", self.mesh.devices)
         self._check_batch_divisibility()
         return self

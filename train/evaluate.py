@@ -1,11 +1,18 @@
-"""The validator: the paper's protocol on held-out seeds, deterministic actions.
+"""mjx-cdpr-eval: the paper's protocol on held-out scenes, deterministic actions.
 
-    mjx-cdpr-eval --run runs/cpu [--checkpoint best|latest] [--policy learned|oracle|random]
-                  [--directions 100] [--per-object 50] [--videos 2] [--out DIR] [dotted.overrides ...]
+    mjx-cdpr-eval --run runs/gpu_ppo [--checkpoint best|latest|STEP] [--split test|val]
+                  [--policy learned|oracle|random] [--directions 100] [--per-object 50]
+                  [--videos 2] [--out DIR] [dotted.overrides ...]
+    mjx-cdpr-eval --table runs/gpu_ppo runs/gpu_grpo [--out DIR]     # the paper's Table 1 from two runs
+    mjx-cdpr-eval --run runs/gpu_grpo --video "move to apple" [--scenes 2]
 
-Writes <out>/eval.md and eval.json (success per instruction, the four-direction mean,
-move-to-object success, with the paper's numbers beside them), videos/<instruction>_<k>.mp4
-(overview | wrist) and learning_curve.png from the run's metrics.jsonl.
+A run's evaluation writes <out>/<split>.md and <split>.json (per instruction: first-passage success
+with its 95% Wilson interval, success at 0.02 m, success at the end of the episode, closest approach,
+final distance, pushing of other objects, and the object the tool ended nearest), the learning curve,
+videos/<instruction>_<k>.mp4 (overview | wrist), and with --figure the paper's Figure 1 (figure1.png).
+`--table` reads each run's eval/test.json (the test table its training run wrote) and writes
+table1.md / table1.json. Checkpoints are chosen on validation scenes; the test split is for the final
+tables only.
 """
 
 from __future__ import annotations
@@ -17,215 +24,48 @@ import sys
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
-from train.envs import BatchedEnv
-
-DIRECTIONS = ("move left", "move right", "move forward", "move backward")
-PAPER = {  # spec cdpr.md section 7 (percent)
-    "ppo": {"move left": 17.0, "move right": 43.0, "move forward": 62.0, "move backward": 15.0},
-    "ppo->grpo": {
-        "move left": 52.0,
-        "move right": 52.0,
-        "move forward": 62.0,
-        "move backward": 48.0,
-        "move to <object>": 9.75,
-    },
-}
-SUB_ACTION_STEP = 0.015  # m per full-scale sub-action (spec cdpr.md section 3)
+from train import report as report_lib
+from train.validator import SCRIPTED, Validator, learned_policy, scripted_policy, summarize, summarize_episodes
 
 
-def oracle_actions(state, chunk: int):
-    """Scripted policy from privileged state: head straight for the target in XY, gripper untouched."""
-    priv = state.info["privileged"]
-    delta = priv["target_pos"][:, :2] - priv["ee_pos"][:, :2]
-    xy = jnp.clip(delta / (SUB_ACTION_STEP * chunk), -0.9, 0.9)
-    action = jnp.concatenate([xy, jnp.zeros((xy.shape[0], 3))], axis=-1)
-    return jnp.broadcast_to(action[:, None, :], (xy.shape[0], chunk, 5))
+def one_world_policy(agent, params, use_pixels: bool = True):
+    """The learned policy's deterministic chunk for one world's obs, as mjx_cdpr.video calls it.
+    `use_pixels=False` (a run trained without rendering): the policy gets the blank images it trained on."""
+    act = jax.jit(lambda p, obs: agent.act_deterministic(p, obs))
 
-
-def scripted_policy(chunk: int):
-    """params = 1.0: the oracle; 0.0: uniform random actions. One compiled runner serves both."""
-
-    def act(params, state, key):
-        noise = jax.random.uniform(key, (state.reward.shape[0], chunk, 5), minval=-1.0, maxval=1.0)
-        return jnp.where(params > 0.5, oracle_actions(state, chunk), noise)
-
-    return act
-
-
-SCRIPTED = {"oracle": 1.0, "random": 0.0}
-
-
-def learned_policy(agent, use_pixels: bool = True):
-    def act(params, state, key):
+    def policy(obs, key):
         del key
-        obs = state.obs if use_pixels else {k: v for k, v in state.obs.items() if not k.startswith("pixels/")}
-        return agent.act_deterministic(params, obs)
+        seen = {k: jnp.asarray(v)[None] for k, v in obs.items() if use_pixels or not k.startswith("pixels/")}
+        return act(params, seen)[0]
 
-    return act
-
-
-_RUNNERS: dict = {}
+    return policy
 
 
-def cached_runner(key, build):
-    """One compiled episode runner per (env config, batch, policy kind) in this process."""
-    if key not in _RUNNERS:
-        _RUNNERS[key] = build()
-    return _RUNNERS[key]
-
-
-def make_episode_runner(env: BatchedEnv, policy):
-    """jit(run(params, keys (N, 2), instructions (N,), policy_key)) -> per-world success/return/distance."""
-
-    def run(params, keys, instructions, policy_key):
-        state = env.reset_with(keys, instructions)
-        zeros = jnp.zeros(keys.shape[0], jnp.float32)
-
-        def step(carry, t):
-            state, alive, success, ret = carry
-            action = policy(params, state, jax.random.fold_in(policy_key, t))
-            state = env.step(state, action)
-            success = jnp.maximum(success, alive * state.info["success"])
-            ret = ret + alive * state.reward
-            return (state, alive * (1.0 - state.done), success, ret), None
-
-        (state, _, success, ret), _ = jax.lax.scan(
-            step, (state, zeros + 1.0, zeros, zeros), jnp.arange(env.episode_length)
-        )
-        return {"success": success, "return": ret, "distance": state.metrics["distance"]}
-
-    return jax.jit(run)
-
-
-def protocol_instructions(instructions, directions: int, per_object: int) -> np.ndarray:
-    """Instruction id per rollout: `directions` per direction, `per_object` per move-to-object."""
-    ids = []
-    for i, name in enumerate(instructions):
-        ids += [i] * (directions if name in DIRECTIONS else per_object)
-    return np.asarray(ids, np.int32)
-
-
-def run_protocol(runner, params, instructions, *, directions: int, per_object: int, batch_size: int, seed: int):
-    """Success per instruction over held-out keys; returns {name: {"successes", "episodes", "rate"}}."""
-    ids = protocol_instructions(instructions, directions, per_object)
-    if ids.size == 0:
-        raise ValueError("evaluation has no episodes: directions and per_object are both 0")
-    keys = jax.random.split(jax.random.PRNGKey(seed), ids.size)
-    successes = np.zeros(ids.size)
-    for start in range(0, ids.size, batch_size):
-        idx = np.arange(start, start + batch_size) % ids.size  # last batch padded by wrapping around
-        out = runner(params, keys[idx], jnp.asarray(ids[idx]), jax.random.fold_in(jax.random.PRNGKey(seed), start))
-        n = min(batch_size, ids.size - start)
-        successes[start : start + n] = np.asarray(out["success"])[:n]
-    table = {}
-    for i, name in enumerate(instructions):
-        mask = ids == i
-        if mask.any():
-            table[name] = {
-                "successes": int(successes[mask].sum()),
-                "episodes": int(mask.sum()),
-                "rate": float(100.0 * successes[mask].mean()),
-            }
-    return table
-
-
-def summarize(table: dict) -> dict:
-    directions = [table[d]["rate"] for d in DIRECTIONS if d in table]
-    objects = [v for k, v in table.items() if k not in DIRECTIONS]
-    summary = {"direction_mean": float(np.mean(directions)) if directions else None}
-    if objects:
-        s, n = sum(v["successes"] for v in objects), sum(v["episodes"] for v in objects)
-        summary["move_to_object"] = {"successes": s, "episodes": n, "rate": 100.0 * s / n}
-    return summary
-
-
-def markdown_table(table: dict, summary: dict, label: str) -> str:
-    lines = [
-        f"| Instruction | {label} (%) | successes | paper PPO (%) | paper PPO->GRPO (%) |",
-        "|---|---|---|---|---|",
-    ]
-
-    def paper(stage, name):
-        value = PAPER[stage].get(name)
-        return "" if value is None else f"{value:.2f}"
-
-    for name, row in table.items():
-        lines.append(
-            f"| {name.capitalize()} | {row['rate']:.2f} | {row['successes']}/{row['episodes']} | "
-            f"{paper('ppo', name)} | {paper('ppo->grpo', name)} |"
-        )
-    if summary.get("direction_mean") is not None:
-        lines.append(f"| **Four-direction mean** | {summary['direction_mean']:.2f} | | 34.25 | 53.50 |")
-    if "move_to_object" in summary:
-        m = summary["move_to_object"]
-        lines.append(f"| **Move to <object>** | {m['rate']:.2f} | {m['successes']}/{m['episodes']} | | 9.75 |")
-    return "\n".join(lines) + "\n"
-
-
-def plot_learning_curve(metrics_path, png_path) -> bool:
-    from train.metrics_log import read_metrics
-
-    path = pathlib.Path(metrics_path)
-    if not path.exists():
-        return False
-    records = read_metrics(path)
-    if not records:
-        return False
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
-    for stage in sorted({r.get("stage", "ppo") for r in records}):
-        rows = [r for r in records if r.get("stage", "ppo") == stage]
-        steps = [r["env_steps"] for r in rows]
-        axes[0].plot(steps, [r["success"] for r in rows], label=f"{stage} train success")
-        axes[1].plot(steps, [r["episode_return"] for r in rows], label=f"{stage} episode return")
-        evals = [r for r in rows if r.get("eval_success") is not None]
-        if evals:
-            axes[0].plot(
-                [r["env_steps"] for r in evals],
-                [r["eval_success"] for r in evals],
-                "o--",
-                label=f"{stage} eval success",
-            )
-    for ax, title in zip(axes, ("success rate", "episode return")):
-        ax.set_xlabel("env decisions")
-        ax.set_title(title)
-        ax.legend()
-    fig.tight_layout()
-    fig.savefig(png_path, dpi=100)
-    plt.close(fig)
-    return True
-
-
-def write_videos(out_dir, env_cfg, instructions, agent, params, count: int, seed: int, use_pixels: bool):
-    """`count` episodes per instruction, rendered with both views (mjx_cdpr.video)."""
+def write_videos(out_dir, env_cfg, instructions, agent, params, count: int, seed: int, split: str = "test"):
+    """`count` held-out episodes per instruction, both views side by side (mjx_cdpr.video)."""
     from mjx_cdpr import video
 
     out_dir = pathlib.Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    act = jax.jit(lambda p, obs: agent.act_deterministic(p, obs))
-    image_keys = [k for k in ("pixels/overview", "pixels/wrist")]
-
-    def policy(obs, key):
-        del key
-        batch = {k: jnp.asarray(v)[None] for k, v in obs.items() if use_pixels or k not in image_keys}
-        return act(params, batch)[0]
-
+    policy = one_world_policy(agent, params, use_pixels=env_cfg.render)
+    all_cfg = env_cfg.replace(instructions="all")
     written = []
-    cfg = env_cfg.replace(instructions="all" if len(instructions) > len(DIRECTIONS) else env_cfg.instructions)
-    for i, name in enumerate(instructions):
+    for name in instructions:
+        i = all_cfg_index(all_cfg, name)
         for k in range(count):
-            path = out_dir / f"{name.replace(' ', '_').replace('<', '').replace('>', '')}_{k}.mp4"
-            video.render_rollout(
-                path, cfg, jax.random.fold_in(jax.random.PRNGKey(seed + 1), i * 1000 + k), policy=policy, instruction=i
-            )
+            slug = name.replace(" ", "_").replace("<", "").replace(">", "")
+            path = out_dir / f"{slug}_{k}.mp4"
+            key = jax.random.fold_in(jax.random.PRNGKey(seed + 1), i * 1000 + k)
+            video.render_rollout(path, all_cfg, key, policy=policy, instruction=i, split=split)
             written.append(str(path))
     return written
+
+
+def all_cfg_index(env_cfg, name: str) -> int:
+    from mjx_cdpr import tasks
+
+    return tasks.instruction_id(name, tasks.instruction_set(env_cfg.instructions))
 
 
 def evaluate_run(
@@ -234,74 +74,88 @@ def evaluate_run(
     out_dir,
     *,
     policy_kind="learned",
+    split="test",
     directions=100,
     per_object=50,
     videos=0,
-    batch_size=64,
+    batch_size=800,
     seed=None,
     metrics_path=None,
-    label=None,
+    checkpoint=None,
     base_env_factory=None,
+    figure=False,
 ):
-    """Full validator for a run config and its flat trainable params; returns the JSON report."""
+    """The validator for a run config and its flat trainable params (or a scripted policy); returns the
+    report it writes to <out_dir>/<split>.json and .md."""
     from train.checkpoint import unflat_params
     from train.trainer import build_policy
 
     out_dir = pathlib.Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    env_cfg = cfg.env_config()
-    if per_object > 0:
-        env_cfg = env_cfg.replace(instructions="all")
-    batch_size = min(batch_size, len(env_cfg_instructions(env_cfg)) * max(directions, per_object))
-    env = BatchedEnv(env_cfg, batch_size, base_env_factory=base_env_factory, split="eval")
-    agent, params, runner = None, None, None
+    env_cfg = cfg.env_config().replace(instructions="all")
+    episodes_total = 4 * directions + 8 * per_object
+    batch_size = max(1, min(batch_size, episodes_total))
+    agent = params = None
     if policy_kind == "learned":
-        agent, trainable, frozen, _ = build_policy(cfg, env_cfg, env.instructions, value_head=cfg.stage == "ppo")
+        agent, trainable, frozen, _ = build_policy(cfg, env_cfg, value_head=cfg.stage == "ppo")
         params = (unflat_params(trainable, trainable_flat), frozen)
-        policy = learned_policy(agent, use_pixels=env_cfg.render)
+        policy = learned_policy(agent)
     elif policy_kind in SCRIPTED:
         params = jnp.float32(SCRIPTED[policy_kind])
-        runner = cached_runner(
-            ("scripted", env_cfg, batch_size, base_env_factory),
-            lambda: make_episode_runner(env, scripted_policy(env_cfg.chunk)),
-        )
+        policy = scripted_policy(env_cfg.chunk)
     else:
         raise ValueError(f"--policy {policy_kind!r} must be one of learned, oracle, random")
-    runner = runner or make_episode_runner(env, policy)
+    validator = Validator(env_cfg, policy, batch_size, base_env_factory)
     seed = cfg.eval.seed if seed is None else seed
-    table = run_protocol(
-        runner, params, env.instructions, directions=directions, per_object=per_object, batch_size=batch_size, seed=seed
-    )
+    episodes = validator.run(params, split, directions=directions, per_object=per_object, seed=seed, progress=True)
+    table = summarize_episodes(episodes, validator.instructions)
     summary = summarize(table)
-    label = label or f"{cfg.stage.upper()} ({policy_kind})"
-    report = {
+    meta = {
+        "label": f"{cfg.stage.upper()} {cfg.policy.name} ({policy_kind})",
+        "run": str(pathlib.Path(cfg.out_dir)),
         "policy": policy_kind,
         "stage": cfg.stage,
+        "split": split,
         "seed": seed,
-        "per_instruction": table,
-        **summary,
-        "paper": PAPER,
+        "checkpoint": checkpoint,
     }
-    (out_dir / "eval.json").write_text(json.dumps(report, indent=2))
-    (out_dir / "eval.md").write_text(markdown_table(table, summary, label))
+    report = report_lib.run_report(table, summary, meta)
     if metrics_path is not None:
-        report["learning_curve"] = (
-            str(out_dir / "learning_curve.png")
-            if plot_learning_curve(metrics_path, out_dir / "learning_curve.png")
-            else None
-        )
+        png = out_dir / "learning_curve.png"
+        report["learning_curve"] = str(png) if report_lib.plot_learning_curve(metrics_path, png) else None
+    if figure and agent is not None:
+        from train.figure import object_figure
+
+        policy_fn = one_world_policy(agent, params, use_pixels=env_cfg.render)
+        report["figure1"] = object_figure(out_dir / "figure1.png", env_cfg, policy_fn, seed)
     if videos > 0 and agent is not None:
         report["videos"] = write_videos(
-            out_dir / "videos", env_cfg, env.instructions, agent, params, videos, seed, use_pixels=env_cfg.render
+            out_dir / "videos", env_cfg, validator.instructions, agent, params, videos, seed, split
         )
-    (out_dir / "eval.json").write_text(json.dumps(report, indent=2))
+    (out_dir / f"{split}.json").write_text(json.dumps(report, indent=2))
+    (out_dir / f"{split}.md").write_text(report_lib.run_markdown(report))
     return report
 
 
-def env_cfg_instructions(env_cfg):
-    from mjx_cdpr.tasks import instruction_set
-
-    return instruction_set(env_cfg.instructions)
+def write_table1(ppo_run, grpo_run, out_dir) -> dict:
+    """The paper's Table 1 from the test reports of a PPO run and a PPO->GRPO run."""
+    reports = []
+    for run in (ppo_run, grpo_run):
+        if run is None:
+            reports.append(None)
+            continue
+        path = pathlib.Path(run) / "eval" / "test.json"
+        if not path.exists():
+            raise FileNotFoundError(
+                f"--table {run}: no eval/test.json (its training run writes it; or run `mjx-cdpr-eval --run {run}`)"
+            )
+        reports.append(json.loads(path.read_text()))
+    table = report_lib.table1(*reports)
+    out_dir = pathlib.Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "table1.json").write_text(json.dumps(table, indent=2))
+    (out_dir / "table1.md").write_text(report_lib.table1_markdown(table))
+    return table
 
 
 def parse_args(argv):
@@ -309,62 +163,111 @@ def parse_args(argv):
         prog="mjx-cdpr-eval", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     p.add_argument("--run", default=None, help="run directory written by mjx-cdpr-train (default: newest in runs/)")
-    p.add_argument("--checkpoint", default="best", choices=("best", "latest"))
+    p.add_argument("--checkpoint", default="best", help="best (selected on validation scenes), latest, or a step")
+    p.add_argument("--split", default="test", choices=("test", "val"))
     p.add_argument("--policy", default="learned", choices=("learned", "oracle", "random"))
-    p.add_argument("--directions", type=int, default=100, help="rollouts per directional instruction")
-    p.add_argument("--per-object", type=int, default=50, help="rollouts per move-to-<object> instruction")
-    p.add_argument("--videos", type=int, default=2, help="videos per instruction (needs the Warp renderer)")
-    p.add_argument("--batch-size", type=int, default=64)
-    p.add_argument("--out", default=None, help="output folder (default: <run>/eval)")
+    p.add_argument("--directions", type=int, default=100, help="episodes per directional instruction")
+    p.add_argument("--per-object", type=int, default=50, help="episodes per move-to-<object> instruction")
+    p.add_argument("--videos", type=int, default=2, help="videos per instruction (Warp renderer)")
+    p.add_argument(
+        "--video",
+        action="append",
+        default=None,
+        metavar="INSTRUCTION",
+        help="only write videos of this instruction (repeatable); see --scenes",
+    )
+    p.add_argument("--scenes", type=int, default=2, help="with --video: held-out scenes per instruction")
+    p.add_argument("--figure", action="store_true", help="the paper's Figure 1: figure1.png, one panel per object")
+    p.add_argument("--batch-size", type=int, default=800)
+    p.add_argument("--table", nargs="+", metavar="RUN", help="PPO_RUN [PPO_GRPO_RUN]: the paper's Table 1")
+    p.add_argument("--out", default=None, help="output folder (default: <run>/eval, or . for --table)")
+    p.add_argument("--debug", action="store_true", help="show tracebacks instead of one-line errors")
     p.add_argument("overrides", nargs="*", help="dotted config overrides, e.g. env.image_size=64")
-    return p.parse_args(argv)
+    return p.parse_intermixed_args(argv)
 
 
-def main(argv=None):
+def run(args) -> int:
     from train.checkpoint import load_params
     from train.cli import enable_compile_cache
     from train.config import TrainConfig, apply_overrides
 
-    args = parse_args(sys.argv[1:] if argv is None else argv)
+    if args.table:
+        if len(args.table) > 2:
+            raise ValueError(f"--table takes PPO_RUN [PPO_GRPO_RUN], got {len(args.table)} runs")
+        out = pathlib.Path(args.out or ".")
+        write_table1(args.table[0], args.table[1] if len(args.table) > 1 else None, out)
+        print((out / "table1.md").read_text())
+        print(f"eval outputs: {out / 'table1.md'}, {out / 'table1.json'}")
+        return 0
     enable_compile_cache()
-    if args.directions < 0 or args.per_object < 0 or args.batch_size < 1:
-        raise SystemExit("--directions and --per-object must be >= 0 and --batch-size >= 1")
-    run = pathlib.Path(args.run) if args.run else _newest_run()
-    config_file = run / "config.json"
+    if args.directions < 0 or args.per_object < 0 or args.batch_size < 1 or args.scenes < 1:
+        raise ValueError("--directions and --per-object must be >= 0, --batch-size and --scenes >= 1")
+    run_dir = pathlib.Path(args.run) if args.run else _newest_run()
+    config_file = run_dir / "config.json"
     if not config_file.exists():
-        raise SystemExit(f"--run {run}: no config.json (not a mjx-cdpr-train run directory)")
+        raise FileNotFoundError(f"--run {run_dir}: no config.json (not a mjx-cdpr-train run directory)")
     cfg = TrainConfig.from_dict(apply_overrides(json.loads(config_file.read_text()), args.overrides))
-    flat = None
+    flat, label = None, None
     if args.policy == "learned":
-        try:
-            flat, _ = load_params(run / "checkpoints", prefer=args.checkpoint)
-        except FileNotFoundError:
-            if args.checkpoint == "latest":
-                raise
-            flat, _ = load_params(run / "checkpoints", prefer="latest")
-    out = pathlib.Path(args.out) if args.out else run / "eval"
-    evaluate_run(
+        flat, meta = load_params(run_dir / "checkpoints", prefer=args.checkpoint)
+        label = f"{args.checkpoint} (update {meta.get('update')})"
+    out = pathlib.Path(args.out) if args.out else run_dir / "eval"
+    if args.video:
+        if args.policy != "learned":
+            raise ValueError("--video shows the learned policy (drop --policy)")
+        from train.trainer import build_policy
+
+        env_cfg = cfg.env_config().replace(instructions="all")
+        agent, trainable, frozen, _ = build_policy(cfg, env_cfg, value_head=cfg.stage == "ppo")
+        from train.checkpoint import unflat_params
+
+        params = (unflat_params(trainable, flat), frozen)
+        for name in args.video:
+            all_cfg_index(env_cfg, name)  # unknown instructions fail before any rendering
+        written = write_videos(out / "videos", env_cfg, args.video, agent, params, args.scenes, cfg.eval.seed)
+        print("\n".join(f"video: {p}" for p in written))
+        return 0
+    report = evaluate_run(
         cfg,
         flat,
         out,
         policy_kind=args.policy,
+        split=args.split,
         directions=args.directions,
         per_object=args.per_object,
         videos=args.videos,
         batch_size=args.batch_size,
-        metrics_path=run / "metrics.jsonl",
+        metrics_path=run_dir / "metrics.jsonl",
+        checkpoint=label,
+        figure=args.figure,
     )
-    print((out / "eval.md").read_text())
-    print(f"eval outputs: {out}")
-    return 0  # the console script's exit status
+    print((out / f"{args.split}.md").read_text())
+    mean = report.get("direction_mean")
+    objects = report.get("move_to_object", {}).get("rate")
+    print(
+        f"[mjx-cdpr-eval] {args.split} scenes: direction mean {mean:.1f}%"
+        + (f", move to <object> {objects:.1f}%" if objects is not None else "")
+        + f"; outputs: {out}"
+    )
+    return 0
+
+
+def main(argv=None):
+    args = parse_args(sys.argv[1:] if argv is None else argv)
+    if args.debug:
+        return run(args)
+    try:
+        return run(args)
+    except (FileNotFoundError, ValueError, KeyError) as err:
+        raise SystemExit(f"error: {err}") from None
 
 
 def _newest_run():
     runs = sorted(pathlib.Path("runs").glob("*/config.json"), key=lambda p: p.stat().st_mtime)
     if not runs:
-        raise SystemExit("no runs found under runs/: pass --run <run dir>")
+        raise FileNotFoundError("no runs found under runs/: pass --run <run dir>")
     return runs[-1].parent
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

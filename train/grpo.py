@@ -17,7 +17,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from train.rollout import auto_reset, policy_obs, success_of, world_major
+from train.rollout import policy_obs, success_of, world_major
 
 STD_FLOOR = 1e-6
 
@@ -27,27 +27,6 @@ def group_advantages(scores, clip: float = 6.0):
     mean = jnp.mean(scores, axis=-1, keepdims=True)
     std = jnp.std(scores, axis=-1, keepdims=True)
     return jnp.clip((scores - mean) / jnp.maximum(std, STD_FLOOR), -clip, clip)
-
-
-def branch_leaf(x, group_size: int):
-    """(B, ...) -> (B * G, ...): G adjacent copies of every world's row."""
-    return jnp.repeat(x, group_size, axis=0)
-
-
-def pick_leaf(x, group_size: int, choice):
-    """(B * G, ...) -> (B, ...) keeping row choice[b] of world b's G candidates."""
-    grouped = x.reshape((x.shape[0] // group_size, group_size) + x.shape[1:])
-    return grouped[jnp.arange(grouped.shape[0]), choice]
-
-
-def branch(state, group_size: int):
-    """Copies every world's state G times: (B, ...) -> (B * G, ...), copies of a world adjacent."""
-    return jax.tree.map(lambda x: branch_leaf(x, group_size), state)
-
-
-def pick_branch(state, group_size: int, choice):
-    """(B * G, ...) -> (B, ...) keeping candidate choice[b] of world b."""
-    return jax.tree.map(lambda x: pick_leaf(x, group_size, choice), state)
 
 
 class GroupBatch(NamedTuple):
@@ -60,6 +39,7 @@ class GroupBatch(NamedTuple):
     done: jax.Array  # (T, B)
     success: jax.Array  # (T, B)
     episode_return: jax.Array  # (T, B) return of the followed episode where it ended, else 0
+    nan_actions: jax.Array  # (T, B) non-finite action entries the env replaced by 0 (all candidates)
 
 
 def step_group_rollout(env, agent, params, state, candidate_keys, choice_keys, reset_keys, cfg):
@@ -73,15 +53,15 @@ def step_group_rollout(env, agent, params, state, candidate_keys, choice_keys, r
         sample = jax.vmap(jax.vmap(lambda k, m: agent.sample_fn(k, m[None], out.log_std), (0, None)))
         action, log_prob = sample(cand_key, out.mean)
         action, log_prob = action[:, :, 0], log_prob[:, :, 0]  # (B, G, ...), (B, G)
-        branch_fn = getattr(env, "branch", branch)  # envs with shared buffers (MJX-Warp) resize them
-        stepped = env.step(branch_fn(state, group), action.reshape((-1,) + action.shape[2:]))
+        stepped = env.advance(env.branch(state, group), action.reshape((-1,) + action.shape[2:]))
         rewards = stepped.reward.reshape(-1, group)
         advantages = group_advantages(rewards, cfg.adv_clip)
         if cfg.continue_with == "best":
             choice = jnp.argmax(rewards, axis=-1)
         else:
             choice = jax.vmap(lambda k: jax.random.randint(k, (), 0, group))(choice_key)
-        next_state = getattr(env, "pick_branch", pick_branch)(stepped, group, choice)
+        # Only the continuing candidate is rendered, after the worlds that ended restart.
+        next_state = env.observe(env.reset_done(env.pick(stepped, group, choice), reset_key))
         done = next_state.done.astype(jnp.float32)
         running_return = running_return + next_state.reward
         record = GroupBatch(
@@ -94,8 +74,8 @@ def step_group_rollout(env, agent, params, state, candidate_keys, choice_keys, r
             done=done,
             success=success_of(next_state),
             episode_return=running_return * done,
+            nan_actions=jnp.sum(stepped.metrics["nan_actions"].reshape(-1, group), axis=-1),
         )
-        next_state = auto_reset(env, next_state, done, reset_key)
         return (next_state, running_return * (1.0 - done)), record
 
     zeros = jnp.zeros(choice_keys.shape[1], jnp.float32)
@@ -115,7 +95,7 @@ def episode_group_rollout(env, agent, params, group_reset_keys, instructions, sa
     def step(carry, keys):
         state, alive = carry
         action, log_prob, _ = agent.act(params, state.obs, keys)
-        next_state = env.step(state, action)
+        next_state = env.observe(env.advance(state, action))  # one episode per world: no auto-reset
         done = next_state.done.astype(jnp.float32)
         record = (
             policy_obs(state.obs),
@@ -125,11 +105,14 @@ def episode_group_rollout(env, agent, params, group_reset_keys, instructions, sa
             done * alive,
             success_of(next_state) * alive,
             alive,
+            next_state.metrics["nan_actions"] * alive,
         )
         return (next_state, alive * (1.0 - done)), record
 
     alive = jnp.ones(sample_keys.shape[1], jnp.float32)
-    (state, _), (obs, action, log_prob, reward, done, success, mask) = jax.lax.scan(step, (state, alive), sample_keys)
+    (state, _), (obs, action, log_prob, reward, done, success, mask, nan) = jax.lax.scan(
+        step, (state, alive), sample_keys
+    )
     returns = jnp.sum(reward, axis=0)
     advantages = group_advantages(returns.reshape(-1, group), cfg.adv_clip).reshape(-1)
     batch = GroupBatch(
@@ -142,6 +125,7 @@ def episode_group_rollout(env, agent, params, group_reset_keys, instructions, sa
         done=done,
         success=success,
         episode_return=done * returns[None, :],
+        nan_actions=nan,
     )
     return state, batch, returns
 

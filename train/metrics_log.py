@@ -2,25 +2,34 @@
 
 from __future__ import annotations
 
+import datetime
 import json
 import math
+import os
 import pathlib
+import warnings
 
 
 class MetricsLog:
+    """Appends one line per update. On resume the lines of updates after the checkpoint (they are redone)
+    are dropped by an atomic rewrite; a run that restarts from scratch keeps the old file beside it
+    (metrics.jsonl.before-<time>). TensorBoard skips updates it already logged before the restart."""
+
     def __init__(self, run_dir, tensorboard: bool = True, resume_from_update: int | None = None):
         self.path = pathlib.Path(run_dir) / "metrics.jsonl"
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        if resume_from_update is not None and self.path.exists():
-            # Drop lines from updates after the checkpoint we resume from (they will be redone).
-            kept = [
-                line
-                for line in self.path.read_text().splitlines()
-                if line.strip() and json.loads(line).get("update", -1) < resume_from_update
-            ]
-            self.path.write_text("".join(line + "\n" for line in kept))
-        elif resume_from_update is None:
-            self.path.write_text("")
+        old = read_metrics(self.path) if self.path.exists() else []
+        self._logged_to_tensorboard = max((r.get("update", -1) for r in old), default=-1)
+        start = resume_from_update or 0
+        if old and start == 0:
+            self._logged_to_tensorboard = -1
+            stamp = datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
+            os.replace(self.path, self.path.with_name(f"{self.path.name}.before-{stamp}"))
+        elif old:
+            kept = [r for r in old if r.get("update", -1) < start]
+            tmp = self.path.with_name(self.path.name + ".tmp")
+            tmp.write_text("".join(json.dumps(r, sort_keys=True) + "\n" for r in kept))
+            os.replace(tmp, self.path)
         self._writer = None
         if tensorboard:
             from tensorboardX import SummaryWriter
@@ -31,11 +40,18 @@ class MetricsLog:
         clean = {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in record.items()}
         with self.path.open("a") as f:
             f.write(json.dumps(clean, sort_keys=True) + "\n")
-        if self._writer is not None:
+        if self._writer is not None and record.get("update", math.inf) > self._logged_to_tensorboard:
             step = int(record.get("env_steps", record.get("update", 0)))
             for key, value in record.items():
                 if isinstance(value, (int, float)) and key not in ("update", "env_steps"):
                     self._writer.add_scalar(key, value, step)
+            self._writer.flush()
+
+    def scalars(self, values: dict, step: int):
+        """TensorBoard-only scalars (e.g. the final test table)."""
+        if self._writer is not None:
+            for key, value in values.items():
+                self._writer.add_scalar(key, value, step)
             self._writer.flush()
 
     def close(self):
@@ -44,10 +60,22 @@ class MetricsLog:
 
 
 def read_metrics(path) -> list[dict]:
+    """The records of a metrics.jsonl (or a run folder); a torn line (a kill mid-write) is skipped with a
+    warning."""
     path = pathlib.Path(path)
     if path.is_dir():
         path = path / "metrics.jsonl"
-    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+    records = []
+    for number, line in enumerate(path.read_text().splitlines(), 1):
+        if not line.strip():
+            continue
+        try:
+            records.append(json.loads(line))
+        except json.JSONDecodeError:
+            warnings.warn(
+                f"{path}:{number}: skipping a torn line (the run was killed mid-write)", RuntimeWarning, stacklevel=2
+            )
+    return records
 
 
 # Metrics that depend only on the numbers (not on wall-clock or the machine).

@@ -1,7 +1,7 @@
 """Batched rollouts: one jitted lax.scan over decisions for every world at once.
 
-Per decision: obs -> policy sample (one chunk) -> env step -> trainer auto-reset.
-Keys are given per world and per step ((T, B, 2) arrays), so the same worlds get
+Per decision: obs -> policy sample (one chunk) -> env step (physics, auto-reset of the worlds that
+ended, one render). Keys are given per world and per step ((T, B, 2) arrays), so the same worlds get
 the same randomness however the batch is sharded over devices.
 """
 
@@ -12,7 +12,6 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from mjx_cdpr.worlds import select_where
 from train.agent import IMAGE_KEYS
 
 POLICY_OBS_KEYS = IMAGE_KEYS + ("proprio", "instruction")
@@ -29,15 +28,11 @@ class Transition(NamedTuple):
     success: jax.Array  # (B,)
     bootstrap_value: jax.Array  # (B,) V(final obs) where truncated, else 0
     episode_return: jax.Array  # (B,) return of the episode that ended here, else 0
+    nan_actions: jax.Array  # (B,) non-finite action entries the env replaced by 0
 
 
 def policy_obs(obs: dict) -> dict:
     return {k: obs[k] for k in POLICY_OBS_KEYS if k in obs}
-
-
-def auto_reset(env, state, done, reset_keys):
-    """Replace the worlds that finished by fresh resets; skips the reset when none did."""
-    return jax.lax.cond(jnp.any(done > 0), lambda: select_where(done, env.reset(reset_keys), state), lambda: state)
 
 
 def world_major(tree):
@@ -54,19 +49,28 @@ def world_keys(key, num_steps: int, num_worlds: int):
     return jax.vmap(lambda t: jax.random.split(jax.random.fold_in(key, t), num_worlds))(jnp.arange(num_steps))
 
 
-def rollout(env, agent, params, state, sample_keys, reset_keys):
-    """Runs T = sample_keys.shape[0] decisions. Returns (final_state, Transition (T, B), last_value (B,))."""
+def rollout(env, agent, params, state, sample_keys, reset_keys, bootstrap_truncation: bool = False):
+    """Runs T = sample_keys.shape[0] decisions. Returns (final_state, Transition (T, B), last_value (B,)).
+
+    `bootstrap_truncation`: also render the final observation of worlds whose episode hit the limit and
+    record its value (a second render and policy forward per decision); otherwise bootstrap_value is 0."""
 
     def step(carry, keys):
         state, running_return = carry
         sample_key, reset_key = keys
         action, log_prob, value = agent.act(params, state.obs, sample_key)
-        next_state = env.step(state, action)
+        if bootstrap_truncation:
+            stepped = env.observe(env.advance(state, action))
+            truncated = stepped.info["truncation"] > 0
+            bootstrap = jax.lax.cond(
+                jnp.any(truncated), lambda: agent.value(params, stepped.obs), lambda: jnp.zeros_like(value)
+            )
+            next_state = env.observe(env.reset_done(stepped, reset_key))
+        else:
+            bootstrap = jnp.zeros_like(value)
+            next_state = env.step(state, action, reset_key)
         done = next_state.done.astype(jnp.float32)
         truncation = next_state.info["truncation"].astype(jnp.float32)
-        bootstrap = jax.lax.cond(
-            jnp.any(truncation > 0), lambda: agent.value(params, next_state.obs), lambda: jnp.zeros_like(value)
-        )
         running_return = running_return + next_state.reward
         transition = Transition(
             obs=policy_obs(state.obs),
@@ -79,8 +83,8 @@ def rollout(env, agent, params, state, sample_keys, reset_keys):
             success=success_of(next_state),
             bootstrap_value=bootstrap * truncation,
             episode_return=running_return * done,
+            nan_actions=next_state.metrics["nan_actions"],
         )
-        next_state = auto_reset(env, next_state, done, reset_key)
         return (next_state, running_return * (1.0 - done)), transition
 
     zeros = jnp.zeros(sample_keys.shape[1], jnp.float32)
@@ -97,4 +101,5 @@ def episode_stats(transitions: Transition) -> dict:
         "success": jnp.sum(transitions.done * transitions.success) / denom,
         "episode_return": jnp.sum(transitions.episode_return) / denom,
         "reward_per_decision": jnp.mean(transitions.reward),
+        "nan_actions": jnp.sum(transitions.nan_actions),
     }

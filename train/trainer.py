@@ -12,13 +12,13 @@ import jax.numpy as jnp
 from flax import nnx
 from jax.sharding import PartitionSpec as P
 
+from mjx_cdpr.batched import BatchedEnv
 from train import grpo as grpo_lib
 from train import ppo as ppo_lib
 from train import sharding
 from train.agent import build_agent
 from train.checkpoint import flat_params
 from train.config import ConfigError
-from train.envs import BatchedEnv
 from train.rollout import episode_stats, rollout, world_keys
 from train.update import make_optimizer, sgd_epochs
 
@@ -32,6 +32,8 @@ def policy_config(cfg, env_cfg, value_head: bool):
     overrides["chunk"] = env_cfg.chunk
     if env_cfg.render:
         overrides["input_size"] = env_cfg.image_size
+    if overrides.get("proprio_dim", 1):  # a proprio token reads the env's whole proprio vector
+        overrides["proprio_dim"] = env_cfg.proprio_size
     if not value_head:
         overrides["value_head"] = False
     try:
@@ -41,28 +43,36 @@ def policy_config(cfg, env_cfg, value_head: bool):
 
 
 def policy_tokenizer(cfg, pcfg):
-    """The tokenizer for a randomly initialised policy: policy.tokenizer's folder, else the built-in one."""
-    from policies import tokenizer_for
+    """The tokenizer for a randomly initialised policy: policy.tokenizer's folder, else the built-in one
+    (with policy.random_weights, the built-in word-level tokenizer whatever the config's vocabulary)."""
+    from policies import build_word_tokenizer, tokenizer_for
     from policies.tokenizer import load_tokenizer
 
     if cfg.policy.tokenizer:
         return load_tokenizer(cfg.policy.tokenizer)
+    if cfg.policy.random_weights:
+        return build_word_tokenizer()  # its ids (< 64) are rows of every config's embedding table
     try:
         return tokenizer_for(pcfg)
     except ValueError:
         raise ConfigError(
             f"policy.name={cfg.policy.name!r} has no built-in tokenizer: set policy.pretrained=<local "
-            "snapshot folder> (weights and tokenizer) or policy.tokenizer=<local tokenizer folder>"
+            "snapshot folder> (weights and tokenizer), or policy.tokenizer=<local tokenizer folder>, or "
+            "policy.random_weights=true (random weights and the word-level tokenizer: for measurement only)"
         ) from None
 
 
-def build_policy(cfg, env_cfg, instructions, value_head: bool = True, make_model=None, tokenizer=None):
-    """(agent, trainable, frozen, policy config) for the run's policy, tokenised over `instructions`.
+def build_policy(cfg, env_cfg, value_head: bool = True, make_model=None, tokenizer=None):
+    """(agent, trainable, frozen, policy config) for the run's policy. Its token table covers every
+    instruction (mjx_cdpr.tasks.INSTRUCTIONS; the directions come first in every instruction set, so
+    the ids of a directions-only env index it too).
 
     The model is policy.pretrained's snapshot (parts it lacks, e.g. the value head, freshly initialised) or a
-    random init. `make_model(policy_config)`: builds the model instead of the random init (the benchmark's
-    fast init); `tokenizer`: used instead of the config's."""
-    from policies import OpenVLAOFT, distribution, prompts
+    random init: with policy.random_weights the fast one (policies.init.random_init: no per-initialiser
+    graphs), announced in the log. `make_model(policy_config)`: builds the model instead of the random init (the
+    benchmark's fast init); `tokenizer`: used instead of the config's."""
+    from mjx_cdpr import tasks
+    from policies import OpenVLAOFT, distribution, prompts, random_init
     from policies.weights import load_pretrained
 
     pcfg = policy_config(cfg, env_cfg, value_head)
@@ -71,10 +81,22 @@ def build_policy(cfg, env_cfg, instructions, value_head: bool = True, make_model
         model, tokenizer = loaded.model, tokenizer or loaded.tokenizer
     else:
         tokenizer = tokenizer or policy_tokenizer(cfg, pcfg)
-        model = make_model(pcfg) if make_model else OpenVLAOFT(pcfg, rngs=nnx.Rngs(cfg.policy.seed))
+        if make_model:
+            model = make_model(pcfg)
+        elif cfg.policy.random_weights:
+            words = "a tokenizer from " + cfg.policy.tokenizer if cfg.policy.tokenizer else "the word-level tokenizer"
+            print(
+                f"[mjx-cdpr-train] WARNING: policy {pcfg.name!r} runs on RANDOM weights with {words} "
+                "(policy.random_weights=true): for measurement only (speed, memory), not for results; "
+                "pass policy.pretrained=<local snapshot folder> to train the real policy",
+                flush=True,
+            )
+            model = random_init(pcfg, cfg.policy.seed)
+        else:
+            model = OpenVLAOFT(pcfg, rngs=nnx.Rngs(cfg.policy.seed))
     agent, trainable, frozen = build_agent(
         model,
-        instructions,
+        tasks.INSTRUCTIONS,
         lambda ins: prompts.tokenize_instructions(tokenizer, ins, cfg.policy.max_prompt_len),
         distribution,
         pcfg.num_images,
@@ -101,9 +123,7 @@ class Trainer:
                     f"grpo episode mode: env.num_worlds / grpo.group_size = {groups} groups must be a "
                     f"multiple of the device count ({self.num_devices})"
                 )
-        self.agent, trainable, frozen, self.policy_cfg = build_policy(
-            cfg, self.env_cfg, self.env.instructions, value_head=not self.is_grpo
-        )
+        self.agent, trainable, frozen, self.policy_cfg = build_policy(cfg, self.env_cfg, value_head=not self.is_grpo)
         self._initial_trainable = jax.device_get(trainable)
         section = cfg.grpo if self.is_grpo else cfg.ppo
         self.section = section
@@ -113,6 +133,7 @@ class Trainer:
         self.ref_trainable = jax.tree.map(jnp.copy, self.trainable) if self.is_grpo else None
         self.opt_state = sharding.replicate(self.optimizer.init(self.trainable), self.mesh)
         self.base_key = jax.random.PRNGKey(cfg.seed)
+        self.init_from = None  # what the run started from (a previous stage's checkpoint), for the tables
         replicated = sharding.replicated(self.mesh)
         self._step = jax.jit(
             self._grpo_step if self.is_grpo else self._ppo_step,
@@ -176,7 +197,9 @@ class Trainer:
         n, t = self.cfg.num_worlds, self.decisions_per_update
 
         def local(params, init_keys, sample_keys, reset_keys):
-            _, transitions, last_value = rollout(env, agent, params, env.reset(init_keys), sample_keys, reset_keys)
+            _, transitions, last_value = rollout(
+                env, agent, params, env.reset(init_keys), sample_keys, reset_keys, self.cfg.ppo.bootstrap_truncation
+            )
             return transitions, last_value
 
         sharded = sharding.shard_worlds(
@@ -253,6 +276,7 @@ class Trainer:
                 "success": jnp.sum(rollout_batch.done * rollout_batch.success) / finished,
                 "episode_return": jnp.sum(rollout_batch.episode_return) / finished,
                 "reward_per_decision": jnp.mean(rollout_batch.reward),
+                "nan_actions": jnp.sum(rollout_batch.nan_actions),
             }
         )
         return trainable, opt_state, metrics

@@ -23,10 +23,11 @@ ppo:
   value_lr: 1.0e-3
   epochs: 4
   minibatches: 4
-  bootstrap_truncation: false   # the policy sees neither the episode start nor the clock (see PPOSection)
 checkpoint:
   every: 6
   keep: 3
 eval:
-  every: 0
-  episodes_per_instruction: 16
+  every: 0                    # no validation: the final table reports the latest checkpoint
+  test_directions: 16         # test scenes per direction (the paper's protocol has 100: mjx-cdpr-eval)
+  test_per_object: 0
+  batch_size: 64

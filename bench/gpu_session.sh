@@ -1,0 +1,77 @@
+#!/usr/bin/env bash
+# The steps of one GPU lease (the device tool's machine), one per call; figures go to $OUT as they come.
+#   1. carry .gpu/site.part.aa:                       bash bench/gpu_session.sh stage
+#      (also measures the bf16 matmul rate, which needs only the image's JAX)
+#   2. at once, carry .gpu/site.part.ab .gl:          bash bench/gpu_session.sh bench
+#   3. on the warm machine:                           bash bench/gpu_session.sh recipe [max_seconds]
+#   4. on the warm machine:                           bash bench/gpu_session.sh all [max_seconds]
+# Extra overrides per config: ARGS_gpu="num_updates=30" ARGS_gpu_grpo="..." (names with _ for -).
+# .gpu/ comes from ../shared/tools/gpu-bundle.sh (two parts: one transfer each); .gl holds the EGL
+# loader debs (device README).
+# Runs live in /tmp/runs on the machine, so a stopped recipe resumes there in the next call.
+set -uo pipefail
+step=${1:?stage|bench|recipe|all}
+limit=${2:-560}
+out=${OUT:-/tmp/out}
+mkdir -p "$out"
+
+setup() {
+  if [ ! -d /tmp/site ]; then
+    cat /tmp/stage/site.part.aa .gpu/site.part.ab | xz -d -T0 | tar x -C /tmp || exit 3
+  fi
+  for f in .gl/*.deb; do dpkg -x "$f" /; done
+  ldconfig
+  export PYTHONPATH=/tmp/site:$PWD MUJOCO_GL=egl XLA_PYTHON_CLIENT_PREALLOCATE=false PYTHONUNBUFFERED=1
+  export JAX_COMPILATION_CACHE_DIR=/tmp/jaxcache JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS=2
+}
+
+pack_run() {  # what a run leaves worth keeping, without the optimiser state: $1 run dir, $2 archive
+  local run=$1
+  (cd "$(dirname "$run")" && tar cJf "$2" --exclude='train_state' --exclude='tensorboard' \
+      "$(basename "$run")/config.json" "$(basename "$run")/metrics.jsonl" "$(basename "$run")/eval" \
+      "$(basename "$run")/checkpoints/best" 2>/dev/null || true)
+}
+
+case $step in
+  stage)
+    mkdir -p /tmp/stage && cp .gpu/site.part.aa /tmp/stage/
+    nvidia-smi --query-gpu=name,memory.total,driver_version,clocks.sm,clocks.max.sm --format=csv | tee "$out/gpu.txt"
+    python3 -c 'import jax; print(jax.__version__, jax.devices())' | tee -a "$out/gpu.txt"
+    # The matmul part needs only the image's JAX: the card's bf16 rate, the denominator of MFU.
+    python3 -c "from pathlib import Path; from train.bench.results import Results; \
+from train.bench.common import default_sizes; from train.bench.matmul import bench_matmul; \
+r = Results(Path('$out'), 'gpu', 'matmul'); bench_matmul(r, default_sizes(True)); r.finalize()" 2>&1 | tail -3
+    ;;
+  bench)
+    setup
+    nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv | tee "$out/gpu.txt"
+    git log -1 --format=%H 2>/dev/null | tee -a "$out/gpu.txt"
+    parts=${BENCH_PARTS:-matmul,baseline,iteration}
+    configs=${BENCH_CONFIGS:-bench/configs/gpu-2026-12-13.yaml,gpu,gpu_grpo}
+    python3 -m train.bench --parts "$parts" --iteration-configs "$configs" --image-sizes 64 --out "$out" \
+      --tag "${BENCH_TAG:-iteration}" \
+      2>&1 | grep -v "Warp CUDA\|absl" | tee "$out/bench.log"
+    tar cJf "$out/warp-cache.tar.xz" -C /root/.cache warp 2>/dev/null
+    ;;
+  recipe|all)
+    setup
+    if [ "$step" = recipe ]; then plan=(gpu gpu_grpo); else plan=(gpu_all); fi
+    prev=""
+    for name in "${plan[@]}"; do
+      extra=()
+      [ -n "$prev" ] && extra=(--init-from "/tmp/runs/$prev")
+      var="ARGS_${name//-/_}"
+      read -r -a more <<< "${!var:-}"
+      extra+=("${more[@]}")
+      start=$(date +%s)
+      timeout "$limit" python3 -m train.cli "$name" "out_dir=/tmp/runs/$name" log.progress=false "${extra[@]}" \
+        2>&1 | grep -v "Warp CUDA\|absl\|read only" | tee -a "$out/$step.log"
+      echo "[gpu_session] $name: $(( $(date +%s) - start )) s wall" | tee -a "$out/$step.log"
+      limit=$(( limit - ($(date +%s) - start) ))
+      pack_run "/tmp/runs/$name" "$out/$name.tar.xz"
+      prev=$name
+      [ "$limit" -le 30 ] && break
+    done
+    [ -f "$out/warp-cache.tar.xz" ] || tar cJf "$out/warp-cache.tar.xz" -C /root/.cache warp 2>/dev/null
+    ;;
+esac

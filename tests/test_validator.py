@@ -1,0 +1,188 @@
+"""The validator (train/validator.py, train/report.py): Wilson intervals, disjoint scene streams, the
+richer per-instruction metrics on scripted policies whose answers are known, and the paper's Table 1."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from mjx_cdpr import EnvConfig, tasks
+from mjx_cdpr.batched import BatchedEnv
+from train import report
+from train.validator import Validator, oracle_actions, summarize, summarize_episodes, wilson_interval
+
+N = 16
+
+
+@pytest.mark.parametrize(
+    "k, n, lo, hi",
+    [  # published 95% Wilson score intervals (e.g. Newcombe 1998, Table I; any Wilson calculator)
+        (0, 10, 0.0, 0.2775),
+        (10, 10, 0.7225, 1.0),
+        (39, 400, 0.0721, 0.1305),
+        (52, 100, 0.4232, 0.6154),
+        (1, 2, 0.0945, 0.9055),
+    ],
+)
+def test_wilson_interval_matches_published_values(k, n, lo, hi):
+    got = wilson_interval(k, n)
+    np.testing.assert_allclose(got, (lo, hi), atol=6e-5)
+
+
+def test_wilson_interval_needs_episodes():
+    with pytest.raises(ValueError, match="at least one episode"):
+        wilson_interval(0, 0)
+
+
+@pytest.fixture(scope="module")
+def state_env():
+    """Warp physics, no rendering, all twelve instructions: what the validator steps on the CPU."""
+    return EnvConfig(impl="warp", render=False, instructions="all", domain_randomization=False)
+
+
+def test_scene_streams_are_disjoint_even_for_the_same_keys(state_env):
+    """Training, validation and test scenes differ even when the same raw keys reach each split: the split's
+    stream is folded into every reset, so no test scene can be seen in training or validation."""
+    env = BatchedEnv(state_env, N)
+    keys = jax.random.split(jax.random.PRNGKey(0), N)
+    instructions = jnp.arange(N) % 12
+    reset = jax.jit(env.reset_with)
+    scenes = {
+        split: reset(keys, instructions, jnp.int32(state_env.stream_of(split))).pipeline_state.scene
+        for split in ("train", "val", "test")
+    }
+    again = reset(keys, instructions, jnp.int32(state_env.stream_of("test"))).pipeline_state.scene
+    np.testing.assert_array_equal(np.asarray(again.ee_start), np.asarray(scenes["test"].ee_start))
+
+    def fingerprints(scene):
+        return {
+            tuple(np.round(np.concatenate([e, p.ravel()]), 6))
+            for e, p in zip(np.asarray(scene.ee_start), np.asarray(scene.object_pos))
+        }
+
+    test, val, train = (fingerprints(scenes[s]) for s in ("test", "val", "train"))
+    assert len(test) == N and not (test & (train | val)) and not (val & train)
+    assert env.stream == state_env.train_stream  # the trainer's env resets from the training stream
+    assert len({state_env.train_stream, state_env.val_stream, state_env.test_stream}) == 3
+
+
+# Scripted policies (privileged state), one compiled runner: params picks the policy.
+ORACLE, OVERSHOOT, WRONG_OBJECT = 0, 1, 2
+
+
+def _towards(state, point, chunk):
+    priv = state.info["privileged"]
+    delta = point[:, :2] - priv["tool_pos"][:, :2]
+    xy = jnp.clip(delta / (0.015 * chunk), -0.9, 0.9)
+    action = jnp.concatenate([xy, jnp.zeros((xy.shape[0], 3))], axis=-1)
+    return jnp.broadcast_to(action[:, None, :], (xy.shape[0], chunk, 5))
+
+
+def scripted(chunk):
+    def act(params, state, key):
+        del key
+        priv = state.info["privileged"]
+        target, start = priv["target_pos"], priv["start_pos"]
+        # Overshoot: through the target to 0.15 m beyond it, on the line from the start.
+        away = target[:, :2] - start[:, :2]
+        away = away / jnp.maximum(jnp.linalg.norm(away, axis=-1, keepdims=True), 1e-6)
+        beyond = target.at[:, :2].add(0.15 * away)
+        # Wrong object: the first object of the scene that is not the target.
+        is_target = priv["object_ids"] == tasks.instruction_object(priv["instruction"])[:, None]
+        other = jnp.argmax((priv["object_ids"] >= 0) & ~is_target, axis=-1)
+        wrong = jnp.take_along_axis(priv["object_pos"], other[:, None, None], axis=1)[:, 0]
+        return jnp.select(
+            [params == ORACLE, params == OVERSHOOT],
+            [oracle_actions(state, chunk), _towards(state, beyond, chunk)],
+            _towards(state, wrong, chunk),
+        )
+
+    return act
+
+
+@pytest.fixture(scope="module")
+def scripted_validator(state_env):
+    return Validator(state_env.replace(episode_decisions=4), scripted(state_env.chunk), N)
+
+
+def _objects(validator, policy):
+    episodes = validator.run(jnp.int32(policy), "val", directions=0, per_object=2, seed=3)
+    return summarize_episodes(episodes, validator.instructions), episodes
+
+
+def test_oracle_succeeds_and_stays(scripted_validator):
+    table, _ = _objects(scripted_validator, ORACLE)
+    summary = summarize(table)
+    assert summary["move_to_object"]["rate"] >= 75.0, table
+    assert summary["move_to_object"]["final"]["rate"] >= 75.0, table
+    for name, row in table.items():
+        assert row["nearest_object"][name[len("move to ") :]] >= 1, (name, row["nearest_object"])
+
+
+def test_overshoot_counts_as_first_passage_but_not_at_the_end(scripted_validator):
+    table, episodes = _objects(scripted_validator, OVERSHOOT)
+    summary = summarize(table)["move_to_object"]
+    assert summary["rate"] >= 75.0 and summary["final"]["rate"] <= 25.0, table
+    assert np.median(episodes.fields["closest"]) < 0.05 < np.median(episodes.fields["final_distance"])
+
+
+def test_going_to_the_wrong_object_shows_in_the_nearest_object_counts(scripted_validator):
+    table, episodes = _objects(scripted_validator, WRONG_OBJECT)
+    assert summarize(table)["move_to_object"]["rate"] <= 25.0, table
+    correct = sum(row["nearest_object"][name[len("move to ") :]] for name, row in table.items())
+    assert correct <= 0.25 * len(episodes), table
+
+
+def test_pushed_metric_counts_only_objects_other_than_the_target():
+    """The push measure on known end states: the target's own displacement does not count."""
+    from train.validator import _end_metrics
+
+    cfg = EnvConfig(impl="jax", render=False)
+    ids = jnp.array([[0, 3, -1]])
+    start = jnp.array([[[0.1, 0.1, 0.2], [0.2, -0.1, 0.2], [0.0, 0.0, 0.0]]])
+    moved = start.at[0, 0, 0].add(0.10).at[0, 1, 1].add(0.03)  # the target 10 cm, the other object 3 cm
+    priv = {
+        "instruction": jnp.array([4]),  # move to apple (object 0)
+        "tool_pos": jnp.array([[0.2, -0.13, 0.4]]),
+        "start_pos": jnp.array([[0.0, 0.0, 0.4]]),
+        "target_pos": moved[:, 0],
+        "object_ids": ids,
+        "object_pos": moved,
+        "object_start_pos": start,
+    }
+
+    class S:
+        info = {"privileged": priv}
+
+    _, _, nearest, pushed = _end_metrics(cfg, S)
+    np.testing.assert_allclose(pushed, [0.03], atol=1e-6)
+    np.testing.assert_array_equal(nearest, [3])
+
+
+def test_table1_from_two_reports_with_deltas_and_sources():
+    def fake(rates, objects=None):
+        table = {
+            name: {"successes": r, "episodes": 100, "rate": float(r), "ci95": [r - 5.0, r + 5.0]}
+            for name, r in zip(tasks.DIRECTIONS, rates)
+        }
+        summary = {"direction_mean": float(np.mean(rates)), "direction_pooled_ci95": [1.0, 2.0]}
+        if objects is not None:
+            summary["move_to_object"] = {"successes": objects, "episodes": 400, "rate": objects / 4, "ci95": [0.0, 1.0]}
+        return {
+            "per_instruction": table,
+            "run": "r",
+            "checkpoint": "best (update 9)",
+            "split": "test",
+            "seed": 1,
+            **summary,
+        }
+
+    table = report.table1(fake([90, 92, 94, 96]), fake([98, 98, 98, 98], objects=200))
+    rows = {r["instruction"]: r for r in table["rows"]}
+    assert rows["move left"]["ppo"]["delta_vs_paper_pp"] == pytest.approx(90 - 17.0)
+    assert rows["mean"]["ppo->grpo"]["delta_vs_paper_pp"] == pytest.approx(98 - 53.5)
+    assert rows["move to <object>"]["ppo->grpo"]["delta_vs_paper_pp"] == pytest.approx(50 - 9.75)
+    assert rows["move to <object>"]["ppo"] is None
+    assert table["sources"]["ppo"]["checkpoint"] == "best (update 9)"
+    md = report.table1_markdown(table)
+    assert "| Move left | 90.00 [85.0, 95.0] (90/100) | 17.00 | +73.00 |" in md

@@ -1,0 +1,143 @@
+"""mjx-cdpr-bench: the benchmark's command line. Each part is its own module of train.bench."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+from train.bench.common import POLICIES, default_sizes, device_name
+from train.bench.results import Results, combine
+
+PARTS = ("matmul", "baseline", "physics", "render", "policy", "update", "iteration")
+IMPLS = ("warp", "jax")
+
+
+def _ints(text: str) -> tuple[int, ...]:
+    try:
+        values = tuple(int(v) for v in text.split(",") if v)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated integers, got {text!r}") from None
+    if not values or min(values) < 1:
+        raise argparse.ArgumentTypeError(f"expected positive integers, got {text!r}")
+    return values
+
+
+def _choices(allowed: tuple[str, ...]) -> Callable[[str], tuple[str, ...]]:
+    def parse(text: str) -> tuple[str, ...]:
+        values = tuple(v for v in text.split(",") if v)
+        unknown = [v for v in values if v not in allowed]
+        if unknown or not values:
+            raise argparse.ArgumentTypeError(f"unknown {unknown or text!r}; choose from {', '.join(allowed)}")
+        return values
+
+    return parse
+
+
+def parse_args(argv: list[str] | None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(
+        prog="mjx-cdpr-bench",
+        description=__doc__ + "\n\n" + (sys.modules["train.bench"].__doc__ or ""),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("--parts", type=_choices(PARTS), default=PARTS, help=f"comma list of {PARTS}")
+    p.add_argument("--impls", type=_choices(IMPLS), default=IMPLS)
+    p.add_argument("--worlds", type=_ints, help="world counts for physics")
+    p.add_argument(
+        "--iteration-configs",
+        help="comma list of training configs (names or .yaml paths) whose iteration to time "
+        "(default on a GPU: gpu, gpu_grpo and bench/configs/gpu-2026-12-13.yaml)",
+    )
+    p.add_argument(
+        "--devices",
+        type=_ints,
+        help="device counts for the iteration's data-parallel scaling (default: 1); each runs the config's "
+        "worlds on every device",
+    )
+    p.add_argument("--render-worlds", type=_ints, help="world counts for rendering")
+    p.add_argument("--image-sizes", type=_ints, help="camera resolutions (px)")
+    p.add_argument("--policies", type=_choices(POLICIES), help="policy configs")
+    p.add_argument("--batch-sizes", type=_ints, help="policy/update batch sizes")
+    p.add_argument("--decisions", type=_ints, help="decisions per timed call (scan length)")
+    p.add_argument("--out", type=Path, default=Path("bench/results"), help="output folder")
+    p.add_argument("--tag", default="", help="suffix for the output file names")
+    p.add_argument(
+        "--combine",
+        type=Path,
+        nargs="+",
+        metavar="JSON",
+        help="merge saved result files of one device (e.g. a run and its baseline) into one table",
+    )
+    p.add_argument(
+        "--no-baseline-render",
+        action="store_true",
+        help="baseline: step C MuJoCo only, skip the mujoco.Renderer (OpenGL) frames",
+    )
+    p.add_argument("overrides", nargs="*", help="dotted overrides for the iteration's configs (key=value)")
+    return p.parse_intermixed_args(argv)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    if args.combine:
+        res = combine(args.combine, args.out, args.tag)
+        print(f"[bench] wrote {res.json_path} and {res.md_path}")
+        return 0
+    import jax
+
+    from mjx_cdpr.rendering import quiet_warp
+    from train.bench import baseline, iteration, matmul, policy, sim
+
+    quiet_warp()
+    on_gpu = jax.devices()[0].platform == "gpu"
+    sizes = default_sizes(on_gpu)
+    overrides = {
+        "worlds": args.worlds,
+        "render_worlds": args.render_worlds,
+        "image_sizes": args.image_sizes,
+        "policies": args.policies,
+        "batch_sizes": args.batch_sizes,
+        "decisions": args.decisions[0] if args.decisions else None,
+        "device_counts": args.devices,
+    }
+    if max(args.devices or (1,)) > jax.device_count():
+        raise SystemExit(f"--devices {args.devices}: this process sees {jax.device_count()} device(s)")
+    sizes = dataclasses.replace(sizes, **{k: v for k, v in overrides.items() if v is not None})
+    if args.iteration_configs:
+        configs = tuple(c for c in args.iteration_configs.split(",") if c)
+    else:
+        configs = iteration.GPU_CONFIGS if on_gpu else ("cpu",)
+    config_overrides = tuple(args.overrides) or (() if on_gpu else iteration.CPU_OVERRIDES)
+    res = Results(args.out, device_name(), args.tag)
+    print(f"[bench] {res.meta['device']}: parts {','.join(args.parts)}; writing {res.json_path}", flush=True)
+    matmul_rate = None
+    failed: list[str] = []
+    for part in args.parts:
+        t0 = time.perf_counter()
+        try:
+            if part == "matmul":
+                matmul_rate = matmul.bench_matmul(res, sizes)
+            elif part == "baseline":
+                baseline.bench_baseline(res, sizes, render=not args.no_baseline_render)
+            elif part == "physics":
+                sim.bench_physics(res, sizes, args.impls)
+            elif part == "render":
+                sim.bench_render(res, sizes)
+            elif part == "policy":
+                policy.bench_policy(res, sizes, matmul_rate)
+            elif part == "update":
+                policy.bench_update(res, sizes, matmul_rate)
+            elif part == "iteration":
+                iteration.bench_iteration(res, sizes, matmul_rate, configs, config_overrides)
+        except Exception as err:  # keep the other parts' figures; say what broke
+            res.note(f"part {part} failed: {type(err).__name__}: {str(err)[:400]}")
+            failed.append(part)
+        print(f"[bench] part {part} took {time.perf_counter() - t0:.1f} s", flush=True)
+    res.finalize()
+    print(f"[bench] wrote {res.json_path} and {res.md_path}")
+    if failed:
+        print(f"[bench] parts that failed: {', '.join(failed)}", file=sys.stderr)
+    return 1 if failed else 0

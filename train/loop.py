@@ -1,0 +1,345 @@
+"""The training loop as a library: updates, logging, checkpoints, validation and the final test table.
+
+API:
+    fit(cfg, *, init_from=None, resume=True, mesh=None, base_env_factory=None, on_update=None,
+        quiet=False, trainer=None, final_eval=True) -> {"run_dir", "records", "trainer", "start", "test"}
+    init_from_checkpoint(trainer, run_or_checkpoint_dir) -> meta of the loaded checkpoint
+    evaluation(trainer, cache) -> Validator for the run's policy (compiled once per run)
+
+Checkpoints are selected on validation scenes (eval.every > 0: `val_success` every eval.every updates
+and after the last; the best is kept under checkpoints/best). The final table runs the selected
+checkpoint on test scenes (eval/test.json, eval/test.md), with the trainer's model, env and compiled
+validator still in memory. `--init-from RUN` starts from RUN's selected checkpoint (best, else latest).
+"""
+
+from __future__ import annotations
+
+import json
+import pathlib
+import time
+
+from train import checkpoint as ckpt
+from train.config import ConfigError
+from train.metrics_log import MetricsLog
+from train.rundir import claim_run_dir, discard_run
+from train.sharding import replicate
+
+
+def init_from_checkpoint(trainer, init_from):
+    """Loads LoRA / action head / log-std (everything the new model trains) from a previous stage."""
+    import numpy as np
+
+    path = pathlib.Path(init_from)
+    if not path.exists():
+        raise FileNotFoundError(f"--init-from {init_from}: no such directory")
+    flat, meta = ckpt.load_params(path, prefer="best")
+    trainable = ckpt.unflat_params(trainer.trainable, flat)
+    want = meta.get("frozen_fingerprint")
+    have = ckpt.fingerprint(trainer.frozen)
+    if want is not None and not np.isclose(want, have, rtol=1e-5):
+        raise ValueError(
+            f"--init-from {init_from}: its frozen base (fingerprint {want:.6g}) differs from this run's "
+            f"({have:.6g}); use the same policy.name / policy.seed / pretrained weights"
+        )
+    trainer.set_trainable(trainable, as_reference=True)
+    return meta
+
+
+def evaluation(trainer, cache: dict):
+    """The run's Validator: all twelve instructions when the run trains on them or evaluates objects."""
+    from train.validator import Validator, learned_policy
+
+    if "validator" not in cache:
+        cfg = trainer.cfg
+        env_cfg = trainer.env_cfg.replace(instructions="all")
+        n = cfg.eval.episodes_per_instruction
+        batch = min(cfg.eval.batch_size, n * len(env_cfg_instructions(env_cfg)))
+        cache["validator"] = Validator(env_cfg, learned_policy(trainer.agent), batch, trainer.base_env_factory)
+    return cache["validator"]
+
+
+def env_cfg_instructions(env_cfg):
+    from mjx_cdpr.tasks import instruction_set
+
+    return instruction_set(env_cfg.instructions)
+
+
+def _per_object(cfg) -> int:
+    """Validation covers what the run trains on (checkpoints are selected on it)."""
+    return cfg.eval.episodes_per_object if cfg.env_config().instructions == "all" else 0
+
+
+def validate(trainer, cache: dict) -> dict:
+    """val_success (the mean over episodes) and val/<instruction> rates, on the validation stream."""
+    from train.validator import summarize, summarize_episodes
+
+    cfg = trainer.cfg
+    validator = evaluation(trainer, cache)
+    episodes = validator.run(
+        (trainer.trainable, trainer.frozen),
+        "val",
+        directions=cfg.eval.episodes_per_instruction,
+        per_object=_per_object(cfg),
+        seed=cfg.eval.seed,
+    )
+    table = summarize_episodes(episodes, validator.instructions)
+    out = {"val_success": float(episodes.fields["success"].mean())}
+    out.update({f"val/{name}": row["rate"] / 100.0 for name, row in table.items()})
+    summary = summarize(table)
+    if summary.get("direction_mean") is not None:
+        out["val/direction_mean"] = summary["direction_mean"] / 100.0
+    if "move_to_object" in summary:
+        out["val/move_to_object"] = summary["move_to_object"]["rate"] / 100.0
+    return out
+
+
+def test_table(trainer, cache: dict, checkpoint: str, log=None) -> dict:
+    """The paper's protocol on test scenes for the trainer's current parameters -> eval/test.{json,md}."""
+    from train import report as report_lib
+    from train.validator import summarize, summarize_episodes
+
+    cfg = trainer.cfg
+    validator = evaluation(trainer, cache)
+    directions = cfg.eval.test_directions
+    per_object = cfg.eval.test_per_object
+    episodes = validator.run(
+        (trainer.trainable, trainer.frozen),
+        "test",
+        directions=directions,
+        per_object=per_object,
+        seed=cfg.eval.seed,
+        progress=cfg.log.progress,
+    )
+    table = summarize_episodes(episodes, validator.instructions)
+    summary = summarize(table)
+    policy = trainer.policy_cfg
+    seen = ["instruction"]
+    if trainer.env_cfg.render:
+        seen.insert(0, f"two {trainer.env_cfg.image_size} px RGB cameras")
+    if policy.proprio_dim:
+        seen.append("privileged target offset + proprio" if trainer.env_cfg.privileged_obs else "proprio")
+    meta = {
+        "label": f"{cfg.stage.upper()} {policy.name}",
+        "run": str(pathlib.Path(cfg.out_dir)),
+        "stage": cfg.stage,
+        "split": "test",
+        "seed": cfg.eval.seed,
+        "checkpoint": checkpoint,
+        "observation": " + ".join(seen),
+        "init_from": trainer.init_from,
+    }
+    result = report_lib.run_report(table, summary, meta)
+    out_dir = pathlib.Path(cfg.out_dir) / "eval"
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "test.json").write_text(json.dumps(result, indent=2))
+    (out_dir / "test.md").write_text(report_lib.run_markdown(result))
+    report_lib.plot_learning_curve(pathlib.Path(cfg.out_dir) / "metrics.jsonl", out_dir / "learning_curve.png")
+    if log is not None:
+        scalars = {f"test/{name}": row["rate"] / 100.0 for name, row in table.items()}
+        if summary.get("direction_mean") is not None:
+            scalars["test/direction_mean"] = summary["direction_mean"] / 100.0
+        if "move_to_object" in summary:
+            scalars["test/move_to_object"] = summary["move_to_object"]["rate"] / 100.0
+        log.scalars(scalars, step=trainer.env_steps_per_update * cfg.num_updates)
+    return result
+
+
+def fit(
+    cfg,
+    *,
+    init_from=None,
+    resume: bool = True,
+    mesh=None,
+    base_env_factory=None,
+    on_update=None,
+    quiet: bool = False,
+    trainer=None,
+    final_eval: bool = True,
+):
+    """Runs cfg.num_updates updates (resuming when possible), then the test table of the selected
+    checkpoint. `trainer`: an already built (and compiled) Trainer for the same config to reuse; its
+    parameters are re-initialised or restored exactly as a fresh one's would be."""
+    from train.trainer import Trainer
+
+    if init_from is not None and not pathlib.Path(init_from).exists():
+        raise FileNotFoundError(f"--init-from {init_from}: no such directory")
+    run_dir = pathlib.Path(cfg.out_dir)
+    if not resume:
+        discard_run(run_dir, init_from)
+    if cfg.stage == "grpo" and init_from is None and not (run_dir / "checkpoints" / "latest").exists():
+        raise ConfigError("stage grpo continues a PPO run: pass --init-from <ppo run dir>")
+    claim_run_dir(run_dir, init_from)
+    (run_dir / "config.json").write_text(json.dumps(cfg.to_dict(), indent=2))
+    if trainer is None:
+        trainer = Trainer(cfg, mesh=mesh, base_env_factory=base_env_factory)
+    else:
+        trainer.reinitialize()
+    start = 0
+    restored = ckpt.restore_latest(run_dir / "checkpoints", trainer.trainable, trainer.opt_state) if resume else None
+    init_meta = None
+    if restored is not None:
+        update, trainable, opt_state, meta = restored
+        _check_resumable(cfg, trainer, meta, run_dir)
+        trainer.set_trainable(trainable, opt_state)
+        if cfg.stage == "grpo" and meta.get("reference_from"):
+            ref_flat, _ = ckpt.load_params(meta["reference_from"], prefer="best")
+            trainer.ref_trainable = replicate(ckpt.unflat_params(trainer.trainable, ref_flat), trainer.mesh)
+        trainer.init_from = meta.get("init_from_checkpoint")
+        start = update + 1
+    elif init_from is not None:
+        init_meta = init_from_checkpoint(trainer, init_from)
+        trainer.init_from = f"{pathlib.Path(init_from).absolute()} update {init_meta.get('update')}"
+    log = MetricsLog(run_dir, cfg.log.tensorboard, resume_from_update=start if restored is not None else None)
+    saver = ckpt.Checkpointer(run_dir / "checkpoints", keep=cfg.checkpoint.keep)
+    meta = {
+        **_run_settings(cfg),
+        "frozen_fingerprint": ckpt.fingerprint(trainer.frozen),
+        "reference_from": str(pathlib.Path(init_from).absolute()) if init_from else None,
+        "init_from_checkpoint": trainer.init_from,
+    }
+    if restored is not None:
+        meta["reference_from"] = restored[3].get("reference_from")
+    progress = None
+    if cfg.log.progress and not quiet:
+        from tqdm import tqdm
+
+        progress = tqdm(total=cfg.num_updates, initial=start, desc=f"{cfg.stage} {run_dir.name}", unit="update")
+    records, eval_cache, test = [], {}, None
+    began_run = time.perf_counter()
+    try:
+        for update in range(start, cfg.num_updates):
+            began = time.perf_counter()
+            metrics = trainer.step(update)
+            elapsed = time.perf_counter() - began
+            _stop_if_not_finite(update, metrics, trainer.trainable)
+            record = {
+                "update": update,
+                "stage": cfg.stage,
+                "env_steps": (update + 1) * trainer.env_steps_per_update,
+                **metrics,
+                "update_time": elapsed,
+                "sps": trainer.env_steps_per_update * cfg.env_config().chunk / elapsed,
+                "wall_time": time.perf_counter() - began_run,
+            }
+            out_of_time = cfg.max_minutes > 0 and time.perf_counter() - began_run > 60 * cfg.max_minutes
+            last = update == cfg.num_updates - 1 or out_of_time
+            if out_of_time and not quiet:
+                print(
+                    f"[{cfg.stage} {run_dir.name}] max_minutes={cfg.max_minutes} reached after update {update + 1}; "
+                    "stopping (re-run with a larger max_minutes to continue)",
+                    flush=True,
+                )
+            if cfg.eval.every and ((update + 1) % cfg.eval.every == 0 or last):
+                record.update(validate(trainer, eval_cache))
+            log.write(record)
+            records.append(record)
+            if (update + 1) % cfg.checkpoint.every == 0 or last:
+                saver.save(
+                    update,
+                    trainer.trainable,
+                    trainer.opt_state,
+                    dict(meta, update=update, metrics=_jsonable(record)),
+                    val_success=record.get("val_success"),
+                )
+            if progress is not None:
+                progress.set_postfix(
+                    success=f"{record['success']:.2f}",
+                    ret=f"{record['episode_return']:.2f}",
+                    sps=f"{record['sps']:.0f}",
+                )
+                progress.update(1)
+            elif not quiet:  # a log file instead of a terminal: one line per update
+                val = f" val_success {record['val_success']:.3f}" if "val_success" in record else ""
+                print(
+                    f"[{cfg.stage} {run_dir.name}] update {update + 1}/{cfg.num_updates}: success "
+                    f"{record['success']:.3f} return {record['episode_return']:.3f} sps {record['sps']:.0f} "
+                    f"({elapsed:.2f} s){val}",
+                    flush=True,
+                )
+            if on_update is not None:
+                on_update(update)
+            if out_of_time:
+                break
+        done_before = start >= cfg.num_updates and (run_dir / "eval" / "test.json").exists()
+        if final_eval and done_before:  # a finished run resumed: its table stands
+            test = json.loads((run_dir / "eval" / "test.json").read_text())
+        elif final_eval:
+            test = _final_test(trainer, cfg, run_dir, eval_cache, log)
+    finally:
+        if progress is not None:
+            progress.close()
+        saver.close()
+        log.close()
+    return {"run_dir": str(run_dir), "records": records, "trainer": trainer, "start": start, "test": test}
+
+
+def _final_test(trainer, cfg, run_dir, cache, log) -> dict:
+    """Test table of the checkpoint selected on validation scenes (the latest when nothing was validated)."""
+    flat, meta = ckpt.load_params(run_dir / "checkpoints", prefer="best")
+    which = meta["selected"]
+    if which == "best":
+        current = trainer.trainable
+        trainer.set_trainable(ckpt.unflat_params(current, flat), trainer.opt_state)
+    label = f"{which} (update {meta.get('update')}" + (
+        f", val_success {meta['metrics'].get('val_success'):.3f})" if which == "best" else ")"
+    )
+    return test_table(trainer, cache, label, log)
+
+
+class NonFiniteError(RuntimeError):
+    """An update produced NaN/Inf: the run stops before anything of it is checkpointed."""
+
+
+def _stop_if_not_finite(update: int, metrics: dict, trainable) -> None:
+    import math
+
+    import jax
+    import jax.numpy as jnp
+
+    bad = [
+        k for k in ("loss", "grad_norm", "policy_loss", "value_loss") if k in metrics and not math.isfinite(metrics[k])
+    ]
+    leaves = ckpt.flat_params(trainable)
+    finite = jax.device_get({name: jnp.all(jnp.isfinite(value)) for name, value in leaves.items()})
+    first = next((name for name in leaves if not bool(finite[name])), None)
+    if bad or first is not None:
+        what = ", ".join(f"{k}={metrics[k]}" for k in bad) or "loss finite"
+        where = f"; first non-finite parameter: {first}" if first else ""
+        raise NonFiniteError(
+            f"update {update}: non-finite values ({what}{where}); nothing of this update was checkpointed, "
+            "the run resumes from its last checkpoint (lower ppo.lr / grpo.lr, or check the env's nan_actions)"
+        )
+
+
+def _run_settings(cfg) -> dict:
+    """What a checkpoint must share with the config that resumes it."""
+    env = cfg.env_config()
+    return {
+        "stage": cfg.stage,
+        "policy": cfg.policy.name,
+        "policy_seed": cfg.policy.seed,
+        "policy_overrides": json.loads(json.dumps(cfg.policy.overrides)),
+        "pretrained": cfg.policy.pretrained,
+        "image_size": env.image_size,
+        "render": env.render,
+        "privileged_obs": env.privileged_obs,
+    }
+
+
+def _check_resumable(cfg, trainer, meta: dict, run_dir) -> None:
+    import numpy as np
+
+    want = _run_settings(cfg)
+    differ = [f"{k}: checkpoint {meta[k]!r}, config {v!r}" for k, v in want.items() if k in meta and meta[k] != v]
+    have, saved = ckpt.fingerprint(trainer.frozen), meta.get("frozen_fingerprint")
+    if saved is not None and not np.isclose(saved, have, rtol=1e-5):
+        differ.append(f"frozen base fingerprint: checkpoint {saved:.6g}, config {have:.6g}")
+    if differ:
+        raise ConfigError(
+            f"{run_dir}: its checkpoint belongs to another configuration ({'; '.join(differ)}): "
+            "resume with the same settings, or start over with --no-resume (the old run is moved aside)"
+        )
+
+
+def _jsonable(record):
+    return {k: v for k, v in record.items() if isinstance(v, (int, float, str))}

@@ -1,0 +1,86 @@
+"""Run directories: the trainer writes only into folders it made, and never deletes one.
+
+API:
+    MARKER                              the file that marks a folder as a mjx-cdpr-train run.
+    claim_run_dir(run_dir, init_from=None) -> Path   checks, creates and marks the run folder.
+    discard_run(run_dir, init_from=None) -> Path     `--no-resume`: moves a run aside to
+                                                     <name>.old-<timestamp> (returned) and says so.
+Refused with one line (ConfigError): the filesystem root, the home folder, the working directory and
+its parents, a folder that holds the --init-from run, a file, and a non-empty folder that is not a run.
+"""
+
+from __future__ import annotations
+
+import datetime
+import os
+import pathlib
+
+from train.config import ConfigError
+
+MARKER = ".mjx-cdpr-run"
+
+
+def _protected(path: pathlib.Path) -> str | None:
+    cwd = pathlib.Path.cwd().resolve()
+    home = pathlib.Path.home().resolve()
+    if path == pathlib.Path(path.anchor):
+        return "the filesystem root"
+    if path == home:
+        return "the home folder"
+    if path == cwd or path in cwd.parents:
+        return "the working directory or one of its parents"
+    return None
+
+
+def _is_run(path: pathlib.Path) -> bool:
+    # Runs made before the marker existed hold a config.json and a checkpoints/ folder.
+    return (path / MARKER).exists() or ((path / "config.json").is_file() and (path / "checkpoints").is_dir())
+
+
+def _check(run_dir, init_from) -> pathlib.Path:
+    path = pathlib.Path(run_dir).expanduser().resolve()
+    why = _protected(path)
+    if why:
+        raise ConfigError(f"out_dir={run_dir!r} is {why}: give a folder of its own, e.g. out_dir=runs/my_run")
+    if path.exists() and not path.is_dir():
+        raise ConfigError(f"out_dir={run_dir!r} is a file, not a folder")
+    if init_from is not None:
+        source = pathlib.Path(init_from).expanduser().resolve()
+        if source == path or path in source.parents:
+            raise ConfigError(
+                f"out_dir={run_dir!r} holds the --init-from run {init_from!r}: give the new stage its own out_dir"
+            )
+    return path
+
+
+def claim_run_dir(run_dir, init_from=None) -> pathlib.Path:
+    """The run folder, created and marked; an existing folder must be a run (it is resumed)."""
+    path = _check(run_dir, init_from)
+    if path.is_dir() and any(path.iterdir()) and not _is_run(path):
+        raise ConfigError(
+            f"out_dir={run_dir!r} is a non-empty folder that is not a mjx-cdpr-train run: give a new or empty folder"
+        )
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        (path / MARKER).touch()
+    except OSError as err:
+        raise ConfigError(f"out_dir={run_dir!r} cannot be written: {err.strerror}") from None
+    return path
+
+
+def discard_run(run_dir, init_from=None) -> pathlib.Path | None:
+    """Moves an existing run out of the way (never deletes it); returns where it went (None: nothing there)."""
+    path = _check(run_dir, init_from)
+    if not path.exists() or (path.is_dir() and not any(path.iterdir())):
+        return None
+    if not _is_run(path):
+        raise ConfigError(f"--no-resume: out_dir={run_dir!r} is not a mjx-cdpr-train run; it is left untouched")
+    stamp = datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
+    target = path.with_name(f"{path.name}.old-{stamp}")
+    suffix = 1
+    while target.exists():
+        target = path.with_name(f"{path.name}.old-{stamp}-{suffix}")
+        suffix += 1
+    os.replace(path, target)
+    print(f"[mjx-cdpr-train] --no-resume: moved the previous run {path} to {target}", flush=True)
+    return target

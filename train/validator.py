@@ -1,0 +1,263 @@
+"""The validator: held-out episodes on the validation or test scene stream, compiled once per policy.
+
+API:
+    Validator(env_cfg, policy, batch_size, base_env_factory=None)
+        policy(params, state, key) -> actions (N, chunk, 5); see learned_policy / scripted_policy.
+        .run(params, split, directions=100, per_object=50, seed=12345, progress=False) -> Episodes
+    Episodes    per-episode numpy arrays (instruction ids, success, ...), one row per episode.
+    summarize_episodes(episodes, instructions, config) -> {instruction: metrics}, the per-instruction table.
+    protocol_instructions(instructions, directions, per_object)   instruction id per episode.
+
+Every episode runs the full episode length (env.episode_decisions decisions), so that besides the
+paper's first-passage success (the episode would end there in training) the table can say whether the
+end-effector was still at the target at the end ("reaches, then drifts away"). Per episode:
+    success, success_tight      first passage within the spec's radius (0.05 m) / tight radius (0.02 m)
+    final_success, final_tight  the same criteria on the final state
+    closest, final_distance     closest approach over all sub-actions, distance at the end (m)
+    episode_return              reward summed until the first success or the limit
+    pushed                      largest XY displacement of a scene object other than the target (m)
+    nearest_object              category id of the present object nearest the tool at the end (-1: none)
+Test scenes come only from the test stream; checkpoint selection uses the validation stream.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from mjx_cdpr import tasks
+from mjx_cdpr.batched import BatchedEnv
+from mjx_cdpr.config import OBJECT_NAMES
+
+SUB_ACTION_STEP = 0.015  # m per full-scale sub-action (mjx_cdpr.actions.POSITION_STEP)
+EPISODE_FIELDS = (
+    "success",
+    "success_tight",
+    "final_success",
+    "final_tight",
+    "closest",
+    "final_distance",
+    "episode_return",
+    "pushed",
+    "nearest_object",
+)
+
+
+@dataclasses.dataclass
+class Episodes:
+    instruction: np.ndarray  # (E,) int32 ids into the validator's instruction set
+    fields: dict  # name -> (E,) array, EPISODE_FIELDS
+
+    def __len__(self):
+        return len(self.instruction)
+
+
+def oracle_actions(state, chunk: int):
+    """Scripted policy from privileged state: head straight for the target in XY, gripper untouched."""
+    priv = state.info["privileged"]
+    delta = priv["target_pos"][:, :2] - priv["tool_pos"][:, :2]
+    xy = jnp.clip(delta / (SUB_ACTION_STEP * chunk), -0.9, 0.9)
+    action = jnp.concatenate([xy, jnp.zeros((xy.shape[0], 3))], axis=-1)
+    return jnp.broadcast_to(action[:, None, :], (xy.shape[0], chunk, 5))
+
+
+def scripted_policy(chunk: int):
+    """params = 1.0: the oracle; 0.0: uniform random actions. One compiled runner serves both."""
+
+    def act(params, state, key):
+        noise = jax.random.uniform(key, (state.reward.shape[0], chunk, 5), minval=-1.0, maxval=1.0)
+        return jnp.where(params > 0.5, oracle_actions(state, chunk), noise)
+
+    return act
+
+
+SCRIPTED = {"oracle": 1.0, "random": 0.0}
+
+
+def learned_policy(agent):
+    """Deterministic actions (the squashed mean) of the trained policy."""
+
+    def act(params, state, key):
+        del key
+        return agent.act_deterministic(params, state.obs)
+
+    return act
+
+
+def protocol_instructions(instructions, directions: int, per_object: int) -> np.ndarray:
+    """Instruction id per episode: `directions` per direction, `per_object` per move-to-<object>."""
+    ids = []
+    for i, name in enumerate(instructions):
+        ids += [i] * (directions if name in tasks.DIRECTIONS else per_object)
+    return np.asarray(ids, np.int32)
+
+
+def _end_metrics(env_cfg, state):
+    """Final-state success, nearest object and the largest push of a non-target object."""
+    priv = state.info["privileged"]
+    instruction = priv["instruction"]
+    ok, tight = jax.vmap(lambda i, tool, start, target: tasks.success(i, tool, start, target, env_cfg))(
+        instruction, priv["tool_pos"], priv["start_pos"], priv["target_pos"]
+    )
+    present = priv["object_ids"] >= 0
+    gap = jnp.linalg.norm(priv["object_pos"][..., :2] - priv["tool_pos"][:, None, :2], axis=-1)
+    gap = jnp.where(present, gap, jnp.inf)
+    slot = jnp.argmin(gap, axis=-1)
+    nearest = jnp.where(jnp.any(present, axis=-1), jnp.take_along_axis(priv["object_ids"], slot[:, None], 1)[:, 0], -1)
+    moved = jnp.linalg.norm(priv["object_pos"][..., :2] - priv["object_start_pos"][..., :2], axis=-1)
+    is_target = priv["object_ids"] == tasks.instruction_object(instruction)[:, None]
+    pushed = jnp.max(jnp.where(present & ~is_target, moved, 0.0), axis=-1)
+    return ok, tight, nearest, pushed
+
+
+def make_episode_runner(env: BatchedEnv, policy):
+    """jit(run(params, keys (N, 2), instructions (N,), stream, policy_key)) -> dict of (N,) episode fields."""
+    env_cfg = env.config
+
+    def run(params, keys, instructions, stream, policy_key):
+        state = env.reset_with(keys, instructions, stream=stream)
+        zeros = jnp.zeros(keys.shape[0], jnp.float32)
+        start = (state, zeros + 1.0, zeros, zeros, zeros, state.metrics["distance"])
+
+        def step(carry, t):
+            state, alive, success, tight, ret, closest = carry
+            action = policy(params, state, jax.random.fold_in(policy_key, t))
+            state = env.observe(env.advance(state, action))  # no auto-reset: one episode per world
+            success = jnp.maximum(success, alive * state.info["success"])
+            tight = jnp.maximum(tight, state.metrics["success_tight"])
+            ret = ret + alive * state.reward
+            closest = jnp.minimum(closest, state.metrics["closest_distance"])
+            return (state, alive * (1.0 - state.info["success"]), success, tight, ret, closest), None
+
+        carry, _ = jax.lax.scan(step, start, jnp.arange(env.episode_length))
+        state, _, success, tight, ret, closest = carry
+        final_ok, final_tight, nearest, pushed = _end_metrics(env_cfg, state)
+        return {
+            "success": success,
+            "success_tight": tight,
+            "final_success": final_ok,
+            "final_tight": final_tight,
+            "closest": closest,
+            "final_distance": state.metrics["distance"],
+            "episode_return": ret,
+            "pushed": pushed,
+            "nearest_object": nearest,
+        }
+
+    return jax.jit(run)
+
+
+class Validator:
+    """One compiled episode runner for a policy; serves the validation and the test stream alike."""
+
+    def __init__(self, env_cfg, policy, batch_size: int, base_env_factory=None):
+        self.env = BatchedEnv(env_cfg, batch_size, split="val", base_env_factory=base_env_factory)
+        self.batch_size = batch_size
+        self.instructions = self.env.instructions
+        self._run = make_episode_runner(self.env, policy)
+
+    def run(
+        self,
+        params,
+        split: str,
+        *,
+        directions: int = 100,
+        per_object: int = 50,
+        seed: int = 12345,
+        progress: bool = False,
+    ) -> Episodes:
+        """The protocol's episodes on `split` ("val" or "test"): same seed and split, same scenes."""
+        if split not in ("val", "test"):
+            raise ValueError(f"split={split!r}: the validator runs held-out scenes, 'val' or 'test'")
+        ids = protocol_instructions(self.instructions, directions, per_object)
+        if ids.size == 0:
+            raise ValueError("evaluation has no episodes: directions and per_object are both 0")
+        # One device runs the validator: parameters replicated over a training mesh are copied to it (a
+        # program over the mesh's devices would run every episode on each of them).
+        params = jax.device_put(params, jax.local_devices()[0])
+        stream = jnp.int32(self.env.config.stream_of(split))
+        keys = jax.random.split(jax.random.PRNGKey(seed), ids.size)
+        out = {name: np.zeros(ids.size) for name in EPISODE_FIELDS}
+        bar = None
+        if progress:
+            from tqdm import tqdm
+
+            bar = tqdm(total=ids.size, desc=f"eval {split}", unit="episode", leave=False)
+        for start in range(0, ids.size, self.batch_size):
+            idx = np.arange(start, start + self.batch_size) % ids.size  # last batch padded by wrapping around
+            policy_key = jax.random.fold_in(jax.random.PRNGKey(seed), start)
+            result = self._run(params, keys[idx], jnp.asarray(ids[idx]), stream, policy_key)
+            n = min(self.batch_size, ids.size - start)
+            for name in EPISODE_FIELDS:
+                out[name][start : start + n] = np.asarray(result[name])[:n]
+            if bar is not None:
+                bar.update(n)
+        if bar is not None:
+            bar.close()
+        return Episodes(instruction=ids, fields=out)
+
+
+def wilson_interval(successes: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
+    """95% Wilson score interval of a binomial rate, in [0, 1]."""
+    if n <= 0:
+        raise ValueError(f"n={n}: an interval needs at least one episode")
+    p = successes / n
+    denom = 1.0 + z * z / n
+    centre = (p + z * z / (2 * n)) / denom
+    half = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
+    return float(max(0.0, centre - half)), float(min(1.0, centre + half))
+
+
+def _rate(flags: np.ndarray) -> dict:
+    k, n = int(np.sum(flags > 0)), int(flags.size)
+    lo, hi = wilson_interval(k, n)
+    return {"successes": k, "episodes": n, "rate": 100.0 * k / n, "ci95": [100.0 * lo, 100.0 * hi]}
+
+
+def summarize_episodes(episodes: Episodes, instructions) -> dict:
+    """Per-instruction table: first-passage rate (with its Wilson interval), tight and final-state rates,
+    median closest approach / final distance, pushing, and for move-to-<object> the nearest-object counts."""
+    table = {}
+    f = episodes.fields
+    for i, name in enumerate(instructions):
+        mask = episodes.instruction == i
+        if not mask.any():
+            continue
+        row = _rate(f["success"][mask])
+        row.update(
+            tight=_rate(f["success_tight"][mask]),
+            final=_rate(f["final_success"][mask]),
+            final_tight=_rate(f["final_tight"][mask]),
+            closest_median_m=float(np.median(f["closest"][mask])),
+            final_distance_median_m=float(np.median(f["final_distance"][mask])),
+            pushed_mean_m=float(np.mean(f["pushed"][mask])),
+            pushed_over_2cm=int(np.sum(f["pushed"][mask] > 0.02)),
+            mean_return=float(np.mean(f["episode_return"][mask])),
+        )
+        if name not in tasks.DIRECTIONS:
+            nearest = f["nearest_object"][mask].astype(int)
+            row["nearest_object"] = {obj: int(np.sum(nearest == k)) for k, obj in enumerate(OBJECT_NAMES)}
+        table[name] = row
+    return table
+
+
+def summarize(table: dict) -> dict:
+    """Four-direction mean (of the per-direction rates) and the pooled move-to-<object> rate."""
+    directions = [table[d]["rate"] for d in tasks.DIRECTIONS if d in table]
+    objects = [v for k, v in table.items() if k not in tasks.DIRECTIONS]
+    summary = {"direction_mean": float(np.mean(directions)) if directions else None}
+    if len(directions) == len(tasks.DIRECTIONS):
+        k = sum(table[d]["successes"] for d in tasks.DIRECTIONS)
+        n = sum(table[d]["episodes"] for d in tasks.DIRECTIONS)
+        summary["direction_pooled_ci95"] = [100.0 * x for x in wilson_interval(k, n)]
+    if objects:
+        s, n = sum(v["successes"] for v in objects), sum(v["episodes"] for v in objects)
+        lo, hi = wilson_interval(s, n)
+        summary["move_to_object"] = {"successes": s, "episodes": n, "rate": 100.0 * s / n, "ci95": [100 * lo, 100 * hi]}
+        for key in ("tight", "final"):
+            ks = sum(v[key]["successes"] for v in objects)
+            summary["move_to_object"][key] = {"successes": ks, "episodes": n, "rate": 100.0 * ks / n}
+    return summary
