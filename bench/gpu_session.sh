@@ -5,13 +5,15 @@
 #   2. at once, carry .gpu/site.part.ab .gl:          bash bench/gpu_session.sh bench
 #   3. on the warm machine:                           bash bench/gpu_session.sh recipe [max_seconds]
 #   4. on the warm machine:                           bash bench/gpu_session.sh all [max_seconds]
+#      or any configs in order, each continuing from the one before: bash bench/gpu_session.sh run SECONDS gpu ...
 # Extra overrides per config: ARGS_gpu="num_updates=30" ARGS_gpu_grpo="..." (names with _ for -).
 # .gpu/ comes from ../shared/tools/gpu-bundle.sh (two parts: one transfer each); .gl holds the EGL
 # loader debs (device README).
 # Runs live in /tmp/runs on the machine, so a stopped recipe resumes there in the next call.
 set -uo pipefail
-step=${1:?stage|bench|recipe|all}
+step=${1:?stage|bench|recipe|all|run}
 limit=${2:-560}
+shift $(( $# < 2 ? $# : 2 ))
 out=${OUT:-/tmp/out}
 mkdir -p "$out"
 
@@ -53,9 +55,9 @@ r = Results(Path('$out'), 'gpu', 'matmul'); bench_matmul(r, default_sizes(True))
       2>&1 | grep -v "Warp CUDA\|absl" | tee "$out/bench.log"
     tar cJf "$out/warp-cache.tar.xz" -C /root/.cache warp 2>/dev/null
     ;;
-  recipe|all)
+  recipe|all|run)
     setup
-    if [ "$step" = recipe ]; then plan=(gpu gpu_grpo); else plan=(gpu_all); fi
+    case $step in recipe) plan=(gpu gpu_grpo) ;; all) plan=(gpu_all) ;; run) plan=("$@") ;; esac
     prev=""
     for name in "${plan[@]}"; do
       extra=()
