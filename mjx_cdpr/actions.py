@@ -1,6 +1,6 @@
 """The policy's action interface (spec/cdpr.md section 3). Pure JAX, jit/vmap friendly.
 
-A policy action is a chunk of sub-actions, each 5-D in [-1, 1]: (dx, dy, dz, dyaw, gripper).
+A policy action is a chunk of sub-actions, each ``config.ACTION_DIM``-D in [-1, 1]: (dx, dy, dz, dyaw, gripper).
 
 Public API:
 
@@ -8,13 +8,13 @@ Public API:
   0.0 open / 1.0 closed.
 - ``init_target(pos, yaw=0.0, gripper=0.0) -> TargetState``.
 - ``Bounds``: frozen dataclass (lo (3,), hi (3,), yaw_lo, yaw_hi) of python floats (hashable, static).
-- ``workspace_bounds(index, xy_limit=0.45, z_max=0.60, z_margin=0.05) -> Bounds``: x, y in
-  [-0.45, 0.45], z in [table top + EE bottom clearance + 0.05, 0.60], yaw in the yaw joint's range,
-  all derived from the built model (``robot.ModelIndex``).
+- ``workspace_bounds(index, xy_limit=WORKSPACE_XY_LIMIT, z_max=WORKSPACE_Z_MAX, z_margin=Z_MARGIN) -> Bounds``:
+  x, y in [-xy_limit, xy_limit], z in [table top + EE bottom clearance + z_margin, z_max], yaw in the yaw
+  joint's range, all derived from the built model (``robot.ModelIndex``); the box is ``config``'s.
 - ``apply_subaction(target, a, bounds) -> TargetState``: one sub-action:
-  position += a_xyz * 0.015 m, where an axis with |a| < 0.05 keeps its target (lock non-commanded
-  axes), then clamped to the workspace box; yaw += a_yaw * 0.08 rad, clipped to the joint range;
-  gripper: a >= 0.2 closes, a <= -0.2 opens, otherwise unchanged.
+  position += a_xyz * POSITION_STEP, where an axis with |a| < LOCK_THRESHOLD keeps its target (lock
+  non-commanded axes), then clamped to the workspace box; yaw += a_yaw * YAW_STEP, clipped to the joint
+  range; gripper: a >= GRIPPER_THRESHOLD closes, a <= -GRIPPER_THRESHOLD opens, otherwise unchanged.
 - ``apply_chunk(target, chunk, bounds) -> (final TargetState, TargetState stacked per sub-action)``.
 - ``sanitize(action) -> (clean_action, nan_count)``: NaN/inf -> 0, then clip to [-1, 1]; ``nan_count``
   (int32) counts the non-finite entries. Works on any shape.
@@ -28,16 +28,14 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
+from mjx_cdpr.config import WORKSPACE_XY_LIMIT, WORKSPACE_Z_MAX
 from mjx_cdpr.robot import ModelIndex
 
-ACTION_DIM = 5
 POSITION_STEP = 0.015  # m per unit action per sub-action
 YAW_STEP = 0.08  # rad per unit action per sub-action
 LOCK_THRESHOLD = 0.05  # |a| below this keeps the axis' previous target
 GRIPPER_THRESHOLD = 0.2  # a >= +this closes, a <= -this opens
-XY_LIMIT = 0.45
-Z_MAX = 0.60
-Z_MARGIN = 0.05
+Z_MARGIN = 0.05  # m, lowest target above the EE's lowest point resting on the table
 
 
 @struct.dataclass
@@ -62,7 +60,7 @@ def init_target(pos, yaw=0.0, gripper=0.0) -> TargetState:
 
 
 def workspace_bounds(
-    index: ModelIndex, xy_limit: float = XY_LIMIT, z_max: float = Z_MAX, z_margin: float = Z_MARGIN
+    index: ModelIndex, xy_limit: float = WORKSPACE_XY_LIMIT, z_max: float = WORKSPACE_Z_MAX, z_margin: float = Z_MARGIN
 ) -> Bounds:
     z_lo = index.table_top + index.ee_bottom_clearance + z_margin
     if not z_lo < z_max:
@@ -87,7 +85,7 @@ def apply_subaction(target: TargetState, a: jax.Array, bounds: Bounds) -> Target
 
 
 def apply_chunk(target: TargetState, chunk: jax.Array, bounds: Bounds):
-    """Apply sub-actions ``chunk`` (n, 5) in order; returns (final target, targets stacked (n, ...))."""
+    """Apply sub-actions ``chunk`` (n, ACTION_DIM) in order; returns (final target, targets stacked (n, ...))."""
 
     def one(t, a):
         t = apply_subaction(t, a, bounds)

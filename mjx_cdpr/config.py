@@ -1,13 +1,20 @@
-"""Environment configuration: every tunable of the CDPR tasks, with the spec's defaults.
+"""Environment configuration and the task's shared facts: every tunable of the CDPR tasks, with the spec's
+defaults, and the constants every layer (env, policy, trainer) imports from here. Pure Python.
 
 API:
     EnvConfig(...)            frozen dataclass; construct with keyword overrides.
     EnvConfig.validate()      raises ValueError naming the bad field and its allowed range.
     EnvConfig.replace(**kw)   validated copy with some fields changed.
     EnvConfig.stream_of(split)  the scene seed stream of "train", "val" or "test" (disjoint).
+    substeps(ctrl_dt, timestep)  physics steps per control tick; ValueError unless an integer ratio.
+    PHYSICS_FIELDS            the EnvConfig fields robot.build_model reads; validate_physics(**them) checks them.
     OBJECT_NAMES              the eight object categories, in model order.
     ACTION_DIM                5 = (dx, dy, dz, dyaw, gripper) per sub-action.
     PROPRIO_DIM               5 = (x, y, z, yaw, gripper opening) of the end-effector.
+    CAMERAS                   ("overview", "wrist"): the rendered cameras, in observation order.
+    image_key(camera), IMAGE_KEYS   observation keys of the camera images: "pixels/<camera>".
+    WORKSPACE_XY_LIMIT, WORKSPACE_Z_MAX   the workspace box: |x|, |y| <= 0.45 m, z <= 0.60 m.
+    DEFAULT_TIMESTEP, DEFAULT_INTEGRATOR, INTEGRATORS   0.01 s, "implicitfast", the MuJoCo integrators by name.
     SPLITS                    ("train", "val", "test").
 """
 
@@ -19,10 +26,51 @@ import math
 OBJECT_NAMES: tuple[str, ...] = ("apple", "baseball", "bowl", "cup", "mug", "peach", "pear", "plate")
 ACTION_DIM = 5
 PROPRIO_DIM = 5
+CAMERAS: tuple[str, ...] = ("overview", "wrist")
+WORKSPACE_XY_LIMIT = 0.45  # m, |x| and |y| of the end-effector target and the scene
+WORKSPACE_Z_MAX = 0.60  # m, highest end-effector target
+DEFAULT_TIMESTEP = 0.01  # s: 5 physics substeps per 0.05 s control tick
+DEFAULT_INTEGRATOR = "implicitfast"
+INTEGRATORS = ("euler", "implicitfast", "implicit", "rk4")
+PHYSICS_FIELDS = ("timestep", "integrator", "solver_iterations", "ls_iterations", "object_collisions")
 TARGET_OFFSET_DIM = 3  # privileged_obs: target - tool position, appended to proprio
 SPLITS = ("train", "val", "test")
 IMPLS = ("warp", "jax")
 INSTRUCTION_SETS = ("directions", "all")
+
+
+def image_key(camera: str) -> str:
+    """The observation key of a camera's image."""
+    return f"pixels/{camera}"
+
+
+IMAGE_KEYS: tuple[str, ...] = tuple(image_key(camera) for camera in CAMERAS)
+
+
+def substeps(ctrl_dt: float, timestep: float) -> int:
+    """Physics substeps per control tick; raises if ``ctrl_dt`` is not an integer multiple of ``timestep``."""
+    n = int(round(ctrl_dt / timestep))
+    if n < 1 or abs(n * timestep - ctrl_dt) > 1e-9:
+        raise ValueError(f"ctrl_dt={ctrl_dt} is not an integer multiple of timestep={timestep}")
+    return n
+
+
+def _check(owner: str, name: str, value, ok: bool, allowed: str) -> None:
+    if not ok:
+        raise ValueError(f"{owner}.{name}={value!r} is invalid: must be {allowed}")
+
+
+def validate_physics(
+    timestep, integrator, solver_iterations, ls_iterations, object_collisions, owner: str = "EnvConfig"
+) -> None:
+    """The checks of the PHYSICS_FIELDS (EnvConfig.validate and robot.build_model's keywords)."""
+    finite = isinstance(timestep, (int, float)) and math.isfinite(timestep)
+    _check(owner, "timestep", timestep, finite and timestep > 0, "a finite number > 0")
+    _check(owner, "integrator", integrator, integrator in INTEGRATORS, f"one of {INTEGRATORS}")
+    for name, value in (("solver_iterations", solver_iterations), ("ls_iterations", ls_iterations)):
+        count = isinstance(value, int) and not isinstance(value, bool) and value >= 1
+        _check(owner, name, value, value is None or count, "None or an int >= 1")
+    _check(owner, "object_collisions", object_collisions, isinstance(object_collisions, bool), "a bool")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -34,6 +82,12 @@ class EnvConfig:
     # MJX-Warp preallocates contact/constraint buffers (measured here: 13-41 constraint rows per world).
     warp_contacts_per_world: int = 48
     warp_constraints_per_world: int = 256
+    # Physics (mjx_cdpr.robot.build_model). None: MuJoCo's own solver iteration counts.
+    timestep: float = DEFAULT_TIMESTEP
+    integrator: str = DEFAULT_INTEGRATOR
+    solver_iterations: int | None = None
+    ls_iterations: int | None = None
+    object_collisions: bool = True  # False: objects touch the table, the floor and the gripper, not each other
     # Decision / control timing.
     chunk: int = 8
     ctrl_dt: float = 0.05
@@ -96,8 +150,7 @@ class EnvConfig:
 
     def validate(self) -> EnvConfig:
         def check(name: str, ok: bool, allowed: str):
-            if not ok:
-                raise ValueError(f"EnvConfig.{name}={getattr(self, name)!r} is invalid: must be {allowed}")
+            _check("EnvConfig", name, getattr(self, name), ok, allowed)
 
         def positive(name: str):
             value = getattr(self, name)
@@ -125,8 +178,13 @@ class EnvConfig:
             isinstance(self.warp_constraints_per_world, int) and 1 <= self.warp_constraints_per_world <= 65536,
             "an int in [1, 65536]",
         )
+        validate_physics(**{name: getattr(self, name) for name in PHYSICS_FIELDS})
         check("chunk", isinstance(self.chunk, int) and 1 <= self.chunk <= 64, "an int in [1, 64]")
         positive("ctrl_dt")
+        try:
+            substeps(self.ctrl_dt, self.timestep)
+        except ValueError:
+            check("ctrl_dt", False, f"an integer multiple of timestep={self.timestep}")
         check(
             "episode_decisions", isinstance(self.episode_decisions, int) and self.episode_decisions >= 1, "an int >= 1"
         )
@@ -141,11 +199,12 @@ class EnvConfig:
             isinstance(self.max_objects, int) and self.min_objects <= self.max_objects <= len(OBJECT_NAMES),
             f"an int in [min_objects={self.min_objects}, {len(OBJECT_NAMES)}]",
         )
-        check("object_xy_bound", 0 < self.object_xy_bound <= 0.45, "in (0, 0.45] m (the workspace box)")
+        xy, z_max = WORKSPACE_XY_LIMIT, WORKSPACE_Z_MAX
+        check("object_xy_bound", 0 < self.object_xy_bound <= xy, f"in (0, {xy}] m (the workspace box)")
         non_negative("min_object_gap")
         non_negative("min_ee_distance")
-        check("ee_start_xy_bound", 0 <= self.ee_start_xy_bound <= 0.45, "in [0, 0.45] m (the workspace box)")
-        check("ee_start_z", 0.2 <= self.ee_start_z <= 0.60, "in [0.2, 0.60] m (the workspace box)")
+        check("ee_start_xy_bound", 0 <= self.ee_start_xy_bound <= xy, f"in [0, {xy}] m (the workspace box)")
+        check("ee_start_z", 0.2 <= self.ee_start_z <= z_max, f"in [0.2, {z_max}] m (the workspace box)")
         check("scene_candidates", isinstance(self.scene_candidates, int) and self.scene_candidates >= 1, "an int >= 1")
         positive("direction_goal_distance")
         check(

@@ -15,7 +15,7 @@ Public API:
 - ``hold(mx, data, ctrl_state, target_pos, target_yaw, gripper, n_substeps, params, index) ->
   (data, ctrl_state)``: ``n_substeps`` of (control, ``mjx.step``) in a ``lax.scan``.
 
-The law, every substep (cable lengths are the EE-side lengths of ``robot.cable_lengths``):
+The law, every substep (cable lengths are the EE-side lengths of ``cables.cable_lengths``):
 
 1. Reference: p* moves towards the commanded target through a critically damped second-order filter
    (``ref_omega``, speed limited to ``max_speed``), its acceleration scaled down where needed so that
@@ -46,7 +46,7 @@ import jax.numpy as jnp
 from flax import struct
 from mujoco import mjx
 
-from mjx_cdpr import robot
+from mjx_cdpr import cables
 from mjx_cdpr.robot import ModelIndex
 
 
@@ -83,8 +83,8 @@ class ControllerState:
 
 def cable_error(index: ModelIndex, data: Any, ref_pos: jax.Array) -> jax.Array:
     """e = measured EE-side cable length - IK length for the EE at ``ref_pos`` (4,)."""
-    target = robot.cable_lengths(index, jnp.asarray(ref_pos) + index.attach_offset)
-    return robot.measured_cable_lengths(index, data) - target
+    target = cables.cable_lengths(index, jnp.asarray(ref_pos) + index.attach_offset)
+    return cables.measured_cable_lengths(index, data) - target
 
 
 def init_controller_state(
@@ -92,7 +92,7 @@ def init_controller_state(
 ) -> ControllerState:
     del params  # same state layout for every gain set
     ee_pos = jnp.asarray(ee_pos, jnp.float32)
-    zeros = jnp.zeros(robot.NUM_CABLES, jnp.float32)
+    zeros = jnp.zeros(cables.NUM_CABLES, jnp.float32)
     prev = zeros if data is None else cable_error(index, data, ee_pos).astype(jnp.float32)
     if ee_yaw is None:
         ee_yaw = 0.0 if data is None else jnp.asarray(data.qpos)[index.yaw_qpos_adr]
@@ -116,13 +116,13 @@ def _reference_step(params: ControllerParams, index: ModelIndex, state: Controll
     acc = w * w * (target_pos - r) - 2.0 * w * v
     norm = jnp.linalg.norm(acc)
     acc = acc * jnp.minimum(1.0, params.max_accel / jnp.maximum(norm, 1e-9))
-    u = robot.cable_directions(index, r + index.attach_offset)  # (4, 3)
-    pinv, null = robot.tension_basis(u)
+    u = cables.cable_directions(index, r + index.attach_offset)  # (4, 3)
+    pinv, null = cables.tension_basis(u)
     m = index.ee_mass
     weight = jnp.array([0.0, 0.0, m * index.gravity])
 
     def min_tension(scale):
-        return jnp.min(robot.split_force(pinv, null, weight + index.ee_damping * v + scale * m * acc))
+        return jnp.min(cables.split_force(pinv, null, weight + index.ee_damping * v + scale * m * acc))
 
     # largest scale in [0, 1] with min tension >= floor (concave in scale: bisection). The floor gives
     # way where even standing still is looser than min_tension (outside the workspace), so the
@@ -143,7 +143,7 @@ def _reference_step(params: ControllerParams, index: ModelIndex, state: Controll
     v_new = v_new * jnp.minimum(1.0, params.max_speed / jnp.maximum(speed, 1e-9))
     acc = (v_new - v) / dt
     r = r + dt * v_new
-    tension = robot.split_force(pinv, null, weight + m * acc + index.ee_damping * v_new)
+    tension = cables.split_force(pinv, null, weight + m * acc + index.ee_damping * v_new)
     return r, v_new, acc, u, tension
 
 
@@ -161,8 +161,8 @@ def control(
     target_pos = jnp.asarray(target_pos, jnp.float32)
     r, v, acc, u_dir, tension = _reference_step(params, index, state, target_pos)
 
-    target_len = robot.cable_lengths(index, r + index.attach_offset)
-    e = robot.measured_cable_lengths(index, data) - target_len
+    target_len = cables.cable_lengths(index, r + index.attach_offset)
+    e = cables.measured_cable_lengths(index, data) - target_len
     dl_dq = index.slider_dl_dq
     q_ff = (index.cable_max_length - index.cable_const - target_len) / dl_dq
     if params.dynamic_feedforward:

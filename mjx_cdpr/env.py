@@ -159,8 +159,9 @@ class CDPREnv(Env):
         (ps, succeeded, closest), (terms, tight) = jax.lax.scan(sub_action, start, clean)
         terms = {name: jnp.sum(value) for name, value in terms.items()}
         reward = rewards.total_reward(terms)
-        metrics = dict(
-            terms,
+        metrics = dict(  # entries a wrapper added to the incoming metrics (e.g. brax's EvalWrapper) are kept
+            state.metrics,
+            **terms,
             success=succeeded,
             distance=ps.distance,
             closest_distance=closest,

@@ -1,7 +1,7 @@
 """Batch rendering of the overview and wrist cameras through MJX-Warp's renderer.
 
 API:
-    CAMERAS                            ("overview", "wrist"): observation key suffixes.
+    CAMERAS                            ("overview", "wrist"), config.CAMERAS: the cameras the env renders.
     BatchRenderer(mj_model, num_worlds, image_size, camera_names, devices=None)
         .render(mx, data) -> (dict name -> uint8 (H, W, 3), data)
             Call on one world's (mx, data) inside `jax.vmap` over exactly `num_worlds` worlds
@@ -34,7 +34,7 @@ import mujoco  # noqa: E402
 from mujoco import mjx  # noqa: E402
 from mujoco.mjx._src import render_util  # noqa: E402
 
-CAMERAS = ("overview", "wrist")
+from mjx_cdpr.config import CAMERAS  # noqa: E402, F401 -- the env and the video writer take it from here
 
 
 class BatchRenderer:

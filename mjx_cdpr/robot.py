@@ -1,36 +1,32 @@
-"""The CDPR MuJoCo model: composition, index tables, cable geometry and resets.
+"""The CDPR MuJoCo model: composition, the index of ids and addresses, and resets.
 
-Public API (names are stable; part B builds on them):
+Public API (names are stable; the env builds on them):
 
-- ``OBJECT_NAMES``: the eight object categories, in order (apple .. plate).
+- ``OBJECT_NAMES``: the eight object categories, in order (apple .. plate); ``config.OBJECT_NAMES``.
 - ``PARK_POSITIONS``: float (8, 3) body-origin positions where inactive objects hover (gravity-
   compensated, touching nothing) behind the overview camera (y = -6), outside every camera's view.
 - ``object_gravcomp(index, body_gravcomp, present)``: the model's ``body_gravcomp`` with compensation
   off for the objects a scene uses (they fall and rest on the table) and on for the parked ones.
-- ``DEFAULT_TIMESTEP`` (0.01 s, ``implicitfast``): 5 physics substeps per 0.05 s control tick.
-- ``build_model(config=None, *, timestep=..., integrator=..., iterations=..., ls_iterations=...,
-  object_collisions=True, assets_dir=None) -> (mujoco.MjModel, ModelIndex)``: robot + table +
-  cameras + lights + all eight objects (each a free body, parked). ``config`` may be any object with
-  some of the attributes ``timestep``, ``integrator``, ``solver_iterations``, ``ls_iterations``,
-  ``object_collisions`` (e.g. part B's EnvConfig); explicit keywords win. ``object_collisions=False``
+- ``DEFAULT_TIMESTEP`` (0.01 s, ``implicitfast``; ``config.DEFAULT_TIMESTEP``): 5 physics substeps per
+  0.05 s control tick.
+- ``build_model(config=None, *, timestep=None, integrator=None, iterations=None, ls_iterations=None,
+  object_collisions=None, assets_dir=None) -> (mujoco.MjModel, ModelIndex)``: robot + table + cameras +
+  lights + all eight objects (each a free body, parked). The physics settings are the EnvConfig fields
+  ``config.PHYSICS_FIELDS`` (``timestep``, ``integrator``, ``solver_iterations``, ``ls_iterations``,
+  ``object_collisions``), read from ``config`` (an ``EnvConfig``, or any object with some of them: a
+  missing one keeps EnvConfig's default); a keyword given here wins (``iterations`` sets
+  ``solver_iterations``), and the result is checked by ``config.validate_physics``.
+  ``solver_iterations`` / ``ls_iterations`` None keep MuJoCo's own counts; ``object_collisions=False``
   drops object-object contacts (objects still touch the table, the floor and the gripper).
 - ``ModelIndex``: frozen dataclass of python ints / floats / numpy arrays (ids, qpos/qvel addresses,
   cable geometry, workspace facts). Hashable by identity, so it can be a static jit argument.
-- ``cable_lengths(index, attach_pos)``: the EE-side length of each cable (attach point -> over the top
-  pulley -> to the cable's mid-height site), computed exactly as MuJoCo wraps the tendon. Pure JAX.
-- ``measured_cable_lengths(index, data)``: the same quantity read off ``data.ten_length`` and the
-  slider positions (works for ``mujoco.MjData`` and MJX ``Data`` of either impl).
-- ``taut_slider_positions(index, ee_pos)``: slider positions that put every tendon at its length limit.
-- ``cable_directions(index, attach_pos)``: unit vectors from the attach point along each cable.
-- ``tension_split(directions, force)``: cable tensions producing a net force, the slackest maximal
-  (``tension_basis`` + ``split_force`` when one geometry serves several forces).
-- ``static_tensions(index, ee_pos)``: static cable tensions (N) holding the EE at rest (> 2 N each
-  anywhere in the workspace).
 - ``reset_qpos(index, ee_pos, ee_yaw, object_pos) -> (qpos, ctrl)``: pure JAX reset: EE base at
   ``ee_pos`` (upright, tool yaw ``ee_yaw``, gripper open), objects at ``object_pos`` (body origins, (8, 3);
   use ``index.object_rest_z`` for "on the table" heights or ``PARK_POSITIONS``), sliders pre-loaded so each
   cable sits exactly at its length limit.
 - ``ee_yaw(index, qpos)``: tool yaw (base yaw + hinge angle) from ``qpos``.
+
+Cable lengths, directions and tensions over the ModelIndex's cable geometry are in ``mjx_cdpr.cables``.
 
 Contacts: only a scene's active objects touch anything (the table, each other, the gripper): at most
 about 12 contacts per world (a box proxy makes 4, a sphere 1) plus the gripper's; 48 contacts / 256
@@ -55,13 +51,20 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
+from mjx_cdpr.cables import NUM_CABLES, cable_geometry, taut_slider_positions
+from mjx_cdpr.config import (
+    DEFAULT_TIMESTEP,  # noqa: F401 -- robot.DEFAULT_TIMESTEP, the model default
+    INTEGRATORS,
+    OBJECT_NAMES,
+    PHYSICS_FIELDS,
+    EnvConfig,
+    substeps,
+    validate_physics,
+)
+
 ASSETS_DIR = Path(__file__).resolve().parent.parent / "assets"
 ROBOT_XML = "cdpr.xml"
-OBJECT_NAMES = ("apple", "baseball", "bowl", "cup", "mug", "peach", "pear", "plate")
 OBJECT_PREFIX = "obj/"
-NUM_CABLES = 4
-DEFAULT_TIMESTEP = 0.01
-DEFAULT_INTEGRATOR = "implicitfast"
 GRIPPER_OPEN = 0.03
 GRIPPER_CLOSED = 0.0
 
@@ -72,12 +75,7 @@ GRIPPER_CLOSED = 0.0
 PARK_HEIGHT = 0.3
 PARK_POSITIONS = np.array([[-1.75 + 0.5 * i, -6.0, PARK_HEIGHT] for i in range(len(OBJECT_NAMES))])
 
-_INTEGRATORS = {
-    "euler": mujoco.mjtIntegrator.mjINT_EULER,
-    "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST,
-    "implicit": mujoco.mjtIntegrator.mjINT_IMPLICIT,
-    "rk4": mujoco.mjtIntegrator.mjINT_RK4,
-}
+_INTEGRATORS = {name: getattr(mujoco.mjtIntegrator, f"mjINT_{name.upper()}") for name in INTEGRATORS}
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -162,10 +160,7 @@ class ModelIndex:
 
     def n_substeps(self, ctrl_dt: float) -> int:
         """Physics substeps per control tick; raises if ``ctrl_dt`` is not a multiple of the timestep."""
-        n = int(round(ctrl_dt / self.timestep))
-        if n < 1 or abs(n * self.timestep - ctrl_dt) > 1e-9:
-            raise ValueError(f"ctrl_dt={ctrl_dt} is not an integer multiple of timestep={self.timestep}")
-        return n
+        return substeps(ctrl_dt, self.timestep)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -178,12 +173,20 @@ def _require(path: Path, what: str) -> Path:
     return path
 
 
-def _setting(config: Any, name: str, value: Any, default: Any) -> Any:
-    if value is not None:
-        return value
-    if config is not None and getattr(config, name, None) is not None:
-        return getattr(config, name)
-    return default
+def _physics(config: Any, given: dict[str, Any]) -> dict[str, Any]:
+    """The PHYSICS_FIELDS: a ``given`` value (not None) over ``config``'s field over EnvConfig's default."""
+    settings = {}
+    for name in PHYSICS_FIELDS:
+        value = given[name]
+        if value is None:
+            value = getattr(config, name, None)  # an EnvConfig has every field; a stand-in may have some
+        settings[name] = getattr(EnvConfig, name) if value is None else value
+    if isinstance(settings["timestep"], int):
+        settings["timestep"] = float(settings["timestep"])
+    if isinstance(settings["integrator"], str):
+        settings["integrator"] = settings["integrator"].lower()
+    validate_physics(**settings, owner="build_model")
+    return settings
 
 
 def build_spec(assets_dir: os.PathLike | None = None, object_collisions: bool = True) -> mujoco.MjSpec:
@@ -209,7 +212,7 @@ def build_spec(assets_dir: os.PathLike | None = None, object_collisions: bool = 
 
 
 def build_model(
-    config: Any = None,
+    config: EnvConfig | Any = None,
     *,
     timestep: float | None = None,
     integrator: str | None = None,
@@ -219,20 +222,21 @@ def build_model(
     assets_dir: os.PathLike | None = None,
 ) -> tuple[mujoco.MjModel, ModelIndex]:
     """Compose robot + objects and compile. See the module docstring."""
-    timestep = float(_setting(config, "timestep", timestep, DEFAULT_TIMESTEP))
-    integrator = str(_setting(config, "integrator", integrator, DEFAULT_INTEGRATOR)).lower()
-    object_collisions = bool(_setting(config, "object_collisions", object_collisions, True))
-    if integrator not in _INTEGRATORS:
-        raise ValueError(f"integrator must be one of {sorted(_INTEGRATORS)}, got {integrator!r}")
-    spec = build_spec(assets_dir, object_collisions=object_collisions)
-    spec.option.timestep = timestep
-    spec.option.integrator = _INTEGRATORS[integrator]
-    iterations = _setting(config, "solver_iterations", iterations, None)
-    ls_iterations = _setting(config, "ls_iterations", ls_iterations, None)
-    if iterations is not None:
-        spec.option.iterations = int(iterations)
-    if ls_iterations is not None:
-        spec.option.ls_iterations = int(ls_iterations)
+    given = dict(
+        timestep=timestep,
+        integrator=integrator,
+        solver_iterations=iterations,
+        ls_iterations=ls_iterations,
+        object_collisions=object_collisions,
+    )
+    physics = _physics(config, given)
+    spec = build_spec(assets_dir, object_collisions=physics["object_collisions"])
+    spec.option.timestep = physics["timestep"]
+    spec.option.integrator = _INTEGRATORS[physics["integrator"]]
+    if physics["solver_iterations"] is not None:
+        spec.option.iterations = physics["solver_iterations"]
+    if physics["ls_iterations"] is not None:
+        spec.option.ls_iterations = physics["ls_iterations"]
     m = spec.compile()
     return m, make_index(m)
 
@@ -280,7 +284,7 @@ def make_index(m: mujoco.MjModel) -> ModelIndex:
     geo = dict(
         pulley_pos=pulley_pos, pulley_mat=pulley_mat, pulley_radius=radius, pulley_side=pulley_side, cable_mid=cable_mid
     )
-    ee_side, w0, _ = _cable_geometry(geo, d.site_xpos[topcenter], xp=np)
+    ee_side, w0, _ = cable_geometry(geo, d.site_xpos[topcenter], xp=np)
     slider_q = d.qpos[m.jnt_qposadr[slider_j]]
     cable_const = d.ten_length[tendon_ids] - ee_side - slider_q
     # d(tendon length)/d(slider q), by finite difference
@@ -402,159 +406,7 @@ def _geom_world_aabb(m: mujoco.MjModel, d: mujoco.MjData, g: int) -> tuple[np.nd
 
 
 # ----------------------------------------------------------------------------------------------
-# cable geometry (pure JAX; mirrors MuJoCo's cylinder wrapping with a sidesite)
-
-_MINVAL = 1e-15
-
-
-def _cable_geometry(geo, attach, xp=jnp):
-    """EE-side cable lengths for an attach point. ``geo``: a ModelIndex or a dict with its pulley fields.
-
-    Returns (lengths (..., 4), first wrap point (..., 4, 3), last wrap point (..., 4, 3)). ``xp`` is the
-    array module: ``jax.numpy`` (traceable, default) or ``numpy`` (float64, used at build time).
-    """
-    jnp = xp  # noqa: F811 -- the same code runs on numpy and jax.numpy
-    get = geo.get if isinstance(geo, dict) else (lambda k: getattr(geo, k))
-    c = jnp.asarray(get("pulley_pos"))
-    mat = jnp.asarray(get("pulley_mat"))
-    rad = jnp.asarray(get("pulley_radius"))
-    side = jnp.asarray(get("pulley_side"))
-    mid = jnp.asarray(get("cable_mid"))
-    x0 = jnp.asarray(attach)[..., None, :]
-    # local frames: p = R^T (x - c)
-    p0 = jnp.einsum("cji,...cj->...ci", mat, x0 - c)
-    p1 = jnp.einsum("cji,cj->ci", mat, mid - c)
-    s = jnp.einsum("cji,cj->ci", mat, side - c)
-    p1 = jnp.broadcast_to(p1, p0.shape)
-    sd = s[:, :2] / jnp.linalg.norm(s[:, :2], axis=-1, keepdims=True) * rad[:, None]
-
-    d0, d1 = p0[..., :2], p1[..., :2]
-    sq0 = jnp.sum(d0 * d0, -1)
-    sq1 = jnp.sum(d1 * d1, -1)
-    r2 = rad * rad
-    sqrt0 = jnp.sqrt(jnp.maximum(_MINVAL, sq0 - r2))
-    sqrt1 = jnp.sqrt(jnp.maximum(_MINVAL, sq1 - r2))
-
-    def tangents(sgn):
-        a0 = (d0[..., 0] * r2 + sgn * rad * d0[..., 1] * sqrt0) / sq0
-        a1 = (d0[..., 1] * r2 - sgn * rad * d0[..., 0] * sqrt0) / sq0
-        b0 = (d1[..., 0] * r2 - sgn * rad * d1[..., 1] * sqrt1) / sq1
-        b1 = (d1[..., 1] * r2 + sgn * rad * d1[..., 0] * sqrt1) / sq1
-        return jnp.stack([a0, a1], -1), jnp.stack([b0, b1], -1)
-
-    ta_p, tb_p = tangents(1.0)
-    ta_m, tb_m = tangents(-1.0)
-
-    def goodness(ta, tb):
-        mean = ta + tb
-        mean = mean / jnp.maximum(_MINVAL, jnp.linalg.norm(mean, axis=-1, keepdims=True))
-        good = jnp.sum(mean * sd, -1)
-        return jnp.where(_segments_cross(d0, ta, d1, tb, xp), -10000.0, good)
-
-    use_plus = goodness(ta_p, tb_p) >= goodness(ta_m, tb_m)
-    ta = jnp.where(use_plus[..., None], ta_p, ta_m)
-    tb = jnp.where(use_plus[..., None], tb_p, tb_m)
-    # arc length between the tangent points (MuJoCo's length_circle)
-    na = ta / jnp.linalg.norm(ta, axis=-1, keepdims=True)
-    nb = tb / jnp.linalg.norm(tb, axis=-1, keepdims=True)
-    ang = jnp.arccos(jnp.clip(jnp.sum(na * nb, -1), -1.0, 1.0))
-    cross = ta[..., 1] * tb[..., 0] - ta[..., 0] * tb[..., 1]
-    flip = ((cross > 0) & ~use_plus) | ((cross < 0) & use_plus)
-    arc = rad * jnp.where(flip, 2 * jnp.pi - ang, ang)
-    # axial (cylinder z) interpolation and 3-D wrap length
-    l0 = jnp.linalg.norm(d0 - ta, axis=-1)
-    l1 = jnp.linalg.norm(d1 - tb, axis=-1)
-    total = l0 + arc + l1
-    z0 = p0[..., 2] + (p1[..., 2] - p0[..., 2]) * l0 / total
-    z1 = p0[..., 2] + (p1[..., 2] - p0[..., 2]) * (l0 + arc) / total
-    arc3 = jnp.sqrt(arc * arc + (z1 - z0) ** 2)
-    w0 = jnp.einsum("cij,...cj->...ci", mat, jnp.concatenate([ta, z0[..., None]], -1)) + c
-    w1 = jnp.einsum("cij,...cj->...ci", mat, jnp.concatenate([tb, z1[..., None]], -1)) + c
-    length = jnp.linalg.norm(x0 - w0, axis=-1) + arc3 + jnp.linalg.norm(w1 - mid, axis=-1)
-    return length, w0, w1
-
-
-def _segments_cross(p1, p2, p3, p4, xp=jnp):
-    """Whether 2-D segments p1-p2 and p3-p4 intersect (MuJoCo's is_intersect)."""
-    jnp = xp  # noqa: F811
-    det = (p4[..., 1] - p3[..., 1]) * (p2[..., 0] - p1[..., 0]) - (p4[..., 0] - p3[..., 0]) * (p2[..., 1] - p1[..., 1])
-    safe = jnp.where(jnp.abs(det) < _MINVAL, 1.0, det)
-    a = (
-        (p4[..., 0] - p3[..., 0]) * (p1[..., 1] - p3[..., 1]) - (p4[..., 1] - p3[..., 1]) * (p1[..., 0] - p3[..., 0])
-    ) / safe
-    b = (
-        (p2[..., 0] - p1[..., 0]) * (p1[..., 1] - p3[..., 1]) - (p2[..., 1] - p1[..., 1]) * (p1[..., 0] - p3[..., 0])
-    ) / safe
-    hit = (a >= 0) & (a <= 1) & (b >= 0) & (b <= 1)
-    return jnp.where(jnp.abs(det) < _MINVAL, False, hit)
-
-
-def cable_lengths(index: ModelIndex, attach_pos: jax.Array) -> jax.Array:
-    """EE-side cable lengths (..., 4) for cable attach point(s) ``attach_pos`` (..., 3)."""
-    return _cable_geometry(index, attach_pos)[0]
-
-
-def cable_directions(index: ModelIndex, attach_pos: jax.Array) -> jax.Array:
-    """Unit vectors (..., 4, 3) from the attach point towards each cable's top pulley contact."""
-    w0 = _cable_geometry(index, attach_pos)[1]
-    v = w0 - jnp.asarray(attach_pos)[..., None, :]
-    return v / jnp.linalg.norm(v, axis=-1, keepdims=True)
-
-
-def measured_cable_lengths(index: ModelIndex, data: Any) -> jax.Array:
-    """EE-side cable lengths (4,) read from tendon lengths and slider positions of ``data``."""
-    ten = jnp.asarray(data.ten_length)[index.tendon_ids]
-    q = jnp.asarray(data.qpos)[index.slider_qpos_adr]
-    return ten - index.cable_const - index.slider_dl_dq * q
-
-
-def taut_slider_positions(index: ModelIndex, ee_pos: jax.Array) -> jax.Array:
-    """Slider positions (..., 4) at which every tendon is exactly at its length limit."""
-    attach = jnp.asarray(ee_pos) + index.attach_offset
-    return (index.cable_max_length - index.cable_const - cable_lengths(index, attach)) / index.slider_dl_dq
-
-
-def tension_basis(directions: jax.Array) -> tuple[jax.Array, jax.Array]:
-    """(pinv (..., 4, 3), null (..., 4)) of the cable direction matrix u (..., 4, 3).
-
-    Every split of a net force f over four cables on one point is pinv @ f + a * null: the
-    minimum-norm solution plus a multiple of the unit null vector of u^T.
-    """
-    u = directions
-    pinv = jnp.einsum("...ci,...ij->...cj", u, jnp.linalg.inv(jnp.einsum("...ci,...cj->...ij", u, u)))
-    cols = [[j for j in range(NUM_CABLES) if j != i] for i in range(NUM_CABLES)]
-    n = jnp.stack([(-1.0) ** i * jnp.linalg.det(u[..., cols[i], :]) for i in range(NUM_CABLES)], -1)
-    return pinv, n / jnp.linalg.norm(n, axis=-1, keepdims=True)
-
-
-def split_force(pinv: jax.Array, null: jax.Array, force: jax.Array) -> jax.Array:
-    """The split of ``force`` (..., 3) whose smallest tension is largest (see ``tension_basis``)."""
-    t0 = jnp.einsum("...cj,...j->...c", pinv, force)
-    # maximise min_i (t0_i + a n_i): the optimum is where a rising and a falling line cross
-    num = t0[..., None, :] - t0[..., :, None]  # [i, j] = t0_j - t0_i
-    den = null[..., :, None] - null[..., None, :]  # [i, j] = n_i - n_j
-    ok = jnp.abs(den) > 1e-9
-    a = jnp.where(ok, num / jnp.where(ok, den, 1.0), 0.0)
-    a = a.reshape(a.shape[:-2] + (-1,))
-    a = jnp.concatenate([a, jnp.zeros(a.shape[:-1] + (1,))], -1)
-    t_all = t0[..., None, :] + a[..., :, None] * null[..., None, :]  # (..., candidates, 4)
-    best = jnp.argmax(jnp.min(t_all, -1), -1)
-    return jnp.take_along_axis(t_all, best[..., None, None], -2)[..., 0, :]
-
-
-def tension_split(directions: jax.Array, force: jax.Array) -> jax.Array:
-    """Cable tensions (..., 4) with sum_i t_i * directions_i == force, the smallest tension maximal.
-
-    ``directions`` (..., 4, 3) are unit vectors from the attach point along each cable, ``force`` (..., 3)
-    the net force the cables must apply. A negative result means no all-pulling split exists.
-    """
-    return split_force(*tension_basis(directions), force)
-
-
-def static_tensions(index: ModelIndex, ee_pos: jax.Array) -> jax.Array:
-    """Cable tensions (..., 4) in N holding the EE at rest at ``ee_pos`` (see ``tension_split``)."""
-    u = cable_directions(index, jnp.asarray(ee_pos) + index.attach_offset)
-    return tension_split(u, jnp.array([0.0, 0.0, index.ee_mass * index.gravity]))
+# resets
 
 
 def object_gravcomp(index: ModelIndex, body_gravcomp: jax.Array, present: jax.Array) -> jax.Array:

@@ -6,7 +6,7 @@ API:
                        parking poses, base visual fields, which geoms get colour jitter).
     Visuals            per-world model fields the renderer reads (geom_rgba, light_*, cam_*).
     Scene              one sampled episode scene (pytree; vmap for many worlds).
-    scene_key(key, stream)                 fold a seed-stream id (train/eval) into a key.
+    scene_key(key, stream)                 fold a seed-stream id (train/val/test) into a key.
     sample_scene(key, config, layout, required_object=-1) -> Scene
     scene_is_valid(scene, config, layout)  bool: bounds, gaps, EE distance, distinctness.
     apply_visuals(mx, visuals)             model with the per-world visual fields replaced.

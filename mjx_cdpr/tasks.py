@@ -1,11 +1,14 @@
 """Instructions, goals and success predicates (spec section 6). Pure JAX, jit/vmap friendly.
 
 API:
+    DIRECTIONS                   ("move left", "move right", "move forward", "move backward").
+    MOVE_TO                      "move to ": the prefix of an object instruction ("move to apple").
     INSTRUCTIONS                 the 4 directions then "move to <object>" for the 8 objects.
     NUM_DIRECTIONS               4; ids [0, 4) are directions in every instruction set.
     instruction_set(name)        tuple of instructions for "directions" | "all".
     instruction_id(text, set)    index of `text` in the set; ValueError if unknown.
-    prompt(text)                 OpenVLA prompt string.
+    prompt(text)                 the OpenVLA prompt of an instruction (stripped, lower-cased); the policy's
+                                 tokenizer (policies.prompts) uses this one template.
     is_object_instruction(id)    bool array.
     instruction_object(id)       object category index (0..7) of a "move to" id, -1 for directions.
     target_position(id, start_pos, object_pos, goal_distance)   directional goal point or object centre.
@@ -18,14 +21,17 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from mjx_cdpr.config import OBJECT_NAMES, EnvConfig
 
 DIRECTIONS: tuple[str, ...] = ("move left", "move right", "move forward", "move backward")
 NUM_DIRECTIONS = len(DIRECTIONS)
 # Unit XY axis of each direction: left -x, right +x, forward +y, backward -y.
-DIRECTION_AXES = jnp.array([[-1.0, 0.0], [1.0, 0.0], [0.0, 1.0], [0.0, -1.0]], dtype=jnp.float32)
-INSTRUCTIONS: tuple[str, ...] = DIRECTIONS + tuple(f"move to {name}" for name in OBJECT_NAMES)
+# numpy, so that importing the task's facts (policies does) starts no JAX backend
+DIRECTION_AXES = np.array([[-1.0, 0.0], [1.0, 0.0], [0.0, 1.0], [0.0, -1.0]], dtype=np.float32)
+MOVE_TO = "move to "
+INSTRUCTIONS: tuple[str, ...] = DIRECTIONS + tuple(MOVE_TO + name for name in OBJECT_NAMES)
 
 
 def instruction_set(name: str) -> tuple[str, ...]:
@@ -43,7 +49,11 @@ def instruction_id(text: str, instructions: tuple[str, ...] = INSTRUCTIONS) -> i
 
 
 def prompt(text: str) -> str:
-    return f"In: What action should the robot take to {text}?\nOut:"
+    """OpenVLA's prompt: the instruction stripped and lower-cased, as OpenVLA builds it."""
+    text = text.strip()
+    if not text:
+        raise ValueError("empty instruction")
+    return f"In: What action should the robot take to {text.lower()}?\nOut:"
 
 
 def is_object_instruction(instruction: jax.Array) -> jax.Array:
@@ -56,7 +66,7 @@ def instruction_object(instruction: jax.Array) -> jax.Array:
 
 
 def _direction_axis(instruction: jax.Array) -> jax.Array:
-    return DIRECTION_AXES[jnp.clip(instruction, 0, NUM_DIRECTIONS - 1)]
+    return jnp.asarray(DIRECTION_AXES)[jnp.clip(instruction, 0, NUM_DIRECTIONS - 1)]
 
 
 def target_position(instruction, start_pos, object_pos, goal_distance: float) -> jax.Array:

@@ -6,6 +6,8 @@ import dataclasses
 
 import jax.numpy as jnp
 
+from mjx_cdpr.config import ACTION_DIM, CAMERAS, PROPRIO_DIM
+
 DINO_MEAN = (0.485, 0.456, 0.406)
 DINO_STD = (0.229, 0.224, 0.225)
 SIGLIP_MEAN = (0.5, 0.5, 0.5)
@@ -63,11 +65,11 @@ class PolicyConfig:
     image_size: int = 224  # tower input resolution
     patch_size: int = 14
     input_size: int = 224  # camera resolution the model accepts (resized in-graph to image_size)
-    num_images: int = 2  # overview, then wrist
+    num_images: int = len(CAMERAS)  # overview, then wrist
     projector_dim: int = 8704  # fc1 width of the fused GELU projector
-    action_dim: int = 5
+    action_dim: int = ACTION_DIM
     chunk: int = 8
-    proprio_dim: int = 5  # 0: no proprio token
+    proprio_dim: int = PROPRIO_DIM  # 0: no proprio token
     head_hidden: int = 4096  # MLPResNet and value-head width
     head_blocks: int = 2
     use_film: bool = False

@@ -7,7 +7,7 @@ import jax.numpy as jnp
 from flax import nnx
 
 from policies.configs import PolicyConfig
-from policies.lora import LoRALinear
+from policies.lora import LoRALinear, dense_settings
 
 
 class RMSNorm(nnx.Module):
@@ -36,15 +36,7 @@ def rope(x: jax.Array, positions: jax.Array, theta: float) -> jax.Array:
 class LlamaBlock(nnx.Module):
     def __init__(self, cfg: PolicyConfig, *, rngs):
         llm = cfg.llm
-        dense = dict(
-            use_bias=False,
-            rank=cfg.lora_rank,
-            alpha=cfg.lora_alpha,
-            dtype=cfg.compute_dtype,
-            param_dtype=cfg.frozen_dtype,
-            lora_dtype=cfg.trainable_dtype,
-            rngs=rngs,
-        )
+        dense = dense_settings(cfg, rngs=rngs, use_bias=False)
         self.heads, self.theta = llm.heads, llm.rope_theta
         self.input_layernorm = RMSNorm(llm.hidden, llm.rms_eps, param_dtype=cfg.frozen_dtype)
         self.q_proj = LoRALinear(llm.hidden, llm.hidden, **dense)

@@ -10,6 +10,20 @@ from flax import nnx
 DENSE_INIT = nnx.initializers.variance_scaling(1.0, "fan_in", "normal")
 
 
+def dense_settings(cfg, *, rngs, **extra) -> dict:
+    """LoRALinear keyword arguments of a policy config (adapter rank and alpha, compute, frozen and
+    trainable dtypes): the one place the towers, projector and Llama take them from."""
+    return dict(
+        rank=cfg.lora_rank,
+        alpha=cfg.lora_alpha,
+        dtype=cfg.compute_dtype,
+        param_dtype=cfg.frozen_dtype,
+        lora_dtype=cfg.trainable_dtype,
+        rngs=rngs,
+        **extra,
+    )
+
+
 class LoRAParam(nnx.Param):
     """A low-rank adapter factor; the only variable type the LoRA optimiser updates inside base layers."""
 

@@ -6,21 +6,14 @@ import jax
 from flax import nnx
 
 from policies.configs import PolicyConfig
-from policies.lora import LoRALinear
+from policies.lora import LoRALinear, dense_settings
 
 
 class FusedGELUProjector(nnx.Module):
     """fc1 vision_dim -> projector_dim, GELU, fc2 -> hidden, GELU, fc3 -> hidden; all with bias."""
 
     def __init__(self, cfg: PolicyConfig, *, rngs):
-        dense = dict(
-            rank=cfg.lora_rank,
-            alpha=cfg.lora_alpha,
-            dtype=cfg.compute_dtype,
-            param_dtype=cfg.frozen_dtype,
-            lora_dtype=cfg.trainable_dtype,
-            rngs=rngs,
-        )
+        dense = dense_settings(cfg, rngs=rngs)
         hidden = cfg.llm.hidden
         self.fc1 = LoRALinear(cfg.vision_dim, cfg.projector_dim, **dense)
         self.fc2 = LoRALinear(cfg.projector_dim, hidden, **dense)

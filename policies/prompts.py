@@ -1,4 +1,8 @@
-"""OpenVLA prompts and their token table (spec §4)."""
+"""OpenVLA prompts and their token table (spec §4).
+
+The prompt template is the task's (``mjx_cdpr.tasks.prompt``, re-exported here as ``build_prompt``);
+this module adds the tokenizer conventions (BOS first, the "▁" marker last) and the padded table.
+"""
 
 from __future__ import annotations
 
@@ -6,14 +10,11 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from mjx_cdpr.tasks import prompt as build_prompt
+
+__all__ = ["MARKER_TOKEN", "build_prompt", "prompt_token_ids", "tokenize_instructions"]
+
 MARKER_TOKEN = "▁"  # Llama-2 id 29871; OFT appends it after "Out:" when the tokenizer does not
-
-
-def build_prompt(instruction: str) -> str:
-    instruction = instruction.strip()
-    if not instruction:
-        raise ValueError("empty instruction")
-    return f"In: What action should the robot take to {instruction.lower()}?\nOut:"
 
 
 def prompt_token_ids(tokenizer, instruction: str) -> list[int]:

@@ -11,58 +11,24 @@ import os
 import transformers
 from tokenizers import Tokenizer, models, normalizers, pre_tokenizers, processors
 
+from mjx_cdpr.config import OBJECT_NAMES
+from mjx_cdpr.tasks import DIRECTIONS, INSTRUCTIONS
+
 UNK, BOS, EOS, MARKER, PAD = "<unk>", "<s>", "</s>", "▁", "<pad>"
 SPECIAL_TOKENS = (UNK, BOS, EOS, MARKER, PAD)  # ids 0..4: bos 1, eos 2, "▁" 3, pad 4
 
 _PROMPT_WORDS = ("in", ":", "what", "action", "should", "the", "robot", "take", "to", "?", "out")
-_INSTRUCTION_WORDS = (
-    "move",
-    "go",
-    "reach",
-    "pick",
-    "up",
-    "place",
-    "put",
-    "push",
-    "grasp",
-    "lift",
-    "touch",
-    "on",
-    "of",
-    "a",
-    "left",
-    "right",
-    "forward",
-    "backward",
-    "down",
-    "center",
-    "centre",
-    "front",
-    "back",
-    "towards",
-    "near",
-    "apple",
-    "baseball",
-    "bowl",
-    "cup",
-    "mug",
-    "peach",
-    "pear",
-    "plate",
-    "object",
-    "table",
-    "gripper",
-    "open",
-    "close",
-    "stop",
-    "and",
-    "then",
-    ",",
-    ".",
-)
+# The task's words (directions, object names) come from mjx_cdpr. The order fixes the token ids, which a
+# trained tiny/small checkpoint depends on.
+_VERBS = ("move", "go", "reach", "pick", "up", "place", "put", "push", "grasp", "lift", "touch", "on", "of", "a")
+_DIRECTION_WORDS = tuple(direction.split()[-1] for direction in DIRECTIONS)
+_PLACE_WORDS = ("down", "center", "centre", "front", "back", "towards", "near")
+_OTHER_WORDS = ("object", "table", "gripper", "open", "close", "stop", "and", "then", ",", ".")
+_INSTRUCTION_WORDS = _VERBS + _DIRECTION_WORDS + _PLACE_WORDS + OBJECT_NAMES + _OTHER_WORDS
 WORD_VOCAB: tuple[str, ...] = SPECIAL_TOKENS + tuple(dict.fromkeys(_PROMPT_WORDS + _INSTRUCTION_WORDS))
 WORD_VOCAB_SIZE = 64  # embedding rows for tiny/small (>= len(WORD_VOCAB), padded like the 7B's 32064)
 assert len(WORD_VOCAB) <= WORD_VOCAB_SIZE
+assert all(word in WORD_VOCAB for text in INSTRUCTIONS for word in text.split())  # every task word has a token
 
 
 def build_word_tokenizer() -> transformers.PreTrainedTokenizerFast:

@@ -7,7 +7,7 @@ import jax.numpy as jnp
 from flax import nnx
 
 from policies.configs import PolicyConfig, ViTConfig
-from policies.lora import DENSE_INIT, LoRALinear
+from policies.lora import DENSE_INIT, LoRALinear, dense_settings
 
 
 def _gelu(x):
@@ -30,14 +30,7 @@ class FiLM(nnx.Module):
 
 class ViTBlock(nnx.Module):
     def __init__(self, vit: ViTConfig, cfg: PolicyConfig, *, rngs):
-        dense = dict(
-            rank=cfg.lora_rank,
-            alpha=cfg.lora_alpha,
-            dtype=cfg.compute_dtype,
-            param_dtype=cfg.frozen_dtype,
-            lora_dtype=cfg.trainable_dtype,
-            rngs=rngs,
-        )
+        dense = dense_settings(cfg, rngs=rngs)
         norm = dict(epsilon=vit.ln_eps, dtype=cfg.compute_dtype, param_dtype=cfg.frozen_dtype, rngs=rngs)
         self.heads = vit.heads
         self.norm1 = nnx.LayerNorm(vit.width, **norm)

@@ -17,7 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mjx_cdpr import actions, controller, robot
+from mjx_cdpr import actions, cables, controller, robot
 
 
 class Data(NamedTuple):
@@ -193,7 +193,7 @@ def test_control_law_pieces(cdpr_model):
     f = jax.jit(lambda s, d, tp: controller.control(params, idx, s, d, tp, 0.3, 1.0))
     ctrl, new = f(state, data, p)
     q = np.asarray(qpos[idx.slider_qpos_adr])
-    lag = np.asarray(robot.static_tensions(idx, p)) / idx.slider_kp
+    lag = np.asarray(cables.static_tensions(idx, p)) / idx.slider_kp
     np.testing.assert_allclose(np.asarray(ctrl[idx.slider_act_ids]), q + lag, atol=2e-5)
     # yaw: towards 0.3 rad at the slew limit; gripper closed
     assert float(ctrl[idx.yaw_act_id]) == pytest.approx(params.max_yaw_rate * idx.timestep)
@@ -234,9 +234,9 @@ def test_reference_respects_cable_tension_limits(cdpr_model):
         new = f(s, goal)
         acc = (np.asarray(new.ref_vel) - 0.0) / idx.timestep
         desired = params.ref_omega**2 * np.asarray(goal - start)
-        u = robot.cable_directions(idx, start + idx.attach_offset)
+        u = cables.cable_directions(idx, start + idx.attach_offset)
         force = jnp.array([0, 0, idx.ee_mass * idx.gravity]) + idx.ee_mass * jnp.asarray(acc)
-        t = np.asarray(robot.tension_split(u, force))
+        t = np.asarray(cables.tension_split(u, force))
         if limited:
             assert np.linalg.norm(acc) < 0.5 * np.linalg.norm(desired)
             assert t.min() >= params.min_tension - 0.05

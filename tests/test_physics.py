@@ -9,7 +9,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from mjx_cdpr import actions, robot
+from mjx_cdpr import actions, cables, robot
 
 MJX_JAX_COLLIDERS = {
     int(t)
@@ -169,7 +169,7 @@ def test_reset_puts_every_cable_at_its_limit(cdpr_model):
 
 
 def test_cable_model_matches_mujoco_wrapping(cdpr_model):
-    """robot.cable_lengths reproduces MuJoCo's wrapped tendon length exactly (EE anywhere, tilted)."""
+    """cables.cable_lengths reproduces MuJoCo's wrapped tendon length exactly (EE anywhere, tilted)."""
     m, idx = cdpr_model
     rng = np.random.default_rng(2)
     d = mujoco.MjData(m)
@@ -182,8 +182,8 @@ def test_cable_model_matches_mujoco_wrapping(cdpr_model):
         d.qpos[idx.slider_qpos_adr] = rng.uniform(-1, 1, 4)
         mujoco.mj_forward(m, d)
         attach = d.site_xpos[idx.topcenter_site_id]
-        model_len = np.asarray(robot.cable_lengths(idx, jnp.asarray(attach, jnp.float32)))
-        np.testing.assert_allclose(np.asarray(robot.measured_cable_lengths(idx, d)), model_len, atol=3e-6)
+        model_len = np.asarray(cables.cable_lengths(idx, jnp.asarray(attach, jnp.float32)))
+        np.testing.assert_allclose(np.asarray(cables.measured_cable_lengths(idx, d)), model_len, atol=3e-6)
         # first-order model: distance to the pulley contact point differs by the wrap (< 5 cm)
         assert np.all(np.abs(np.linalg.norm(idx.anchors - attach, axis=1) - model_len) < 0.75)
     np.testing.assert_allclose(idx.slider_dl_dq, 1.0, atol=1e-6)
@@ -195,8 +195,8 @@ def test_static_tensions_hold_the_ee_everywhere(cdpr_model):
     p = np.random.default_rng(3).uniform(b.lo, b.hi, (5000, 3))
     corners = np.array([[x, y, z] for x in (b.lo[0], b.hi[0]) for y in (b.lo[1], b.hi[1]) for z in (b.lo[2], b.hi[2])])
     p = jnp.asarray(np.concatenate([p, corners]), jnp.float32)
-    t = robot.static_tensions(idx, p)
-    u = robot.cable_directions(idx, p + idx.attach_offset)
+    t = cables.static_tensions(idx, p)
+    u = cables.cable_directions(idx, p + idx.attach_offset)
     net = np.asarray(jnp.einsum("nci,nc->ni", u, t))
     np.testing.assert_allclose(net, np.tile([0, 0, idx.ee_mass * idx.gravity], (len(p), 1)), atol=1e-3)
     assert float(t.min()) > 2.0  # every cable carries > 2 N at rest anywhere in the workspace

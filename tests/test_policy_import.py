@@ -26,15 +26,13 @@ from policies.weights import (
 )
 
 torch = pytest.importorskip("torch")
-MANIFEST = "/work/shared/reference/openvla-7b-manifest.json"
-if not os.path.exists(MANIFEST):
-    MANIFEST = os.path.join(os.path.dirname(__file__), "..", "..", "shared", "reference", "openvla-7b-manifest.json")
+# The published checkpoints' names, shapes and dtypes (openvla/openvla-7b and the OFT side files), shipped with
+# the tests so that the converter is always checked against them.
+MANIFEST = os.path.join(os.path.dirname(__file__), "data", "openvla-7b-manifest.json")
 
 
 @pytest.fixture(scope="module")
 def manifest():
-    if not os.path.exists(MANIFEST):
-        pytest.skip(f"manifest not found: {MANIFEST}")
     with open(MANIFEST) as f:
         return json.load(f)
 
