@@ -8,7 +8,15 @@ import numpy as np
 import pytest
 
 from train import gae, grpo, ppo
-from train.config import ConfigError, GRPOSection, PPOSection, TrainConfig, apply_overrides, load_config
+from train.config import (
+    CONFIG_DIR,
+    ConfigError,
+    GRPOSection,
+    PPOSection,
+    TrainConfig,
+    apply_overrides,
+    load_config,
+)
 
 
 def reference_gae(rewards, values, last_value, dones, truncs, boots, gamma, lam):
@@ -200,9 +208,90 @@ def test_truncation_bootstrap_can_be_turned_off():
     np.testing.assert_allclose(off["returns"], [1 + 0.9, 1, 1], rtol=1e-6)
 
 
-@pytest.mark.parametrize("name", ["cpu", "gpu", "gpu_grpo"])
-def test_shipped_configs_validate(name):
+# ---- The shipped configs: what loading does not check (loading already validates every value and that the
+# update's samples split into minibatches x micro-batches).
+SHIPPED = sorted(p.stem for p in CONFIG_DIR.glob("*.yaml"))
+# Per GPU config, as its comments state: decisions per update, per minibatch, per micro-batch.
+GPU_BATCHES = {
+    "gpu": (32768, 4096, 2048),
+    "gpu_all": (32768, 4096, 2048),
+    "gpu_grpo": (32768, 4096, 2048),
+    "gpu_7b": (4096, 1024, 64),
+    "gpu_7b_grpo": (4096, 1024, 64),
+}
+GPU_DEVICE_COUNTS = (1, 2, 4, 8)  # one host (mesh.devices, bench --devices)
+
+
+def _decisions_per_update(cfg) -> int:
+    """The update's samples as the Trainer counts them (GRPO episode mode: the episode length)."""
+    from types import SimpleNamespace
+
+    from train.trainer import Trainer
+
+    view = SimpleNamespace(cfg=cfg, env_cfg=cfg.env_config(), is_grpo=cfg.stage == "grpo")
+    return cfg.num_worlds * Trainer.decisions_per_update.fget(view)
+
+
+def test_every_shipped_gpu_config_has_its_batch_sizes_listed():
+    assert sorted(GPU_BATCHES) == [name for name in SHIPPED if name.startswith("gpu")]
+
+
+@pytest.mark.parametrize("name", sorted(GPU_BATCHES))
+def test_shipped_gpu_config_batches_are_as_documented_and_split_over_devices(name):
     cfg = load_config(name)
-    per_update = cfg.num_worlds * cfg.decisions_per_update
     section = cfg.grpo if cfg.stage == "grpo" else cfg.ppo
-    assert per_update % (section.minibatches * section.grad_accum) == 0
+    decisions = _decisions_per_update(cfg)
+    minibatch = decisions // section.minibatches
+    micro = minibatch // section.grad_accum
+    assert (decisions, minibatch, micro) == GPU_BATCHES[name]
+    for devices in GPU_DEVICE_COUNTS:
+        assert cfg.num_worlds % devices == 0, f"{name}: env.num_worlds not divisible over {devices} devices"
+        assert micro % devices == 0, f"{name}: a micro-batch of {micro} does not split over {devices} devices"
+        if cfg.stage == "grpo" and cfg.grpo.mode == "episode":
+            assert (cfg.num_worlds // cfg.grpo.group_size) % devices == 0
+
+
+def _gpu_plan():
+    """The stages a bare `mjx-cdpr-train` runs on a GPU machine."""
+    from unittest import mock
+
+    from train import cli
+
+    with mock.patch.object(cli.jax, "devices", lambda: [mock.Mock(platform="gpu")]):
+        return cli.default_plan()
+
+
+# (PPO config, the GRPO config that continues it): the GPU default plan, the 7B pair, and the CPU pair when shipped
+STAGE_PAIRS = [tuple(_gpu_plan()), ("gpu_7b", "gpu_7b_grpo")] + [("cpu", "cpu_grpo")] * ("cpu_grpo" in SHIPPED)
+
+
+@pytest.mark.parametrize("ppo_name,grpo_name", STAGE_PAIRS)
+def test_shipped_grpo_configs_continue_from_their_ppo_config(ppo_name, grpo_name):
+    """`--init-from` the PPO run must pass: same frozen base and settings (the resume check's keys), and every
+    parameter the GRPO model trains exists in the PPO checkpoint with the same shape."""
+    from policies.weights import expected_shapes
+    from train.loop import _run_settings
+    from train.trainer import policy_config
+
+    ppo_cfg, grpo_cfg = load_config(ppo_name), load_config(grpo_name)
+    assert (ppo_cfg.stage, grpo_cfg.stage) == ("ppo", "grpo")
+    settings = lambda cfg: {k: v for k, v in _run_settings(cfg).items() if k != "stage"}
+    assert settings(grpo_cfg) == settings(ppo_cfg)
+    assert grpo_cfg.policy.random_weights == ppo_cfg.policy.random_weights
+    shapes = lambda cfg, value_head: expected_shapes(policy_config(cfg, cfg.env_config(), value_head=value_head))
+    ppo_shapes, grpo_shapes = shapes(ppo_cfg, True), shapes(grpo_cfg, False)
+    assert grpo_shapes.items() <= ppo_shapes.items(), sorted(set(grpo_shapes.items()) - set(ppo_shapes.items()))[:5]
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_shipped_config_eval_and_checkpoint_schedule(name):
+    cfg = load_config(name)
+    assert cfg.checkpoint.every <= cfg.num_updates
+    if cfg.eval.every:
+        # the best checkpoint is chosen among validated updates: each of them must also be a saved update
+        assert cfg.eval.every % cfg.checkpoint.every == 0, (cfg.eval.every, cfg.checkpoint.every)
+        assert cfg.eval.every <= cfg.num_updates
+        if cfg.env_config().instructions == "all":  # validation covers what the run trains on
+            assert cfg.eval.episodes_per_object > 0
+    # the validator forwards at most as many worlds at once as the rollout does (the size known to fit)
+    assert cfg.eval.batch_size <= cfg.num_worlds

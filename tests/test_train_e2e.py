@@ -26,7 +26,33 @@ def _strip(record):
     return {k: v for k, v in record.items() if k not in TIMING}
 
 
-def test_ppo_run_improves_mean_return(ppo_run):
+class _OneDirection(PointMassEnv):
+    """The stand-in env with every episode told "move right": a constant push earns the return, so a few PPO
+    updates must raise it (the four directions need instruction conditioning, which takes far more updates)."""
+
+    def reset(self, rng, stream=None, observe=True):
+        return self.reset_with(rng, 1, stream)
+
+
+def _returns(tmp_path, seed: int, lr: float) -> list[float]:
+    cfg = train_test_config(
+        tmp_path / f"seed{seed}-lr{lr:g}",
+        seed=seed,
+        num_updates=6,
+        env={"num_worlds": 16},
+        policy={"seed": seed, "overrides": {"log_std_init": -0.5}},
+        ppo={"lr": lr, "epochs": 2, "minibatches": 2, "ent_coef": 0.0},
+        checkpoint={"every": 100, "keep": 1},
+        log={"tensorboard": False},
+    )
+    records = fit(cfg, resume=False, quiet=True, base_env_factory=_OneDirection, final_eval=False)["records"]
+    return [r["episode_return"] for r in records]
+
+
+def test_ppo_run_improves_mean_return(ppo_run, tmp_path):
+    """Two seeds of PPO raise the return; the same run with lr ~ 0 (the control: same seed, same rollouts'
+    randomness) does not. The learning runs are on the stand-in env; the shared real-env run is checked for its
+    outputs and a finite, non-falling return."""
     records = ppo_run["records"]
     assert len(records) == 4
     assert all(np.isfinite(r["loss"]) for r in records)
@@ -37,6 +63,40 @@ def test_ppo_run_improves_mean_return(ppo_run):
     assert [x["update"] for x in lines] == [0, 1, 2, 3]
     assert list((run / "tensorboard").iterdir())
     assert sorted(int(p.name) for p in (run / "checkpoints" / "latest").iterdir() if p.name.isdigit()) == [2, 3]
+
+    curves = {(seed, lr): _returns(tmp_path, seed, lr) for seed, lr in ((0, 2e-3), (1, 2e-3), (0, 1e-12))}
+    gain = {key: np.mean(returns[-2:]) - returns[0] for key, returns in curves.items()}
+    for seed in (0, 1):
+        assert gain[seed, 2e-3] > 1.0, curves  # from ~0 (random pushes) to most of the 2.5 progress reward
+    assert abs(gain[0, 1e-12]) < 0.25 * gain[0, 2e-3], curves
+    assert curves[0, 1e-12][0] == pytest.approx(curves[0, 2e-3][0])  # same first rollout: only learning differs
+
+
+def test_warp_rendering_trainer_smoke(tmp_path):
+    """What every shipped GPU config runs: impl="warp" with both cameras rendered. One PPO update, then one
+    GRPO step-group update from its checkpoint, at tiny sizes (16 px, 4 worlds, the tiny policy)."""
+    env = {"num_worlds": 4, "impl": "warp", "render": True, "image_size": 16}
+    ppo_cfg = train_test_config(tmp_path / "ppo", num_updates=1, env=env, log={"tensorboard": False})
+    (record,) = fit(ppo_cfg, resume=False, quiet=True, final_eval=False)["records"]
+    assert np.isfinite(record["loss"]) and record["nan_actions"] == 0, record
+    ppo_flat, meta = ckpt.load_params(tmp_path / "ppo")
+    assert meta["render"] is True and meta["image_size"] == 16
+
+    grpo_cfg = train_test_config(
+        tmp_path / "grpo",
+        stage="grpo",
+        num_updates=1,
+        env=dict(env, instructions="all"),
+        grpo={"mode": "step", "group_size": 2, "epochs": 1, "minibatches": 2},
+        log={"tensorboard": False},
+    )
+    result = fit(grpo_cfg, init_from=tmp_path / "ppo", resume=False, quiet=True, final_eval=False)
+    (record,) = result["records"]
+    assert np.isfinite(record["loss"]) and record["nan_actions"] == 0, record
+    assert record["env_steps"] == 4 * ppo_cfg.decisions_per_update * 2  # worlds x decisions x candidates
+    grpo_flat, _ = ckpt.load_params(tmp_path / "grpo")
+    assert set(grpo_flat) <= set(ppo_flat)
+    assert any(not np.array_equal(grpo_flat[k], ppo_flat[k]) for k in grpo_flat)  # the GRPO update moved it
 
 
 def test_kill_and_resume_reproduces_the_uninterrupted_run(ppo_run, tmp_path):

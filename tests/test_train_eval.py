@@ -97,3 +97,26 @@ def test_validator_videos_of_the_learned_policy(ppo_run, tmp_path):
     assert all(len(f) > 1 and f[0].shape == (24, 48, 3) for f in frames)
     assert any(not (a[0] == b[0]).all() for a, b in zip(frames, frames[1:]))  # different scenes
     assert video._one_world_env.cache_info().misses == 1
+
+
+def test_table1_from_a_ppo_run_and_its_grpo_continuation(ppo_run, tmp_path):
+    """Two small real runs: the PPO run's test table and a GRPO run started from it (stand-in env) give one
+    Table 1 whose sources name each checkpoint and what GRPO started from."""
+    from train_pointmass import PointMassEnv
+
+    from train.evaluate import write_table1
+    from train.loop import fit
+
+    cfg = train_test_config(tmp_path / "grpo", stage="grpo", num_updates=1, grpo={"mode": "step"})
+    grpo = fit(cfg, resume=False, quiet=True, init_from=ppo_run["run_dir"], base_env_factory=PointMassEnv)
+    assert grpo["test"]["init_from"].startswith(str(pathlib.Path(ppo_run["run_dir"]).absolute()))
+    table = write_table1(ppo_run["run_dir"], grpo["run_dir"], tmp_path / "table")
+    rows = {r["instruction"]: r for r in table["rows"]}
+    for stage in ("ppo", "ppo->grpo"):
+        cell = rows["move left"][stage]
+        assert cell["episodes"] == 2 and cell["ci95"][0] <= cell["rate"] <= cell["ci95"][1]
+    assert table["sources"]["ppo"]["checkpoint"].startswith("latest (update 3")
+    assert table["sources"]["ppo->grpo"]["init_from"] == grpo["test"]["init_from"]
+    assert not table["paper_setting"]  # blank images + proprio: the paper's columns stay out
+    md = (tmp_path / "table" / "table1.md").read_text()
+    assert "| Move left |" in md and "paper PPO" not in md

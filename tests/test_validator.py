@@ -174,6 +174,7 @@ def test_table1_from_two_reports_with_deltas_and_sources():
             "checkpoint": "best (update 9)",
             "split": "test",
             "seed": 1,
+            "paper_setting": True,
             **summary,
         }
 
@@ -186,3 +187,25 @@ def test_table1_from_two_reports_with_deltas_and_sources():
     assert table["sources"]["ppo"]["checkpoint"] == "best (update 9)"
     md = report.table1_markdown(table)
     assert "| Move left | 90.00 [85.0, 95.0] (90/100) | 17.00 | +73.00 |" in md
+
+
+def test_runs_outside_the_paper_setting_never_stand_beside_its_numbers():
+    """Proprio, privileged or blank-image runs (the CPU demo) get no paper columns, in either table."""
+    row = {
+        "successes": 8,
+        "episodes": 8,
+        "rate": 100.0,
+        "ci95": [67.6, 100.0],
+        "tight": {"rate": 100.0},
+        "final": {"rate": 100.0},
+        "closest_median_m": 0.0,
+        "final_distance_median_m": 0.0,
+        "pushed_over_2cm": 0,
+    }
+    meta = {"observation": "instruction + proprio", "paper_setting": False}
+    demo = report.run_report({"move left": row}, {"direction_mean": 100.0}, meta)
+    md = report.run_markdown(demo)
+    assert "paper PPO" not in md and "34.25" not in md and "| 17.0 |" not in md
+    both = report.table1(demo, None)
+    assert not both["paper_setting"] and all(r["paper"] == {"ppo": None, "ppo->grpo": None} for r in both["rows"])
+    assert "17.00" not in report.table1_markdown(both)

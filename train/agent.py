@@ -17,7 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import nnx
 
-IMAGE_KEYS = ("pixels/overview", "pixels/wrist")
+from mjx_cdpr.config import IMAGE_KEYS
 
 
 @dataclasses.dataclass(frozen=True, eq=False)

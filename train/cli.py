@@ -23,7 +23,7 @@ import sys
 import jax
 
 from train.config import ConfigError, load_config
-from train.sharding import maybe_initialize_distributed
+from train.sharding import check_divisible, make_mesh, maybe_initialize_distributed
 
 TIMING_KEYS = ("sps", "wall_time", "update_time")
 
@@ -65,10 +65,15 @@ def default_plan():
     return ["gpu", "gpu_grpo"] if on_gpu else ["cpu"]
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """argparse with a usage mistake told in one line (exit code 2) instead of the whole usage block."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def parse_args(argv):
-    p = argparse.ArgumentParser(
-        prog="mjx-cdpr-train", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
+    p = OneLineParser(prog="mjx-cdpr-train", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("items", nargs="*", help="[config name or .yaml] then dotted overrides (key=value)")
     p.add_argument("--stage", choices=("ppo", "grpo"), default=None, help="override the config's stage")
     p.add_argument("--init-from", default=None, help="run dir (or checkpoints dir) of the previous stage (grpo)")
@@ -105,7 +110,10 @@ def run(args) -> int:
     names = [i for i in args.items if "=" not in i]
     overrides = [i for i in args.items if "=" in i]
     if len(names) > 1:
-        raise ConfigError(f"give at most one config name, got {names}")
+        raise ConfigError(
+            f"give at most one config name, then dotted key=value overrides; got {names} "
+            f"({names[1]!r} is neither: overrides look like {names[1]}=VALUE)"
+        )
     if args.init_from is not None and not pathlib.Path(args.init_from).exists():
         raise ConfigError(f"--init-from {args.init_from}: no such directory")
     backend = check_backend(args.cpu)
@@ -120,6 +128,7 @@ def run(args) -> int:
         if args.out:
             extra.append(f"out_dir={args.out}" if len(plan) == 1 else f"out_dir={args.out}/{name}")
         cfg = load_config(name, extra)
+        check_divisible(cfg.num_worlds, make_mesh(cfg.mesh.devices))  # before the line that names the mesh
         device = jax.devices()[0]
         print(
             f"[mjx-cdpr-train] {name}: stage {cfg.stage}, {cfg.num_worlds} worlds, policy {cfg.policy.name}, "
@@ -144,16 +153,12 @@ def run(args) -> int:
 
 
 def main(argv=None):
-    args = parse_args(sys.argv[1:] if argv is None else argv)
-    if args.debug:
-        return run(args)
     from train.checkpoint import CheckpointError
+    from train.errors import run_cli
     from train.loop import NonFiniteError
 
-    try:
-        return run(args)
-    except (ConfigError, FileNotFoundError, ValueError, CheckpointError, NonFiniteError) as err:
-        raise SystemExit(f"error: {err}") from None
+    args = parse_args(sys.argv[1:] if argv is None else argv)
+    return run_cli(run, args, (ConfigError, OSError, ValueError, CheckpointError, NonFiniteError))
 
 
 if __name__ == "__main__":

@@ -97,12 +97,14 @@ def evaluate_run(
     batch_size = max(1, min(batch_size, episodes_total))
     agent = params = None
     if policy_kind == "learned":
-        agent, trainable, frozen, _ = build_policy(cfg, env_cfg, value_head=cfg.stage == "ppo")
+        agent, trainable, frozen, pcfg = build_policy(cfg, env_cfg, value_head=cfg.stage == "ppo")
         params = (unflat_params(trainable, trainable_flat), frozen)
         policy = learned_policy(agent)
+        observation, paper = report_lib.observation_of(env_cfg, pcfg)
     elif policy_kind in SCRIPTED:
         params = jnp.float32(SCRIPTED[policy_kind])
         policy = scripted_policy(env_cfg.chunk)
+        observation, paper = f"privileged state (scripted {policy_kind} policy)", False
     else:
         raise ValueError(f"--policy {policy_kind!r} must be one of learned, oracle, random")
     validator = Validator(env_cfg, policy, batch_size, base_env_factory)
@@ -118,6 +120,8 @@ def evaluate_run(
         "split": split,
         "seed": seed,
         "checkpoint": checkpoint,
+        "observation": observation,
+        "paper_setting": paper,
     }
     report = report_lib.run_report(table, summary, meta)
     if metrics_path is not None:
@@ -159,9 +163,9 @@ def write_table1(ppo_run, grpo_run, out_dir) -> dict:
 
 
 def parse_args(argv):
-    p = argparse.ArgumentParser(
-        prog="mjx-cdpr-eval", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
+    from train.cli import OneLineParser
+
+    p = OneLineParser(prog="mjx-cdpr-eval", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--run", default=None, help="run directory written by mjx-cdpr-train (default: newest in runs/)")
     p.add_argument("--checkpoint", default="best", help="best (selected on validation scenes), latest, or a step")
     p.add_argument("--split", default="test", choices=("test", "val"))
@@ -206,10 +210,28 @@ def run(args) -> int:
     config_file = run_dir / "config.json"
     if not config_file.exists():
         raise FileNotFoundError(f"--run {run_dir}: no config.json (not a mjx-cdpr-train run directory)")
-    cfg = TrainConfig.from_dict(apply_overrides(json.loads(config_file.read_text()), args.overrides))
+    try:
+        tree = json.loads(config_file.read_text())
+    except json.JSONDecodeError as err:
+        raise ValueError(f"--run {run_dir}: {config_file} is not valid JSON ({err})") from None
+    cfg = TrainConfig.from_dict(apply_overrides(tree, args.overrides))
     flat, label = None, None
     if args.policy == "learned":
-        flat, meta = load_params(run_dir / "checkpoints", prefer=args.checkpoint)
+        checkpoint = str(args.checkpoint)
+        if not (checkpoint in ("best", "latest") or checkpoint.isdigit()):
+            raise ValueError(f"--checkpoint {checkpoint!r} is invalid: must be best, latest or a step number")
+        if not (run_dir / "checkpoints").is_dir():
+            raise FileNotFoundError(
+                f"--run {run_dir}: no checkpoints/ (the run saved nothing yet): train it first, "
+                "or pass --policy oracle|random to evaluate a scripted policy"
+            )
+        try:
+            flat, meta = load_params(run_dir / "checkpoints", prefer=checkpoint)
+        except FileNotFoundError as err:
+            raise FileNotFoundError(
+                f"--run {run_dir} --checkpoint {checkpoint}: {err}; valid: best, latest or a saved step "
+                f"({', '.join(_saved_steps(run_dir)) or 'none saved'})"
+            ) from None
         label = f"{args.checkpoint} (update {meta.get('update')})"
     out = pathlib.Path(args.out) if args.out else run_dir / "eval"
     if args.video:
@@ -218,12 +240,12 @@ def run(args) -> int:
         from train.trainer import build_policy
 
         env_cfg = cfg.env_config().replace(instructions="all")
+        for name in args.video:
+            all_cfg_index(env_cfg, name)  # unknown instructions fail before the policy is built
         agent, trainable, frozen, _ = build_policy(cfg, env_cfg, value_head=cfg.stage == "ppo")
         from train.checkpoint import unflat_params
 
         params = (unflat_params(trainable, flat), frozen)
-        for name in args.video:
-            all_cfg_index(env_cfg, name)  # unknown instructions fail before any rendering
         written = write_videos(out / "videos", env_cfg, args.video, agent, params, args.scenes, cfg.eval.seed)
         print("\n".join(f"video: {p}" for p in written))
         return 0
@@ -253,13 +275,16 @@ def run(args) -> int:
 
 
 def main(argv=None):
+    from train.errors import run_cli
+
     args = parse_args(sys.argv[1:] if argv is None else argv)
-    if args.debug:
-        return run(args)
-    try:
-        return run(args)
-    except (FileNotFoundError, ValueError, KeyError) as err:
-        raise SystemExit(f"error: {err}") from None
+    return run_cli(run, args, (OSError, ValueError, KeyError))
+
+
+def _saved_steps(run_dir) -> list[str]:
+    """The step folders under a run's checkpoints/latest and best (finished saves only)."""
+    steps = {p.name for kind in ("latest", "best") for p in (pathlib.Path(run_dir) / "checkpoints" / kind).glob("*")}
+    return sorted((s for s in steps if s.isdigit()), key=int)
 
 
 def _newest_run():

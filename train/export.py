@@ -439,16 +439,11 @@ def run(args) -> int:
 
 def main(argv=None):
     from train.config import ConfigError
+    from train.errors import run_cli
 
     args = parse_args(sys.argv[1:] if argv is None else argv)
-    if args.debug:
-        return run(args)
-    try:
-        return run(args)
-    except (ExportError, ConfigError, FileNotFoundError, ValueError, KeyError) as err:
-        message = str(err.args[0]) if isinstance(err, KeyError) and err.args else str(err)
-        print(f"mjx-cdpr-export: error: {message.splitlines()[0] if message else type(err).__name__}", file=sys.stderr)
-        raise SystemExit(2) from None
+    errors = (ExportError, ConfigError, FileNotFoundError, ValueError, KeyError)
+    return run_cli(run, args, errors, code=2, prog="mjx-cdpr-export")
 
 
 if __name__ == "__main__":

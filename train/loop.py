@@ -21,8 +21,8 @@ import time
 from train import checkpoint as ckpt
 from train.config import ConfigError
 from train.metrics_log import MetricsLog
-from train.rundir import claim_run_dir, discard_run
-from train.sharding import replicate
+from train.rundir import check_run_dir, claim_run_dir, discard_run
+from train.sharding import check_divisible, make_mesh, replicate
 
 
 def init_from_checkpoint(trainer, init_from):
@@ -112,20 +112,16 @@ def test_table(trainer, cache: dict, checkpoint: str, log=None) -> dict:
     )
     table = summarize_episodes(episodes, validator.instructions)
     summary = summarize(table)
-    policy = trainer.policy_cfg
-    seen = ["instruction"]
-    if trainer.env_cfg.render:
-        seen.insert(0, f"two {trainer.env_cfg.image_size} px RGB cameras")
-    if policy.proprio_dim:
-        seen.append("privileged target offset + proprio" if trainer.env_cfg.privileged_obs else "proprio")
+    observation, paper = report_lib.observation_of(trainer.env_cfg, trainer.policy_cfg)
     meta = {
-        "label": f"{cfg.stage.upper()} {policy.name}",
+        "label": f"{cfg.stage.upper()} {trainer.policy_cfg.name}",
         "run": str(pathlib.Path(cfg.out_dir)),
         "stage": cfg.stage,
         "split": "test",
         "seed": cfg.eval.seed,
         "checkpoint": checkpoint,
-        "observation": " + ".join(seen),
+        "observation": observation,
+        "paper_setting": paper,
         "init_from": trainer.init_from,
     }
     result = report_lib.run_report(table, summary, meta)
@@ -161,21 +157,30 @@ def fit(
     parameters are re-initialised or restored exactly as a fresh one's would be."""
     from train.trainer import Trainer
 
+    # Every check comes before anything in out_dir is moved, created or written (config.json included):
+    # paths, the stage, the mesh, the model (Trainer), then the checkpoint to resume.
     if init_from is not None and not pathlib.Path(init_from).exists():
         raise FileNotFoundError(f"--init-from {init_from}: no such directory")
     run_dir = pathlib.Path(cfg.out_dir)
-    if not resume:
-        discard_run(run_dir, init_from)
-    if cfg.stage == "grpo" and init_from is None and not (run_dir / "checkpoints" / "latest").exists():
+    check_run_dir(run_dir, init_from)
+    resumable = resume and (run_dir / "checkpoints" / "latest").exists()
+    if cfg.stage == "grpo" and init_from is None and not resumable:
         raise ConfigError("stage grpo continues a PPO run: pass --init-from <ppo run dir>")
-    claim_run_dir(run_dir, init_from)
-    (run_dir / "config.json").write_text(json.dumps(cfg.to_dict(), indent=2))
     if trainer is None:
+        mesh = make_mesh(cfg.mesh.devices) if mesh is None else mesh
+        check_divisible(cfg.num_worlds, mesh)
         trainer = Trainer(cfg, mesh=mesh, base_env_factory=base_env_factory)
     else:
         trainer.reinitialize()
     start = 0
+    newest = _newest_meta(run_dir) if resume else None
+    if newest is not None:  # refused before restore_latest sets aside what this config cannot load
+        _check_resumable(cfg, trainer, newest, run_dir)
     restored = ckpt.restore_latest(run_dir / "checkpoints", trainer.trainable, trainer.opt_state) if resume else None
+    if cfg.stage == "grpo" and init_from is None and restored is None:
+        raise ConfigError(
+            f"stage grpo continues a PPO run: {run_dir} has no loadable GRPO checkpoint; pass --init-from <ppo run dir>"
+        )
     init_meta = None
     if restored is not None:
         update, trainable, opt_state, meta = restored
@@ -189,6 +194,10 @@ def fit(
     elif init_from is not None:
         init_meta = init_from_checkpoint(trainer, init_from)
         trainer.init_from = f"{pathlib.Path(init_from).absolute()} update {init_meta.get('update')}"
+    if not resume:
+        discard_run(run_dir, init_from)
+    claim_run_dir(run_dir, init_from)
+    (run_dir / "config.json").write_text(json.dumps(cfg.to_dict(), indent=2))
     log = MetricsLog(run_dir, cfg.log.tensorboard, resume_from_update=start if restored is not None else None)
     saver = ckpt.Checkpointer(run_dir / "checkpoints", keep=cfg.checkpoint.keep)
     meta = {
@@ -339,6 +348,20 @@ def _check_resumable(cfg, trainer, meta: dict, run_dir) -> None:
             f"{run_dir}: its checkpoint belongs to another configuration ({'; '.join(differ)}): "
             "resume with the same settings, or start over with --no-resume (the old run is moved aside)"
         )
+
+
+def _newest_meta(run_dir) -> dict | None:
+    """The JSON meta of the newest save in checkpoints/latest (None: none), read without restoring anything."""
+    root = pathlib.Path(run_dir) / "checkpoints" / "latest"
+    steps = sorted((int(p.name) for p in root.iterdir() if p.name.isdigit()), reverse=True) if root.is_dir() else []
+    for step in steps:
+        try:
+            meta = json.loads((root / str(step) / "meta" / "metadata").read_text())
+        except (OSError, ValueError):
+            continue
+        if isinstance(meta, dict):
+            return meta
+    return None
 
 
 def _jsonable(record):

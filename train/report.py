@@ -14,20 +14,29 @@ from __future__ import annotations
 
 import pathlib
 
-from mjx_cdpr.tasks import DIRECTIONS
+from mjx_cdpr.tasks import DIRECTIONS, MOVE_TO
 
-PAPER = {  # spec cdpr.md section 7 (percent); move to <object>: 39 / 400
-    "ppo": {"move left": 17.0, "move right": 43.0, "move forward": 62.0, "move backward": 15.0},
+OBJECT_ROW = f"{MOVE_TO}<object>"  # the pooled row of every move-to-<object> instruction
+PAPER_OBJECT_COUNTS = (39, 400)
+PAPER = {  # spec cdpr.md section 7 (percent), in DIRECTIONS order: left, right, forward, backward
+    "ppo": dict(zip(DIRECTIONS, (17.0, 43.0, 62.0, 15.0))),
     "ppo->grpo": {
-        "move left": 52.0,
-        "move right": 52.0,
-        "move forward": 62.0,
-        "move backward": 48.0,
-        "move to <object>": 9.75,
+        **dict(zip(DIRECTIONS, (52.0, 52.0, 62.0, 48.0))),
+        OBJECT_ROW: 100.0 * PAPER_OBJECT_COUNTS[0] / PAPER_OBJECT_COUNTS[1],
     },
 }
 PAPER_MEANS = {"ppo": 34.25, "ppo->grpo": 53.50}
-PAPER_OBJECT_COUNTS = (39, 400)
+
+
+def observation_of(env_cfg, policy_cfg) -> tuple[str, bool]:
+    """(what the policy saw, whether that is the paper's setting: the two cameras and the instruction only).
+    Only runs in the paper's setting are ever shown beside the paper's numbers."""
+    seen = ["instruction"]
+    seen.insert(0, f"two {env_cfg.image_size} px RGB cameras" if env_cfg.render else "blank images")
+    if policy_cfg.proprio_dim:
+        seen.append("proprio + privileged target offset" if env_cfg.privileged_obs else "proprio")
+    paper = bool(env_cfg.render and not policy_cfg.proprio_dim and not env_cfg.privileged_obs)
+    return " + ".join(seen), paper
 
 
 def run_report(table: dict, summary: dict, meta: dict) -> dict:
@@ -43,34 +52,42 @@ def run_markdown(report: dict) -> str:
     """One row per instruction: first-passage success with its 95% interval, the tight and final-state
     rates, distances, pushing; then the four-direction mean and move-to-<object>."""
     label = report.get("label", "")
+    paper = report.get("paper_setting", False)
+    header = "| pushed > 2 cm | paper PPO | paper PPO->GRPO |" if paper else "| pushed > 2 cm |"
     lines = [
         f"Policy: {label}. Split: {report.get('split')} scenes (seed {report.get('seed')}); checkpoint: "
         f"{report.get('checkpoint', 'in memory')}. Success = first passage (spec); rates in %, [95% Wilson].",
+        f"The policy saw: {report.get('observation', 'see the run config')}."
+        + ("" if paper else " Not the paper's setting, so the paper's numbers are not shown beside these."),
         "",
         "| Instruction | success (%) | n | tight 0.02 m (%) | at end (%) | closest (m, median) | final (m, median) "
-        "| pushed > 2 cm | paper PPO | paper PPO->GRPO |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        + header,
+        "|---|---|---|---|---|---|---|---|" + ("---|---|" if paper else ""),
     ]
+
+    def paper_cells(ppo, grpo):
+        return f" {ppo} | {grpo} |" if paper else ""
+
     for name, row in report["per_instruction"].items():
         ppo, grpo = PAPER["ppo"].get(name, ""), PAPER["ppo->grpo"].get(name, "")
         lines.append(
             f"| {name.capitalize()} | {_ci(row)} | {row['successes']}/{row['episodes']} | {row['tight']['rate']:.1f} "
             f"| {row['final']['rate']:.1f} | {row['closest_median_m']:.3f} | {row['final_distance_median_m']:.3f} "
-            f"| {row['pushed_over_2cm']} | {ppo} | {grpo} |"
+            f"| {row['pushed_over_2cm']} |" + paper_cells(ppo, grpo)
         )
     if report.get("direction_mean") is not None:
         lines.append(
-            f"| **Four-direction mean** | {report['direction_mean']:.2f} | | | | | | | "
-            f"{PAPER_MEANS['ppo']} | {PAPER_MEANS['ppo->grpo']} |"
+            f"| **Four-direction mean** | {report['direction_mean']:.2f} | | | | | | |"
+            + paper_cells(PAPER_MEANS["ppo"], PAPER_MEANS["ppo->grpo"])
         )
     if "move_to_object" in report:
         m = report["move_to_object"]
         lines.append(
             f"| **Move to <object>** | {_ci(m)} | {m['successes']}/{m['episodes']} | {m['tight']['rate']:.1f} "
-            f"| {m['final']['rate']:.1f} | | | | | {PAPER['ppo->grpo']['move to <object>']} |"
+            f"| {m['final']['rate']:.1f} | | | |" + paper_cells("", PAPER["ppo->grpo"][OBJECT_ROW])
         )
         confusion = [
-            f"| {name[len('move to ') :]} | " + " | ".join(str(v) for v in row["nearest_object"].values()) + " |"
+            f"| {name.removeprefix(MOVE_TO)} | " + " | ".join(str(v) for v in row["nearest_object"].values()) + " |"
             for name, row in report["per_instruction"].items()
             if "nearest_object" in row
         ]
@@ -94,21 +111,25 @@ def _column(report: dict | None, name: str):
         return None
     if name == "mean":
         return {"rate": report.get("direction_mean"), "ci95": report.get("direction_pooled_ci95")}
-    if name == "move to <object>":
+    if name == OBJECT_ROW:
         return report.get("move_to_object")
     return report["per_instruction"].get(name)
 
 
 def table1(ppo: dict, grpo: dict | None) -> dict:
     """The paper's Table 1 rows (four directions, their mean, move to <object> n/400) for our PPO and
-    PPO->GRPO reports beside the paper's, with the change in points of each against the paper."""
+    PPO->GRPO reports beside the paper's, with the change in points of each against the paper. The paper's
+    columns are left out unless both runs are in the paper's setting (two cameras + instruction only)."""
+    comparable = all(r.get("paper_setting", False) for r in (ppo, grpo) if r is not None)
     rows = []
-    for name in (*DIRECTIONS, "mean", "move to <object>"):
+    for name in (*DIRECTIONS, "mean", OBJECT_ROW):
         ours = {"ppo": _column(ppo, name), "ppo->grpo": _column(grpo, name)}
         paper = {
             "ppo": PAPER_MEANS["ppo"] if name == "mean" else PAPER["ppo"].get(name),
             "ppo->grpo": PAPER_MEANS["ppo->grpo"] if name == "mean" else PAPER["ppo->grpo"].get(name),
         }
+        if not comparable:
+            paper = {"ppo": None, "ppo->grpo": None}
         row = {"instruction": name, "paper": paper}
         for stage, cell in ours.items():
             if cell is None or cell.get("rate") is None:
@@ -123,7 +144,12 @@ def table1(ppo: dict, grpo: dict | None) -> dict:
         for stage, r in (("ppo", ppo), ("ppo->grpo", grpo))
         if r is not None
     }
-    return {"rows": rows, "sources": sources, "paper_move_to_object": list(PAPER_OBJECT_COUNTS)}
+    return {
+        "rows": rows,
+        "sources": sources,
+        "paper_setting": comparable,
+        "paper_move_to_object": list(PAPER_OBJECT_COUNTS) if comparable else None,
+    }
 
 
 def table1_markdown(table: dict) -> str:
@@ -140,18 +166,32 @@ def table1_markdown(table: dict) -> str:
     def paper(v):
         return "-" if v is None else f"{v:.2f}"
 
-    lines = [
-        "| Instruction | ours PPO (%) | paper PPO (%) | Δ (pp) | ours PPO->GRPO (%) | paper PPO->GRPO (%) | Δ (pp) |",
-        "|---|---|---|---|---|---|---|",
-    ]
+    comparable = table.get("paper_setting", True)
+    if comparable:
+        lines = [
+            "| Instruction | ours PPO (%) | paper PPO (%) | Δ (pp) | ours PPO->GRPO (%) | paper PPO->GRPO (%) "
+            "| Δ (pp) |",
+            "|---|---|---|---|---|---|---|",
+        ]
+    else:
+        lines = [
+            "Not the paper's setting (the policies did not see only the two cameras and the instruction): the "
+            "paper's columns are left out.",
+            "",
+            "| Instruction | ours PPO (%) | ours PPO->GRPO (%) |",
+            "|---|---|---|",
+        ]
     for row in table["rows"]:
-        name = {"mean": "**Mean (4 directions)**", "move to <object>": "**Move to <object>**"}.get(
+        name = {"mean": "**Mean (4 directions)**", OBJECT_ROW: "**Move to <object>**"}.get(
             row["instruction"], row["instruction"].capitalize()
         )
-        lines.append(
-            f"| {name} | {cell(row['ppo'])} | {paper(row['paper']['ppo'])} | {delta(row['ppo'])} "
-            f"| {cell(row['ppo->grpo'])} | {paper(row['paper']['ppo->grpo'])} | {delta(row['ppo->grpo'])} |"
-        )
+        if comparable:
+            lines.append(
+                f"| {name} | {cell(row['ppo'])} | {paper(row['paper']['ppo'])} | {delta(row['ppo'])} "
+                f"| {cell(row['ppo->grpo'])} | {paper(row['paper']['ppo->grpo'])} | {delta(row['ppo->grpo'])} |"
+            )
+        else:
+            lines.append(f"| {name} | {cell(row['ppo'])} | {cell(row['ppo->grpo'])} |")
     lines.append("")
     for stage, src in table["sources"].items():
         lines.append(
@@ -162,7 +202,8 @@ def table1_markdown(table: dict) -> str:
         )
     lines.append(
         "- Rates: first-passage success on held-out test scenes, [95% Wilson interval]; the mean row's "
-        "interval pools the 400 directional episodes. Paper move to <object>: 39/400."
+        "interval pools the directional episodes."
+        + (f" Paper move to <object>: {PAPER_OBJECT_COUNTS[0]}/{PAPER_OBJECT_COUNTS[1]}." if comparable else "")
     )
     return "\n".join(lines) + "\n"
 

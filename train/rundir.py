@@ -2,11 +2,14 @@
 
 API:
     MARKER                              the file that marks a folder as a mjx-cdpr-train run.
+    check_run_dir(run_dir, init_from=None) -> Path   every refusal below, touching nothing (fit runs it
+                                                     before it builds or writes anything).
     claim_run_dir(run_dir, init_from=None) -> Path   checks, creates and marks the run folder.
     discard_run(run_dir, init_from=None) -> Path     `--no-resume`: moves a run aside to
                                                      <name>.old-<timestamp> (returned) and says so.
 Refused with one line (ConfigError): the filesystem root, the home folder, the working directory and
-its parents, a folder that holds the --init-from run, a file, and a non-empty folder that is not a run.
+its parents, a folder that holds the --init-from run, a file, a path under a file or in a folder that
+cannot be written, and a non-empty folder that is not a run.
 """
 
 from __future__ import annotations
@@ -39,32 +42,51 @@ def _is_run(path: pathlib.Path) -> bool:
 
 def _check(run_dir, init_from) -> pathlib.Path:
     path = pathlib.Path(run_dir).expanduser().resolve()
+    name = os.fspath(run_dir)
     why = _protected(path)
     if why:
-        raise ConfigError(f"out_dir={run_dir!r} is {why}: give a folder of its own, e.g. out_dir=runs/my_run")
+        raise ConfigError(f"out_dir={name!r} is {why}: give a folder of its own, e.g. out_dir=runs/my_run")
     if path.exists() and not path.is_dir():
-        raise ConfigError(f"out_dir={run_dir!r} is a file, not a folder")
+        raise ConfigError(f"out_dir={name!r} is a file, not a folder: give a new or empty folder, or a run's folder")
     if init_from is not None:
         source = pathlib.Path(init_from).expanduser().resolve()
         if source == path or path in source.parents:
             raise ConfigError(
-                f"out_dir={run_dir!r} holds the --init-from run {init_from!r}: give the new stage its own out_dir"
+                f"out_dir={name!r} holds the --init-from run {os.fspath(init_from)!r}: "
+                "give the new stage its own out_dir"
             )
+    return path
+
+
+def _check_writable(path: pathlib.Path, name: str):
+    """The run folder (or the nearest folder above it that exists) must be a folder this process can write."""
+    existing = next(p for p in (path, *path.parents) if p.exists())
+    if not existing.is_dir():
+        raise ConfigError(f"out_dir={name!r} cannot be created: {existing} is a file, not a folder")
+    if not os.access(existing, os.W_OK | os.X_OK):
+        raise ConfigError(f"out_dir={name!r} cannot be written: no write permission on {existing}")
+
+
+def check_run_dir(run_dir, init_from=None) -> pathlib.Path:
+    """Every refusal of claim_run_dir and discard_run, without creating, marking or moving anything."""
+    path = _check(run_dir, init_from)
+    if path.is_dir() and any(path.iterdir()) and not _is_run(path):
+        raise ConfigError(
+            f"out_dir={os.fspath(run_dir)!r} is a non-empty folder that is not a mjx-cdpr-train run "
+            "(it is left untouched): give a new or empty folder"
+        )
+    _check_writable(path, os.fspath(run_dir))
     return path
 
 
 def claim_run_dir(run_dir, init_from=None) -> pathlib.Path:
     """The run folder, created and marked; an existing folder must be a run (it is resumed)."""
-    path = _check(run_dir, init_from)
-    if path.is_dir() and any(path.iterdir()) and not _is_run(path):
-        raise ConfigError(
-            f"out_dir={run_dir!r} is a non-empty folder that is not a mjx-cdpr-train run: give a new or empty folder"
-        )
+    path = check_run_dir(run_dir, init_from)
     try:
         path.mkdir(parents=True, exist_ok=True)
         (path / MARKER).touch()
     except OSError as err:
-        raise ConfigError(f"out_dir={run_dir!r} cannot be written: {err.strerror}") from None
+        raise ConfigError(f"out_dir={os.fspath(run_dir)!r} cannot be written: {err.strerror}") from None
     return path
 
 
@@ -74,13 +96,18 @@ def discard_run(run_dir, init_from=None) -> pathlib.Path | None:
     if not path.exists() or (path.is_dir() and not any(path.iterdir())):
         return None
     if not _is_run(path):
-        raise ConfigError(f"--no-resume: out_dir={run_dir!r} is not a mjx-cdpr-train run; it is left untouched")
+        raise ConfigError(
+            f"--no-resume: out_dir={os.fspath(run_dir)!r} is not a mjx-cdpr-train run; it is left untouched"
+        )
     stamp = datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
     target = path.with_name(f"{path.name}.old-{stamp}")
     suffix = 1
     while target.exists():
         target = path.with_name(f"{path.name}.old-{stamp}-{suffix}")
         suffix += 1
-    os.replace(path, target)
+    try:
+        os.replace(path, target)
+    except OSError as err:
+        raise ConfigError(f"--no-resume: cannot move out_dir={os.fspath(run_dir)!r} aside: {err.strerror}") from None
     print(f"[mjx-cdpr-train] --no-resume: moved the previous run {path} to {target}", flush=True)
     return target

@@ -37,15 +37,23 @@ def maybe_initialize_distributed() -> bool:
 def make_mesh(num_devices: int = 0) -> Mesh:
     """1-D mesh over the first `num_devices` devices (0: all)."""
     devices = jax.devices()
-    if num_devices < 0 or num_devices > len(devices):
-        raise ValueError(f"mesh.devices={num_devices} is invalid: this process sees {len(devices)} device(s)")
+    if isinstance(num_devices, bool) or not isinstance(num_devices, int) or not 0 <= num_devices <= len(devices):
+        raise ValueError(
+            f"mesh.devices={num_devices!r} is invalid: must be an int from 0 (all) to {len(devices)}, "
+            f"the {len(devices)} {devices[0].platform} device(s) this process sees"
+        )
     return Mesh(np.array(devices[: num_devices or len(devices)]), (AXIS,))
 
 
 def check_divisible(num_worlds: int, mesh: Mesh):
     n = mesh.devices.size
     if num_worlds % n:
-        raise ValueError(f"env.num_worlds={num_worlds} must be a multiple of the number of devices ({n})")
+        below, above = num_worlds // n * n, (num_worlds // n + 1) * n
+        nearest = f"{below} or {above}" if below else f"{above}"
+        raise ValueError(
+            f"env.num_worlds={num_worlds} is invalid: must be a multiple of the number of devices ({n}), "
+            f"e.g. {nearest}; or set mesh.devices to a count that divides it"
+        )
 
 
 def replicated(mesh: Mesh) -> NamedSharding:

@@ -2,10 +2,11 @@
 
 API:
     Validator(env_cfg, policy, batch_size, base_env_factory=None)
-        policy(params, state, key) -> actions (N, chunk, 5); see learned_policy / scripted_policy.
+        policy(params, state, key) -> actions (N, chunk, ACTION_DIM); see learned_policy / scripted_policy.
         .run(params, split, directions=100, per_object=50, seed=12345, progress=False) -> Episodes
     Episodes    per-episode numpy arrays (instruction ids, success, ...), one row per episode.
-    summarize_episodes(episodes, instructions, config) -> {instruction: metrics}, the per-instruction table.
+    summarize_episodes(episodes, instructions) -> {instruction: metrics}, the per-instruction table.
+    summarize(table)     four-direction mean (and its pooled interval), pooled move-to-<object> rates.
     protocol_instructions(instructions, directions, per_object)   instruction id per episode.
 
 Every episode runs the full episode length (env.episode_decisions decisions), so that besides the
@@ -29,10 +30,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from mjx_cdpr import tasks
+from mjx_cdpr.actions import POSITION_STEP
 from mjx_cdpr.batched import BatchedEnv
-from mjx_cdpr.config import OBJECT_NAMES
+from mjx_cdpr.config import ACTION_DIM, OBJECT_NAMES
 
-SUB_ACTION_STEP = 0.015  # m per full-scale sub-action (mjx_cdpr.actions.POSITION_STEP)
 EPISODE_FIELDS = (
     "success",
     "success_tight",
@@ -59,16 +60,16 @@ def oracle_actions(state, chunk: int):
     """Scripted policy from privileged state: head straight for the target in XY, gripper untouched."""
     priv = state.info["privileged"]
     delta = priv["target_pos"][:, :2] - priv["tool_pos"][:, :2]
-    xy = jnp.clip(delta / (SUB_ACTION_STEP * chunk), -0.9, 0.9)
-    action = jnp.concatenate([xy, jnp.zeros((xy.shape[0], 3))], axis=-1)
-    return jnp.broadcast_to(action[:, None, :], (xy.shape[0], chunk, 5))
+    xy = jnp.clip(delta / (POSITION_STEP * chunk), -0.9, 0.9)
+    action = jnp.concatenate([xy, jnp.zeros((xy.shape[0], ACTION_DIM - 2))], axis=-1)
+    return jnp.broadcast_to(action[:, None, :], (xy.shape[0], chunk, ACTION_DIM))
 
 
 def scripted_policy(chunk: int):
     """params = 1.0: the oracle; 0.0: uniform random actions. One compiled runner serves both."""
 
     def act(params, state, key):
-        noise = jax.random.uniform(key, (state.reward.shape[0], chunk, 5), minval=-1.0, maxval=1.0)
+        noise = jax.random.uniform(key, (state.reward.shape[0], chunk, ACTION_DIM), minval=-1.0, maxval=1.0)
         return jnp.where(params > 0.5, oracle_actions(state, chunk), noise)
 
     return act

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
 import sys
 import time
 from collections.abc import Callable
@@ -37,8 +38,15 @@ def _choices(allowed: tuple[str, ...]) -> Callable[[str], tuple[str, ...]]:
     return parse
 
 
+class _OneLineParser(argparse.ArgumentParser):
+    """argparse with a usage mistake told in one line (exit code 2) instead of the whole usage block."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(
+    p = _OneLineParser(
         prog="mjx-cdpr-bench",
         description=__doc__ + "\n\n" + (sys.modules["train.bench"].__doc__ or ""),
         formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -80,8 +88,38 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     return p.parse_intermixed_args(argv)
 
 
+def _check_inputs(args) -> None:
+    """The bad inputs that would otherwise surface only inside a part (after minutes of other parts)."""
+    if args.out.exists() and not args.out.is_dir():
+        raise SystemExit(f"error: --out {args.out}: is a file, not a folder")
+    for path in args.combine or ():
+        if not path.is_file():
+            raise SystemExit(f"error: --combine {path}: no such file (give result .json files of mjx-cdpr-bench)")
+        try:
+            payload = json.loads(path.read_text())
+        except (OSError, ValueError) as err:
+            raise SystemExit(f"error: --combine {path}: not a readable JSON file ({err})") from None
+        if not isinstance(payload, dict) or not {"meta", "results", "notes"} <= set(payload):
+            raise SystemExit(f"error: --combine {path}: not a mjx-cdpr-bench result file (no meta/results/notes)")
+    if args.overrides and "iteration" not in args.parts:
+        raise SystemExit(
+            f"error: overrides {list(args.overrides)} apply to the iteration part only: add --parts ...,iteration"
+        )
+
+
+def _check_iteration_configs(configs, overrides) -> None:
+    from train.config import ConfigError, load_config
+
+    for name in configs:
+        try:
+            load_config(name, overrides)
+        except ConfigError as err:
+            raise SystemExit(f"error: --iteration-configs {name}: {err}") from None
+
+
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
+    _check_inputs(args)
     if args.combine:
         res = combine(args.combine, args.out, args.tag)
         print(f"[bench] wrote {res.json_path} and {res.md_path}")
@@ -104,13 +142,18 @@ def main(argv: list[str] | None = None) -> int:
         "device_counts": args.devices,
     }
     if max(args.devices or (1,)) > jax.device_count():
-        raise SystemExit(f"--devices {args.devices}: this process sees {jax.device_count()} device(s)")
+        raise SystemExit(
+            f"error: --devices {','.join(map(str, args.devices))}: this process sees {jax.device_count()} "
+            f"device(s): give counts from 1 to {jax.device_count()}"
+        )
     sizes = dataclasses.replace(sizes, **{k: v for k, v in overrides.items() if v is not None})
     if args.iteration_configs:
         configs = tuple(c for c in args.iteration_configs.split(",") if c)
     else:
         configs = iteration.GPU_CONFIGS if on_gpu else ("cpu",)
     config_overrides = tuple(args.overrides) or (() if on_gpu else iteration.CPU_OVERRIDES)
+    if "iteration" in args.parts:
+        _check_iteration_configs(configs, config_overrides)
     res = Results(args.out, device_name(), args.tag)
     print(f"[bench] {res.meta['device']}: parts {','.join(args.parts)}; writing {res.json_path}", flush=True)
     matmul_rate = None

@@ -1,0 +1,332 @@
+"""Issue 13, items 1-4: nothing a user owns is lost. Run folders (only runs are moved, and only aside),
+checkpoints (an unreadable newest step cannot block later saves; a checkpoint of other settings is refused),
+metrics.jsonl (never emptied, a torn last line skipped, TensorBoard not re-logged) and the NaN stop.
+
+The CLI runs in a fresh process (`python -m train.cli`) where the behaviour is the CLI's: those runs fail
+before anything is built, or (the policy.seed refusal) before anything is compiled. Training itself runs
+in-process on the pure-JAX stand-in env (tests/train_pointmass.py), with one compiled Trainer shared by
+the tests of this file; its config is the shipped `cpu` config plus OVERRIDES, so the CLI can resume it."""
+
+import json
+import math
+import os
+import pathlib
+import struct
+import subprocess
+import sys
+
+import jax
+import jax.numpy as jnp
+import pytest
+from train_pointmass import PointMassEnv
+
+from train import checkpoint as ckpt
+from train.cli import main
+from train.config import ConfigError, load_config
+from train.loop import NonFiniteError, _stop_if_not_finite, fit
+from train.metrics_log import read_metrics
+from train.rundir import MARKER, check_run_dir
+
+OVERRIDES = [
+    "env.impl=jax",
+    "env.num_worlds=8",
+    "decisions_per_update=4",
+    "ppo.epochs=1",
+    "ppo.minibatches=2",
+    "checkpoint.every=1",
+    "checkpoint.keep=3",
+    "eval.every=0",
+    "log.progress=false",
+    "policy.overrides={llm: {layers: 1}, dino: {depth: 2}, siglip: {depth: 2}}",
+]
+
+
+def _cfg(run_dir, num_updates=2, extra=()):
+    return load_config("cpu", [*OVERRIDES, f"num_updates={num_updates}", f"out_dir={run_dir}", *extra])
+
+
+@pytest.fixture(scope="module")
+def trainer(tmp_path_factory):
+    from train.trainer import Trainer
+
+    return Trainer(_cfg(tmp_path_factory.mktemp("unused")), base_env_factory=PointMassEnv)
+
+
+def _fit(trainer, run_dir, num_updates=2, **kw):
+    kw.setdefault("resume", True)
+    return fit(_cfg(run_dir, num_updates), quiet=True, trainer=trainer, final_eval=False, **kw)
+
+
+def _cli(*args, cwd, env=None):
+    """`mjx-cdpr-train ARGS` in a fresh process: (exit code, stdout, stderr)."""
+    out = subprocess.run(
+        [sys.executable, "-m", "train.cli", *args],
+        cwd=cwd,
+        env={**os.environ, **(env or {})},
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    return out.returncode, out.stdout, out.stderr
+
+
+def _one_error_line(stderr: str) -> str:
+    lines = [line for line in stderr.splitlines() if line.strip()]
+    assert len(lines) == 1 and lines[0].startswith("error: "), stderr
+    assert "Traceback" not in stderr
+    return lines[0]
+
+
+def _tree(folder: pathlib.Path) -> dict:
+    """Every file under `folder` with its bytes."""
+    return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+def _steps(run_dir) -> list[int]:
+    return sorted(int(p.name) for p in (pathlib.Path(run_dir) / "checkpoints" / "latest").iterdir() if p.name.isdigit())
+
+
+# ------------------------------------------------------------------------------------- 1. run folders
+
+
+def test_no_resume_on_the_working_directory_deletes_nothing(tmp_path):
+    """The issue's report: `mjx-cdpr-train cpu out_dir=. --stage grpo --no-resume` emptied the directory."""
+    (tmp_path / "notes.txt").write_text("mine")
+    (tmp_path / "data").mkdir()
+    (tmp_path / "data" / "x.bin").write_bytes(b"\1\2")
+    before = _tree(tmp_path)
+    rc, _, err = _cli("cpu", "out_dir=.", "--stage", "grpo", "--no-resume", cwd=tmp_path)
+    assert rc == 1
+    line = _one_error_line(err)
+    assert "out_dir='.'" in line and "working directory" in line
+    assert _tree(tmp_path) == before and sorted(p.name for p in tmp_path.iterdir()) == ["data", "notes.txt"]
+
+
+def test_init_from_inside_out_dir_is_refused_and_nothing_moves(tmp_path):
+    prev = tmp_path / "out" / "ppo"
+    (prev / "checkpoints").mkdir(parents=True)
+    (prev / MARKER).touch()
+    (prev / "config.json").write_text("{}")
+    (tmp_path / "out" / MARKER).touch()
+    before = _tree(tmp_path)
+    rc, _, err = _cli("cpu", "--stage", "grpo", "--no-resume", "out_dir=out", "--init-from", "out/ppo", cwd=tmp_path)
+    assert rc == 1
+    line = _one_error_line(err)
+    assert "out_dir='out'" in line and "--init-from run 'out/ppo'" in line
+    assert _tree(tmp_path) == before and sorted(p.name for p in tmp_path.iterdir()) == ["out"]
+
+
+@pytest.mark.parametrize("where", ["cwd", "parent", "home"])
+def test_protected_folders_are_refused(tmp_path, monkeypatch, where):
+    """Inside tmp_path only (HOME too), so that a regression cannot reach a real folder; the root: below."""
+    work = tmp_path / "home" / "work"
+    work.mkdir(parents=True)
+    (work / "keep.txt").write_text("x")
+    monkeypatch.chdir(work)
+    monkeypatch.setenv("HOME", str(tmp_path / "home"))
+    out_dir = {"cwd": ".", "parent": "..", "home": "~/"}[where]
+    with pytest.raises(SystemExit) as err:
+        main(["cpu", f"out_dir={out_dir}", "--no-resume"])
+    named = os.fspath(pathlib.Path(out_dir))
+    assert str(err.value).startswith(f"error: out_dir={named!r} is the ") and "\n" not in str(err.value)
+    assert (work / "keep.txt").read_text() == "x" and sorted(p.name for p in tmp_path.iterdir()) == ["home"]
+
+
+def test_the_filesystem_root_is_refused():
+    with pytest.raises(ConfigError, match="out_dir='/' is the filesystem root"):
+        check_run_dir("/")  # the check alone: never discard_run or main on "/", even in a test
+
+
+def test_a_folder_that_is_not_a_run_is_never_moved_or_written(tmp_path):
+    (tmp_path / "photos").mkdir()
+    (tmp_path / "photos" / "a.jpg").write_bytes(b"jpg")
+    for flags in (["--no-resume"], []):
+        with pytest.raises(SystemExit, match="is a non-empty folder that is not a mjx-cdpr-train run"):
+            main(["cpu", f"out_dir={tmp_path / 'photos'}", *flags])
+    assert _tree(tmp_path) == {"photos/a.jpg": b"jpg"}
+
+
+def test_no_resume_moves_the_previous_run_aside(trainer, tmp_path, capsys):
+    run = tmp_path / "run"
+    _fit(trainer, run, num_updates=1)
+    old = _tree(run)
+    _fit(trainer, run, num_updates=1, resume=False)
+    (aside,) = tmp_path.glob("run.old-*")
+    assert _tree(aside) == old  # the old run, whole, beside the new one
+    assert f"moved the previous run {run.resolve()} to {aside}" in capsys.readouterr().out
+    assert _steps(run) == [0] and [r["update"] for r in read_metrics(run)] == [0]
+
+
+# ------------------------------------------------------------------------------------- 2. checkpoints
+
+
+def test_corrupt_newest_checkpoint_is_moved_aside_and_later_saves_land(trainer, tmp_path):
+    run = tmp_path / "run"
+    _fit(trainer, run, num_updates=2)
+    first_line = (run / "metrics.jsonl").read_text().splitlines()[0]
+    for f in (run / "checkpoints" / "latest" / "1" / "params").rglob("*"):
+        if f.is_file():
+            f.write_bytes(b"garbage")
+    with pytest.warns(RuntimeWarning, match="moved the unreadable checkpoint"):
+        result = _fit(trainer, run, num_updates=4)
+    assert result["start"] == 1  # resumed from update 0, the newest loadable save
+    assert _steps(run) == [1, 2, 3]  # update 1 saved again, and every save after it
+    assert len(list((run / "checkpoints" / "unreadable").glob("latest-1-*"))) == 1
+    flat, meta = ckpt.load_params(run)
+    assert meta["update"] == 3
+    saved = jax.device_get(ckpt.flat_params(trainer.trainable))
+    assert all((jnp.asarray(flat[k]) == saved[k]).all() for k in saved)  # the final weights, not update 0's
+    assert (run / "metrics.jsonl").read_text().splitlines()[0] == first_line  # not emptied
+    assert [r["update"] for r in read_metrics(run)] == [0, 1, 2, 3]
+
+
+def test_resume_with_another_policy_seed_is_refused_naming_both(trainer, tmp_path):
+    """In a fresh CLI process: the refusal comes before anything in the run is rewritten (config.json too)."""
+    run = tmp_path / "run"
+    _fit(trainer, run, num_updates=1)
+    before = _tree(run)
+    rc, _, err = _cli("cpu", *OVERRIDES, f"out_dir={run}", "num_updates=2", "policy.seed=1", cwd=tmp_path)
+    assert rc == 1
+    line = _one_error_line(err)
+    assert "policy_seed: checkpoint 0, config 1" in line and "frozen base fingerprint: checkpoint" in line
+    assert _tree(run) == before
+
+
+def test_a_ppo_checkpoint_is_not_resumed_or_set_aside_by_a_grpo_run(trainer, tmp_path):
+    """`--stage grpo` pointed at the PPO run's own folder: refused by the checkpoint's meta, before restore_latest
+    could set the PPO checkpoints aside as unreadable (a GRPO run cannot load them) and train from scratch."""
+    run = tmp_path / "run"
+    _fit(trainer, run, num_updates=1)
+    before = _tree(run)
+    with pytest.raises(ConfigError, match="stage: checkpoint 'ppo', config 'grpo'"):
+        fit(_cfg(run, 2, ["stage=grpo"]), quiet=True, base_env_factory=PointMassEnv, final_eval=False)
+    assert _tree(run) == before
+
+
+@pytest.mark.parametrize(
+    "extra,error,match,resumes",
+    [
+        (["mesh.devices=99"], ValueError, "mesh.devices=99 is invalid: must be an int from 0", (True, False)),
+        (["env.num_worlds=6"], ValueError, "env.num_worlds=6 is invalid: must be a multiple of", (True, False)),
+        (["policy.seed=3"], ConfigError, "policy_seed: checkpoint 0, config 3", (True,)),
+    ],
+)
+def test_config_json_is_not_rewritten_before_the_config_is_validated(trainer, tmp_path, extra, error, match, resumes):
+    """Overrides that only the mesh, the Trainer or the checkpoint can reject: nothing of the run changes, with
+    --no-resume (resume=False) nothing is moved aside either."""
+    run = tmp_path / "run"
+    _fit(trainer, run, num_updates=1)
+    before = _tree(run)
+    for resume in resumes:
+        with pytest.raises(error, match=match):
+            fit(_cfg(run, 2, extra), resume=resume, quiet=True, base_env_factory=PointMassEnv, final_eval=False)
+        assert _tree(run) == before
+        assert not list(tmp_path.glob("run.old-*"))
+
+
+# ------------------------------------------------------------------------------------- 3. metrics
+
+
+def test_torn_last_metrics_line_is_skipped_with_a_warning(trainer, tmp_path):
+    run = tmp_path / "run"
+    _fit(trainer, run, num_updates=2)
+    with (run / "metrics.jsonl").open("a") as f:
+        f.write('{"update": 2, "loss": 0.1')  # killed mid-write
+    with pytest.warns(RuntimeWarning, match="torn line"):
+        _fit(trainer, run, num_updates=3)
+    lines = (run / "metrics.jsonl").read_text().splitlines()
+    assert [json.loads(x)["update"] for x in lines] == [0, 1, 2]
+
+
+def test_a_restart_from_scratch_keeps_the_old_metrics_beside_the_new(trainer, tmp_path):
+    """No checkpoint loads (all unreadable): update 0 again, and the old metrics.jsonl is kept aside."""
+    run = tmp_path / "run"
+    _fit(trainer, run, num_updates=1)
+    old = (run / "metrics.jsonl").read_text()
+    for f in (run / "checkpoints" / "latest").rglob("*"):
+        if f.is_file() and "params" in f.parts:
+            f.write_bytes(b"garbage")
+    with pytest.warns(RuntimeWarning, match="unreadable"):
+        assert _fit(trainer, run, num_updates=1)["start"] == 0
+    (kept,) = run.glob("metrics.jsonl.before-*")
+    assert kept.read_text() == old
+    assert [r["update"] for r in read_metrics(run)] == [0]
+
+
+def _tensorboard_steps(run_dir, tag="loss") -> list[int]:
+    """The steps of every `tag` scalar in the run's TensorBoard event files (TFRecord-framed Event protos)."""
+    from tensorboardX.proto.event_pb2 import Event
+
+    steps = []
+    for path in sorted((pathlib.Path(run_dir) / "tensorboard").glob("events.out.tfevents.*")):
+        data, offset = path.read_bytes(), 0
+        while offset + 12 <= len(data):
+            (length,) = struct.unpack("<Q", data[offset : offset + 8])
+            event = Event.FromString(data[offset + 12 : offset + 12 + length])
+            offset += 12 + length + 4
+            steps += [event.step for v in event.summary.value if v.tag == tag]
+    return sorted(steps)
+
+
+def test_tensorboard_is_not_relogged_for_updates_already_logged(trainer, tmp_path):
+    run = tmp_path / "run"
+    _fit(trainer, run, num_updates=2)
+    # a kill after update 1's log line, before its checkpoint: update 1 is redone on resume
+    ckpt_1 = run / "checkpoints" / "latest" / "1"
+    ckpt_1.rename(run / "checkpoints" / "1.removed")
+    _fit(trainer, run, num_updates=3)
+    per_update = trainer.env_steps_per_update
+    assert _tensorboard_steps(run) == [per_update, 2 * per_update, 3 * per_update]
+
+
+# ------------------------------------------------------------------------------------- 4. NaN / Inf
+
+
+def _nan_at(trainer, monkeypatch, bad_update: int):
+    real_step = trainer.step
+
+    def step(update):
+        metrics = real_step(update)
+        if update == bad_update:
+            trainer.set_trainable(jax.tree.map(lambda x: x * jnp.nan, trainer.trainable), trainer.opt_state)
+        return metrics
+
+    monkeypatch.setattr(trainer, "step", step)
+
+
+def test_nan_parameters_stop_the_run_before_a_checkpoint(trainer, tmp_path, monkeypatch):
+    run = tmp_path / "run"
+    _nan_at(trainer, monkeypatch, bad_update=1)
+    with pytest.raises(NonFiniteError, match=r"update 1: non-finite values .*first non-finite parameter: \S+"):
+        _fit(trainer, run, num_updates=3)
+    assert _steps(run) == [0]  # the NaN weights were not saved as latest
+    flat, _ = ckpt.load_params(run)
+    assert all(bool(jnp.isfinite(jnp.asarray(v)).all()) for v in flat.values())
+    assert [r["update"] for r in read_metrics(run)] == [0]
+
+
+def test_nan_stop_is_one_line_from_the_cli(trainer, tmp_path, monkeypatch):
+    """main() -> fit -> NonFiniteError: `error: update 1: ...` and exit, no traceback (fit runs on the stand-in)."""
+    import train.loop
+
+    real_fit = train.loop.fit
+    _nan_at(trainer, monkeypatch, bad_update=0)
+    monkeypatch.setattr(train.loop, "fit", lambda cfg, **kw: real_fit(cfg, **dict(kw, trainer=trainer)))
+    with pytest.raises(SystemExit) as err:
+        main(["cpu", *OVERRIDES, "num_updates=2", f"out_dir={tmp_path / 'run'}", "--no-eval"])
+    assert str(err.value).startswith("error: update 0: non-finite values") and "\n" not in str(err.value)
+    assert not (tmp_path / "run" / "checkpoints" / "latest").exists() or _steps(tmp_path / "run") == []
+
+
+def test_non_finite_loss_or_gradient_stops_the_run(trainer):
+    trainer.reinitialize()  # finite parameters (a NaN test before may have left NaN ones)
+    with pytest.raises(NonFiniteError, match="update 7: non-finite values \\(loss=nan, grad_norm=inf"):
+        _stop_if_not_finite(7, {"loss": math.nan, "grad_norm": math.inf, "entropy": 1.0}, trainer.trainable)
+    _stop_if_not_finite(7, {"loss": 1.0, "grad_norm": 2.0}, trainer.trainable)  # finite: no error
+
+
+def test_nan_actions_are_logged(trainer, tmp_path):
+    run = tmp_path / "run"
+    _fit(trainer, run, num_updates=1)
+    (record,) = read_metrics(run)
+    assert record["nan_actions"] == 0.0
