@@ -12,9 +12,15 @@ BENCH_ARGS ?=
 
 install: $(STAMP)
 
-# scripts/install.sh: the CUDA build of JAX (extra `cuda`) when `nvidia-smi -L` lists a GPU, else CPU JAX.
-$(STAMP): pyproject.toml scripts/install.sh
-	PYTHON=$(PYTHON) VENV=$(VENV) sh scripts/install.sh
+# The CUDA build of JAX (the `cuda` extra) where `nvidia-smi -L` lists a GPU, else CPU JAX; EXTRAS=test
+# chooses the CPU build on a GPU machine. (Shell builtins only, so a stand-in nvidia-smi can test it.)
+EXTRAS ?= $(shell out=$$(nvidia-smi -L 2>/dev/null) && case "$$out" in (*GPU*) echo test,cuda ;; (*) echo test ;; esac || echo test)
+
+$(STAMP): pyproject.toml
+	@echo "[install] extras .[$(EXTRAS)] (test,cuda where nvidia-smi -L lists a GPU)"
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -e '.[$(EXTRAS)]'
 	touch $(STAMP)
 
 lint: install

@@ -15,9 +15,9 @@ total=$($py -c 'import jax; print(jax.device_count())')
 devices=${DEVICES:-$($py -c "from train.bench.iteration import device_counts; print(','.join(map(str, device_counts())))")}
 echo "[multi_gpu] $total device(s); scaling over $devices; results to $out"
 
-# Weak scaling: WORLDS_PER_GPU worlds per device, small policy, two 128 px cameras.
-$py -m train.bench --parts matmul,iteration --devices "$devices" --iteration-worlds "$per_gpu" \
-    --out "$out" --tag "scaling"
+# Weak scaling: WORLDS_PER_GPU worlds per device of the training config's iteration.
+$py -m train.bench --parts matmul,iteration --devices "$devices" --iteration-configs "$config" \
+    "env.num_worlds=$per_gpu" --out "$out" --tag "scaling"
 
 # Strong scaling of one run: the global batch of the largest device count, on every device count.
 largest=${devices##*,}

@@ -33,14 +33,6 @@ from mjx_cdpr import CDPREnv, EnvConfig  # noqa: E402
 WORLDS, EPISODE = 2, 3
 
 
-class KeepMetrics(Wrapper):
-    """Keeps metric keys added by outer wrappers (brax's EvalWrapper adds "reward") across CDPREnv.step."""
-
-    def step(self, state, action):
-        stepped = self.env.step(state, action)
-        return stepped.replace(metrics={**state.metrics, **stepped.metrics})
-
-
 class StateOnly(Wrapper):
     """obs = {"state": obs["state"]}: every leaf has a feature axis, as brax's normalizer assumes."""
 
@@ -138,13 +130,12 @@ def test_generate_unroll_collects_transitions(env, wrapped, networks):
     assert np.all(truncated + np.asarray(data.discount)[-1] >= 1)  # each world ended (limit) or is running on
 
 
-def test_evaluator_needs_the_env_to_keep_wrapper_metrics(env, networks):
+def test_evaluator_runs_on_the_env_as_it_is(env, networks):
+    """Catches CDPREnv.step dropping metric keys that outer wrappers add (EvalWrapper's "reward"): the
+    evaluator's scan then fails with a pytree-structure TypeError."""
     net, params = networks
     make_policy = ppo_networks.make_inference_fn(net)
-    key = jax.random.PRNGKey(6)
-    with pytest.raises(TypeError, match="pytree structure"):  # CDPREnv.step drops EvalWrapper's "reward"
-        acting.Evaluator(training.wrap(env, EPISODE), make_policy, WORLDS, EPISODE, 1, key).run_evaluation(params, {})
-    evaluator = acting.Evaluator(training.wrap(KeepMetrics(env), EPISODE), make_policy, WORLDS, EPISODE, 1, key)
+    evaluator = acting.Evaluator(training.wrap(env, EPISODE), make_policy, WORLDS, EPISODE, 1, jax.random.PRNGKey(6))
     metrics = evaluator.run_evaluation(params, {})
     assert np.isfinite(metrics["eval/episode_reward"])
     assert 0.0 <= metrics["eval/episode_success"] <= EPISODE
@@ -171,14 +162,14 @@ def test_brax_ppo_train_stops_at_device_put_replicated(env):
     """The pinned pair as a brax user meets it: jax 0.10 removed what brax 0.14.2's PPO calls."""
     assert not hasattr(jax, "device_put_replicated")
     with pytest.raises(AttributeError, match="device_put_replicated"):
-        ppo.train(StateOnly(KeepMetrics(env)), **_ppo_kwargs([]))
+        ppo.train(StateOnly(env), **_ppo_kwargs([]))
 
 
 @pytest.mark.slow
 def test_brax_ppo_trains_with_the_drop_in_and_two_wrappers(env, monkeypatch):
     monkeypatch.setattr(jax, "device_put_replicated", device_put_replicated, raising=False)
     progress = []
-    make_policy, params, _ = ppo.train(StateOnly(KeepMetrics(env)), **_ppo_kwargs(progress))
+    make_policy, params, _ = ppo.train(StateOnly(env), **_ppo_kwargs(progress))
     assert [step for step, _ in progress] == [0, 3 * WORLDS * 4 * 2]  # the first eval, and after 3 updates
     for _, metrics in progress:
         assert np.isfinite(metrics["eval/episode_reward"])

@@ -16,7 +16,7 @@ from train import cli
 from train.config import ConfigError
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-SCRIPT = ROOT / "scripts" / "install.sh"
+MAKE = shutil.which("make")
 
 GPU_LIST = "GPU 0: NVIDIA H100 80GB HBM3 (UUID: GPU-00000000-0000-0000-0000-000000000000)"
 NO_DRIVER = "NVIDIA-SMI has failed because it couldn't communicate with the NVIDIA driver."
@@ -32,11 +32,13 @@ def stand_in(folder: pathlib.Path, stdout: str, code: int = 0) -> pathlib.Path:
 
 
 def dry_run(path: str, tmp_path, **env) -> str:
-    """scripts/install.sh --dry-run with PATH=`path` (a venv that does not exist yet: nothing is installed)."""
+    """`make -n install` (prints the install step, runs nothing) with PATH=`path` and a venv that does not exist
+    yet; EXTRAS as a make variable where given."""
+    extras = [f"EXTRAS={env.pop('EXTRAS')}"] if "EXTRAS" in env else []
     out = subprocess.run(
-        ["/bin/sh", str(SCRIPT), "--dry-run"],
+        [MAKE, "-n", "install", f"VENV={tmp_path / 'venv'}", *extras],
         cwd=ROOT,
-        env={"PATH": path, "VENV": str(tmp_path / "venv"), "PYTHON": "python3", **env},
+        env={"PATH": path, **env},
         capture_output=True,
         text=True,
         timeout=60,
@@ -51,17 +53,17 @@ def pip_install_line(stdout: str) -> str:
     return lines[0]
 
 
-def test_install_script_picks_cuda_extra_when_nvidia_smi_lists_a_gpu(tmp_path):
+def test_make_install_picks_cuda_extra_when_nvidia_smi_lists_a_gpu(tmp_path):
     gpu = stand_in(tmp_path / "gpu", GPU_LIST)
     line = pip_install_line(dry_run(str(gpu), tmp_path))
-    assert line.endswith("-e .[test,cuda]"), line
+    assert line.endswith("-e '.[test,cuda]'"), line
 
 
 @pytest.mark.parametrize(
     "case",
     ["no nvidia-smi", "driver not loaded", "no devices"],
 )
-def test_install_script_picks_cpu_extras_without_a_gpu(tmp_path, case):
+def test_make_install_picks_cpu_extras_without_a_gpu(tmp_path, case):
     if case == "no nvidia-smi":
         path = tmp_path / "empty"
         path.mkdir()
@@ -70,25 +72,16 @@ def test_install_script_picks_cpu_extras_without_a_gpu(tmp_path, case):
     else:
         path = stand_in(tmp_path / "bin", "No devices were found", code=0)
     stdout = dry_run(str(path), tmp_path)
-    assert pip_install_line(stdout).endswith("-e .[test]"), stdout
+    assert pip_install_line(stdout).endswith("-e '.[test]'"), stdout
     assert "cuda" not in pip_install_line(stdout)
 
 
-def test_install_script_extras_override_and_dry_run_installs_nothing(tmp_path):
+def test_make_install_extras_override_and_dry_run_installs_nothing(tmp_path):
     gpu = stand_in(tmp_path / "gpu", GPU_LIST)
     stdout = dry_run(str(gpu), tmp_path, EXTRAS="test")
-    assert pip_install_line(stdout).endswith("-e .[test]")
-    assert f"+ python3 -m venv {tmp_path / 'venv'}" in stdout  # printed, not run
+    assert pip_install_line(stdout).endswith("-e '.[test]'")
+    assert f"python3 -m venv {tmp_path / 'venv'}" in stdout  # printed, not run
     assert not (tmp_path / "venv").exists()
-
-
-@pytest.mark.skipif(shutil.which("make") is None, reason="make not installed")
-def test_make_install_runs_the_install_script(tmp_path):
-    out = subprocess.run(
-        ["make", "-n", "install", f"VENV={tmp_path / 'venv'}"], cwd=ROOT, capture_output=True, text=True, timeout=60
-    )
-    assert out.returncode == 0, out.stderr
-    assert "sh scripts/install.sh" in out.stdout, out.stdout
 
 
 def test_pyproject_cuda_extra_pins_the_jax_version():
