@@ -68,6 +68,20 @@ def test_validator_cli_writes_its_outputs(ppo_run, tmp_path):
         assert (out / name).exists(), name
 
 
+def test_eval_names_the_checkpoint_it_loaded_not_the_one_asked_for(ppo_run, tmp_path):
+    """Catches the report saying "best" when nothing was validated and --checkpoint best fell back to latest."""
+    import shutil
+
+    run = tmp_path / "run"
+    shutil.copytree(ppo_run["run_dir"], run)
+    shutil.rmtree(run / "checkpoints" / "best")
+    (run / "checkpoints" / "best").mkdir()  # what a run with eval.every = 0 leaves
+    args = ["--run", str(run), "--directions", "1", "--per-object", "0", "--videos", "0", "--batch-size", "4"]
+    assert eval_main([*args, "--checkpoint", "best", "--out", str(tmp_path / "eval")]) == 0
+    report = json.loads((tmp_path / "eval" / "test.json").read_text())
+    assert report["checkpoint"].startswith("latest (update ")
+
+
 def test_validator_videos_of_the_learned_policy(ppo_run, tmp_path):
     """write_videos: one mp4 per instruction and episode, both views side by side, one env compile for all."""
     import imageio.v2 as imageio

@@ -232,7 +232,9 @@ def run(args) -> int:
                 f"--run {run_dir} --checkpoint {checkpoint}: {err}; valid: best, latest or a saved step "
                 f"({', '.join(_saved_steps(run_dir)) or 'none saved'})"
             ) from None
-        label = f"{args.checkpoint} (update {meta.get('update')})"
+        # what was loaded, not what was asked for: best falls back to latest when nothing was validated
+        loaded = meta.get("selected", checkpoint) if checkpoint in ("best", "latest") else checkpoint
+        label = f"{loaded} (update {meta.get('update')})"
     out = pathlib.Path(args.out) if args.out else run_dir / "eval"
     if args.video:
         if args.policy != "learned":
