@@ -12,6 +12,28 @@ jax.config.update("jax_compilation_cache_dir", os.path.expanduser("~/.cache/mjx_
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 2.0)
 
 
+# --- metrics.jsonl records of two runs that must agree (resume, kill/restart): everything but the timings ---
+TIMING_KEYS = ("sps", "update_time", "wall_time")
+
+
+def untimed(record: dict) -> dict:
+    return {k: v for k, v in record.items() if k not in TIMING_KEYS}
+
+
+def assert_records_match(expected, got, *, rtol, atol):
+    """The same keys per update, strings equal, numbers within tolerance (timings dropped first)."""
+    import numpy as np
+
+    for want, have in zip(map(untimed, expected), map(untimed, got), strict=True):
+        assert want.keys() == have.keys()
+        for key in want:
+            if isinstance(want[key], str):
+                assert have[key] == want[key]
+            else:
+                message = f"update {want['update']} {key}"
+                np.testing.assert_allclose(have[key], want[key], rtol=rtol, atol=atol, err_msg=message)
+
+
 # --- mjx_cdpr env fixtures (test_env.py, test_rendering.py): built and compiled once per session ---
 import pytest  # noqa: E402
 

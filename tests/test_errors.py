@@ -167,12 +167,15 @@ def test_train_broken_pretrained_snapshot(snapshot, tmp_path, broken, needles):
     assert not (tmp_path / "run").exists()
 
 
+def _fresh_process(cwd, module, *args):
+    """python -m <module> <args> in a new interpreter: (exit code, its non-blank stderr lines, stderr)."""
+    out = subprocess.run([sys.executable, "-m", module, *args], cwd=cwd, capture_output=True, text=True, timeout=120)
+    return out.returncode, [x for x in out.stderr.splitlines() if x.strip()], out.stderr
+
+
 def test_train_errors_are_one_line_in_a_fresh_process_and_debug_shows_the_traceback(tmp_path):
     def cli(*args):
-        out = subprocess.run(
-            [sys.executable, "-m", "train.cli", *args], cwd=tmp_path, capture_output=True, text=True, timeout=120
-        )
-        return out.returncode, [x for x in out.stderr.splitlines() if x.strip()], out.stderr
+        return _fresh_process(tmp_path, "train.cli", *args)
 
     rc, lines, err = cli("cpu", "out_dir=r", "env.render=3")
     assert rc == 1 and lines == ["error: config env: EnvConfig.render=3 is invalid: must be a bool"], err
@@ -266,27 +269,11 @@ def test_bench_combine_bad_files(tmp_path):
 
 
 def test_bench_errors_are_one_line_in_a_fresh_process(tmp_path):
-    out = subprocess.run(
-        [sys.executable, "-m", "train.bench", "--combine", "missing.json"],
-        cwd=tmp_path,
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
-    lines = [x for x in out.stderr.splitlines() if x.strip()]
-    assert out.returncode == 1 and len(lines) == 1 and "missing.json: no such file" in lines[0], out.stderr
+    rc, lines, err = _fresh_process(tmp_path, "train.bench", "--combine", "missing.json")
+    assert rc == 1 and len(lines) == 1 and "missing.json: no such file" in lines[0], err
 
 
 def test_eval_errors_are_one_line_in_a_fresh_process(tmp_path):
-    out = subprocess.run(
-        [sys.executable, "-m", "train.evaluate", "--run", "missing"],
-        cwd=tmp_path,
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
-    lines = [x for x in out.stderr.splitlines() if x.strip()]
-    assert out.returncode == 1 and lines == [
-        "error: --run missing: no config.json (not a mjx-cdpr-train run directory)"
-    ], out.stderr
+    rc, lines, err = _fresh_process(tmp_path, "train.evaluate", "--run", "missing")
+    assert rc == 1 and lines == ["error: --run missing: no config.json (not a mjx-cdpr-train run directory)"], err
     assert pathlib.Path(tmp_path).exists()

@@ -18,6 +18,7 @@ import time
 
 import numpy as np
 import pytest
+from conftest import assert_records_match
 from soak_train import NUM_UPDATES
 
 from train.checkpoint import load_params
@@ -26,7 +27,6 @@ from train.metrics_log import read_metrics
 pytestmark = pytest.mark.slow
 
 SCRIPT = pathlib.Path(__file__).with_name("soak_train.py")
-TIMING = ("sps", "update_time", "wall_time")
 SEED = 20261216
 SAVE_DELAY = 0.4
 KINDS = ("save", "update", "startup", "save", "update")
@@ -121,15 +121,8 @@ def test_sigkill_at_random_points_then_resume_equals_an_uninterrupted_run(tmp_pa
     for name in want:
         np.testing.assert_allclose(np.asarray(have[name]), np.asarray(want[name]), rtol=1e-5, atol=1e-7, err_msg=name)
 
-    expected = [{k: v for k, v in r.items() if k not in TIMING} for r in read_metrics(tmp_path / "reference")]
-    got = [{k: v for k, v in r.items() if k not in TIMING} for r in read_metrics(run)]
+    got = read_metrics(run)
     assert [r["update"] for r in got] == list(range(NUM_UPDATES))
-    for a, b in zip(expected, got):
-        assert a.keys() == b.keys()
-        for key in a:
-            if isinstance(a[key], str):
-                assert a[key] == b[key]
-            else:
-                np.testing.assert_allclose(b[key], a[key], rtol=1e-5, atol=1e-7, err_msg=f"update {a['update']} {key}")
+    assert_records_match(read_metrics(tmp_path / "reference"), got, rtol=1e-5, atol=1e-7)
     config, reference_config = (json.loads((d / "config.json").read_text()) for d in (run, tmp_path / "reference"))
     assert dict(config, out_dir=None) == dict(reference_config, out_dir=None)

@@ -8,7 +8,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from conftest import train_test_config
+from conftest import assert_records_match, train_test_config
 from train_pointmass import PointMassEnv
 
 from train import checkpoint as ckpt
@@ -18,12 +18,6 @@ from train.loop import fit, init_from_checkpoint
 from train.metrics_log import curve_mismatches, largest_differences, read_metrics
 from train.metrics_log import main as metrics_log_main
 from train.sharding import make_mesh
-
-TIMING = ("sps", "update_time", "wall_time")
-
-
-def _strip(record):
-    return {k: v for k, v in record.items() if k not in TIMING}
 
 
 class _OneDirection(PointMassEnv):
@@ -115,16 +109,9 @@ def test_kill_and_resume_reproduces_the_uninterrupted_run(ppo_run, tmp_path):
     trainer.set_trainable(jax.tree.map(lambda x: x + 1.0, trainer.trainable))
     resumed = fit(cfg, resume=True, quiet=True, trainer=trainer, final_eval=False)
     assert resumed["start"] == 2
-    expected = [_strip(r) for r in ppo_run["records"]]
-    got = [_strip(json.loads(x)) for x in (tmp_path / "run" / "metrics.jsonl").read_text().splitlines()]
+    got = [json.loads(x) for x in (tmp_path / "run" / "metrics.jsonl").read_text().splitlines()]
     assert [r["update"] for r in got] == [0, 1, 2, 3]
-    for want, have in zip(expected, got):
-        assert want.keys() == have.keys()
-        for key in want:
-            if isinstance(want[key], str):
-                assert have[key] == want[key]
-            else:
-                np.testing.assert_allclose(have[key], want[key], rtol=1e-5, atol=1e-6, err_msg=key)
+    assert_records_match(ppo_run["records"], got, rtol=1e-5, atol=1e-6)
 
 
 def test_unreadable_checkpoint_is_moved_aside_and_cannot_block_later_saves(ppo_run, tmp_path):
