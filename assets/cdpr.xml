@@ -20,7 +20,10 @@
   <option timestep="0.01" integrator="implicitfast" iterations="10" ls_iterations="10"/>
   <visual>
     <global offwidth="640" offheight="480" fovy="45"/>
-    <headlight ambient="0.35 0.35 0.35" diffuse="0.4 0.4 0.4" specular="0.05 0.05 0.05"/>
+    <!-- Exposure: an upward surface gets ambient + headlight + sun + key = about 1.1 at nominal light
+         intensity, so the table (0.72 0.56 0.4) and the objects stay below white in both cameras (1.7 before:
+         the wrist camera saw a burnt-out table). -->
+    <headlight ambient="0.25 0.25 0.25" diffuse="0.2 0.2 0.2" specular="0.05 0.05 0.05"/>
   </visual>
 
   <default>
@@ -53,9 +56,9 @@
   </default>
 
   <worldbody>
-    <light name="sun" directional="true" pos="0 0 3" dir="0 0 -1" diffuse="0.55 0.55 0.55"
+    <light name="sun" directional="true" pos="0 0 3" dir="0 0 -1" diffuse="0.4 0.4 0.4"
            specular="0.1 0.1 0.1" castshadow="false"/>
-    <light name="key" pos="0.9 -1.3 2.4" dir="-0.33 0.48 -0.81" diffuse="0.45 0.45 0.42"
+    <light name="key" pos="0.9 -1.3 2.4" dir="-0.33 0.48 -0.81" diffuse="0.3 0.3 0.28"
            specular="0.1 0.1 0.1" cutoff="60" castshadow="false"/>
     <geom name="floor" type="plane" size="3 3 0.05" rgba="0.46 0.48 0.5 1" group="0"
           contype="1" conaffinity="0"/>

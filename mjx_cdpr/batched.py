@@ -14,7 +14,8 @@ API:
     select_where(mask (N,), on_true, on_false)   per-world select over batched pytrees
 
 State.info: success, truncation (ended by the episode limit), steps (decisions into the episode),
-privileged (ee/tool/target/object positions), reset_rng. After a step with auto-reset the worlds that
+start_distance (the episode's distance to its target at reset), privileged (ee/tool/target/object
+positions), reset_rng. After a step with auto-reset the worlds that
 ended hold the next episode's start in pipeline_state, obs, info["privileged"] and info["steps"], while
 reward, done, metrics, info["success"] and info["truncation"] still describe the step just taken (as
 brax's AutoResetWrapper, but with a fresh scene per episode and its own keys).
@@ -129,21 +130,19 @@ class BatchedEnv:
             keys, state = split[:, 0], state.replace(info=dict(state.info, reset_rng=split[:, 1]))
         done = state.done > 0
 
+        def unchanged():
+            info = state.info
+            return state.pipeline_state, state.obs, info["privileged"], info["steps"], info["start_distance"]
+
         def with_resets():
             reset = functools.partial(self.base.reset, stream=self.stream, observe=False)
             fresh = jax.vmap(reset)(keys)
             zeros = jnp.zeros_like(state.info["steps"])
-            return select_where(
-                done,
-                (fresh.pipeline_state, fresh.obs, fresh.info["privileged"], zeros),
-                (state.pipeline_state, state.obs, state.info["privileged"], state.info["steps"]),
-            )
+            started = (fresh.pipeline_state, fresh.obs, fresh.info["privileged"], zeros, fresh.metrics["distance"])
+            return select_where(done, started, unchanged())
 
-        def unchanged():
-            return state.pipeline_state, state.obs, state.info["privileged"], state.info["steps"]
-
-        pipeline_state, obs, privileged, steps = jax.lax.cond(jnp.any(done), with_resets, unchanged)
-        info = dict(state.info, privileged=privileged, steps=steps)
+        pipeline_state, obs, privileged, steps, start = jax.lax.cond(jnp.any(done), with_resets, unchanged)
+        info = dict(state.info, privileged=privileged, steps=steps, start_distance=start)
         return state.replace(pipeline_state=pipeline_state, obs=obs, info=info)
 
     def observe(self, state: State) -> State:
@@ -153,7 +152,8 @@ class BatchedEnv:
     def _start_episodes(self, state: State, keys) -> State:
         zeros = jnp.zeros(keys.shape[:-1])
         reset_rng = jax.vmap(lambda k: jax.random.fold_in(k, 1))(keys)
-        return state.replace(info=dict(state.info, steps=zeros, truncation=zeros, reset_rng=reset_rng))
+        info = dict(state.info, steps=zeros, truncation=zeros, start_distance=state.metrics["distance"])
+        return state.replace(info=dict(info, reset_rng=reset_rng))
 
     def _check_count(self, batch: int):
         if batch != self.num_worlds:

@@ -16,6 +16,9 @@ API:
     WORKSPACE_XY_LIMIT, WORKSPACE_Z_MAX   the workspace box: |x|, |y| <= 0.45 m, z <= 0.60 m.
     DEFAULT_TIMESTEP, DEFAULT_INTEGRATOR, INTEGRATORS   0.01 s, "implicitfast", the MuJoCo integrators by name.
     SPLITS                    ("train", "val", "test").
+    VIEWS, CameraView         the camera layouts by name: "paper" (the spec's overview and wrist cameras) and
+                              "workspace" (a top-down overview framing the table, a wide-angle wrist camera).
+    CRITIC_OBS_DIM            6 = target - tool (3) and tool position (3): obs["critic"], training-time only.
 """
 
 from __future__ import annotations
@@ -34,9 +37,33 @@ DEFAULT_INTEGRATOR = "implicitfast"
 INTEGRATORS = ("euler", "implicitfast", "implicit", "rk4")
 PHYSICS_FIELDS = ("timestep", "integrator", "solver_iterations", "ls_iterations", "object_collisions")
 TARGET_OFFSET_DIM = 3  # privileged_obs: target - tool position, appended to proprio
+CRITIC_OBS_DIM = 6  # obs["critic"]: target - tool, tool position (an asymmetric critic / auxiliary target)
 SPLITS = ("train", "val", "test")
 IMPLS = ("warp", "jax")
 INSTRUCTION_SETS = ("directions", "all")
+
+
+@dataclasses.dataclass(frozen=True)
+class CameraView:
+    """One camera's placement: position (m) and orientation (w, x, y, z) in its parent frame, vertical fov."""
+
+    pos: tuple[float, float, float]
+    quat: tuple[float, float, float, float]
+    fovy: float
+
+
+# "paper": the spec's cameras as assets/cdpr.xml places them (overview = the reference free camera, look-at
+# (0, 0, 0.10), distance 1.5 m, elevation -30 deg; wrist fovy 60, 0.05 m off-axis, 0.07 m up, looking down).
+# "workspace": the overview straight down from 1.25 m with the table's object area (|x|, |y| <= 0.45 m at
+# the table top) across the image, and the wrist camera at the paper's mount with a 110 deg field of view,
+# so that objects up to about 0.3 m from the tool are in view (60 deg: 0.14 m).
+VIEWS: dict[str, dict[str, CameraView] | None] = {
+    "paper": None,
+    "workspace": {
+        "overview": CameraView(pos=(0.0, 0.0, 1.25), quat=(1.0, 0.0, 0.0, 0.0), fovy=46.0),
+        "wrist": CameraView(pos=(0.05, 0.0, 0.07), quat=(1.0, 0.0, 0.0, 0.0), fovy=110.0),
+    },
+}
 
 
 def image_key(camera: str) -> str:
@@ -78,7 +105,8 @@ class EnvConfig:
     # Simulation backend. The batch renderer needs Warp data, so render=True requires impl="warp".
     impl: str = "warp"
     render: bool = True
-    image_size: int = 224
+    image_size: int = 224  # camera resolution (px, square); the policy's towers take it as it is
+    views: str = "paper"  # camera layout, a key of VIEWS
     # MJX-Warp preallocates contact/constraint buffers (measured here: 13-41 constraint rows per world).
     warp_contacts_per_world: int = 48
     warp_constraints_per_world: int = 256
@@ -93,6 +121,9 @@ class EnvConfig:
     ctrl_dt: float = 0.05
     episode_decisions: int = 4
     instructions: str = "directions"
+    # Training scenes' instruction: < 0 uniform over the directions and the present objects' "move to" (the
+    # paper's); in [0, 1] the probability of a "move to <object>" (instructions="all"). Evaluation is unaffected.
+    object_share: float = -1.0
     # Scene sampling (spec section 5).
     min_objects: int = 2
     max_objects: int = 3
@@ -168,6 +199,7 @@ class EnvConfig:
             "False when impl='jax' (the MJX batch renderer needs Warp data: use impl='warp' to render)",
         )
         check("image_size", isinstance(self.image_size, int) and 8 <= self.image_size <= 1024, "an int in [8, 1024]")
+        check("views", self.views in VIEWS, f"one of {tuple(VIEWS)}")
         check(
             "warp_contacts_per_world",
             isinstance(self.warp_contacts_per_world, int) and 1 <= self.warp_contacts_per_world <= 4096,
@@ -189,6 +221,17 @@ class EnvConfig:
             "episode_decisions", isinstance(self.episode_decisions, int) and self.episode_decisions >= 1, "an int >= 1"
         )
         check("instructions", self.instructions in INSTRUCTION_SETS, f"one of {INSTRUCTION_SETS}")
+        share = self.object_share
+        check(
+            "object_share",
+            isinstance(share, (int, float)) and not isinstance(share, bool) and math.isfinite(share) and share <= 1,
+            "a number in [0, 1], or < 0 for uniform over the valid instructions",
+        )
+        check(
+            "object_share",
+            share <= 0 or self.instructions == "all",
+            "<= 0 when instructions='directions' (no object instructions to draw)",
+        )
         check(
             "min_objects",
             isinstance(self.min_objects, int) and 1 <= self.min_objects <= len(OBJECT_NAMES),

@@ -32,7 +32,7 @@ from mujoco import mjx  # noqa: E402
 from mjx_cdpr import actions as cdpr_actions  # noqa: E402
 from mjx_cdpr import controller as cdpr_controller  # noqa: E402
 from mjx_cdpr import rewards, robot, scenes, tasks  # noqa: E402
-from mjx_cdpr.config import ACTION_DIM, EnvConfig  # noqa: E402
+from mjx_cdpr.config import ACTION_DIM, CRITIC_OBS_DIM, EnvConfig  # noqa: E402
 
 
 @struct.dataclass
@@ -85,7 +85,12 @@ class CDPREnv(Env):
 
     @property
     def observation_size(self):
-        sizes = {"proprio": (self.config.proprio_size,), "instruction": (), "state": (self.state_size,)}
+        sizes = {
+            "proprio": (self.config.proprio_size,),
+            "instruction": (),
+            "state": (self.state_size,),
+            "critic": (CRITIC_OBS_DIM,),
+        }
         if self.config.render:
             size = self.config.image_size
             sizes.update({f"pixels/{name}": (size, size, 3) for name in CAMERAS})
@@ -106,7 +111,9 @@ class CDPREnv(Env):
     def reset(self, rng: jax.Array, stream=None, observe: bool = True) -> State:
         key_scene, key_instruction = jax.random.split(scenes.scene_key(rng, self._stream(stream)))
         scene = scenes.sample_scene(key_scene, self.config, self.layout)
-        instruction = tasks.sample_instruction(key_instruction, len(self.instructions), scene.present)
+        instruction = tasks.sample_instruction(
+            key_instruction, len(self.instructions), scene.present, self.config.object_share
+        )
         return self.reset_to(scene, instruction, observe=observe)
 
     def instruction_index(self, instruction):
@@ -261,15 +268,24 @@ class CDPREnv(Env):
 
     def _state_obs(self, ps: EnvState) -> dict:
         """The non-image observations: proprio (EE pose, gripper; + target offset when privileged_obs),
-        the instruction id, and `state` (proprio + instruction one-hot) for state-based agents."""
+        the instruction id, `state` (proprio + instruction one-hot) for state-based agents, and `critic`
+        (target - tool, tool position: simulator state for an asymmetric critic or an auxiliary target in
+        training, never a policy input)."""
         yaw = robot.ee_yaw(self.index, ps.data.qpos)
         gripper = ps.data.qpos[self.index.gripper_qpos_adr[0]]
+        tool = self._tool_pos(ps.data, ps.instruction)
+        offset = self._target_pos(ps) - tool
         parts = [self._ee_pos(ps.data), jnp.stack([yaw, gripper])]
         if self.config.privileged_obs:
-            parts.append(self._target_pos(ps) - self._tool_pos(ps.data, ps.instruction))
+            parts.append(offset)
         proprio = jnp.concatenate(parts).astype(jnp.float32)
         one_hot = jax.nn.one_hot(ps.instruction, len(self.instructions), dtype=jnp.float32)
-        return {"proprio": proprio, "instruction": ps.instruction, "state": jnp.concatenate([proprio, one_hot])}
+        return {
+            "proprio": proprio,
+            "instruction": ps.instruction,
+            "state": jnp.concatenate([proprio, one_hot]),
+            "critic": jnp.concatenate([offset, tool]).astype(jnp.float32),
+        }
 
     def _privileged(self, ps: EnvState) -> dict:
         present = ps.scene.object_ids >= 0

@@ -57,6 +57,7 @@ from mjx_cdpr.config import (
     INTEGRATORS,
     OBJECT_NAMES,
     PHYSICS_FIELDS,
+    VIEWS,
     EnvConfig,
     substeps,
     validate_physics,
@@ -211,6 +212,17 @@ def build_spec(assets_dir: os.PathLike | None = None, object_collisions: bool = 
     return spec
 
 
+def place_cameras(spec: mujoco.MjSpec, views: str) -> None:
+    """Moves the spec's cameras to the layout ``config.VIEWS[views]`` (in their parent frames)."""
+    if views not in VIEWS:
+        raise ValueError(f"views={views!r} is invalid: must be one of {tuple(VIEWS)}")
+    for name, view in (VIEWS[views] or {}).items():
+        camera = spec.camera(name)
+        camera.pos, camera.quat, camera.fovy = list(view.pos), list(view.quat), view.fovy
+        camera.alt.xyaxes = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0]  # the XML's orientation gives way to quat
+        camera.alt.type = mujoco.mjtOrientation.mjORIENTATION_QUAT
+
+
 def build_model(
     config: EnvConfig | Any = None,
     *,
@@ -237,6 +249,7 @@ def build_model(
         spec.option.iterations = physics["solver_iterations"]
     if physics["ls_iterations"] is not None:
         spec.option.ls_iterations = physics["ls_iterations"]
+    place_cameras(spec, getattr(config, "views", "paper"))
     m = spec.compile()
     return m, make_index(m)
 

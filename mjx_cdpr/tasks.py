@@ -14,7 +14,8 @@ API:
     target_position(id, start_pos, object_pos, goal_distance)   directional goal point or object centre.
     distance_to_target(id, ee_pos, target_pos)                  3-D for directions, XY for objects.
     success(id, ee_pos, start_pos, target_pos, config)          -> (success, success_tight) float32.
-    sample_instruction(key, instruction_count, present)          uniform over the valid ids.
+    sample_instruction(key, instruction_count, present, object_share=-1.0)
+                                 uniform over the valid ids, or a "move to" with probability object_share.
 """
 
 from __future__ import annotations
@@ -94,14 +95,21 @@ def success(instruction, ee_pos, start_pos, target_pos, config: EnvConfig) -> tu
     return ok.astype(jnp.float32), tight.astype(jnp.float32)
 
 
-def sample_instruction(key, instruction_count: int, present: jax.Array) -> jax.Array:
-    """Uniform over the directions and the "move to" ids of objects present in the scene.
+def sample_instruction(key, instruction_count: int, present: jax.Array, object_share: float = -1.0) -> jax.Array:
+    """Uniform over the directions and the "move to" ids of objects present in the scene; with
+    object_share in [0, 1], a "move to" (uniform over the present objects) with that probability and a
+    direction (uniform) otherwise.
 
-    present: (8,) bool, which object categories are in the scene.
+    present: (8,) bool, which object categories are in the scene (at least one when object_share > 0).
     """
-    valid = jnp.arange(instruction_count) < NUM_DIRECTIONS
+    is_direction = jnp.arange(instruction_count) < NUM_DIRECTIONS
+    objects = jnp.zeros(instruction_count, bool)
     if instruction_count > NUM_DIRECTIONS:
-        objects = present[: instruction_count - NUM_DIRECTIONS]
-        valid = valid | jnp.concatenate([jnp.zeros(NUM_DIRECTIONS, bool), objects])
-    logits = jnp.where(valid, 0.0, -jnp.inf)
+        objects = jnp.concatenate([jnp.zeros(NUM_DIRECTIONS, bool), present[: instruction_count - NUM_DIRECTIONS]])
+    if object_share < 0:
+        logits = jnp.where(is_direction | objects, 0.0, -jnp.inf)
+    else:  # per-family weights, split evenly within each family
+        weight = jnp.where(is_direction, (1.0 - object_share) / NUM_DIRECTIONS, 0.0)
+        weight = jnp.where(objects, object_share / jnp.maximum(jnp.sum(objects), 1), weight)
+        logits = jnp.where(weight > 0, jnp.log(jnp.maximum(weight, 1e-30)), -jnp.inf)
     return jax.random.categorical(key, logits).astype(jnp.int32)

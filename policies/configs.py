@@ -75,6 +75,9 @@ class PolicyConfig:
     use_film: bool = False
     value_head: bool = True
     value_detach: bool = True  # value head on stop-gradient features (its loss leaves LoRA alone)
+    critic_dim: int = 0  # > 0: the value head also reads a simulator-state vector of this size (training only)
+    aux_dim: int = 0  # > 0: an auxiliary head predicts a vector of this size (the target's offset) from the
+    # action-token features; its loss shapes the shared trunk in training, the action head never reads it
     lora_rank: int = 32  # 0: no LoRA adapters
     lora_alpha: float = 16.0
     train_proprio: bool = True
@@ -105,6 +108,14 @@ class PolicyConfig:
         for name in ("num_images", "action_dim", "chunk", "input_size"):
             if getattr(self, name) < 1:
                 raise ValueError(f"PolicyConfig.{name} must be >= 1, got {getattr(self, name)}")
+        for name in ("critic_dim", "aux_dim"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool) or value < 0:
+                raise ValueError(f"PolicyConfig.{name} must be an int >= 0, got {value!r}")
+        if self.critic_dim and not self.value_head:
+            raise ValueError(
+                f"PolicyConfig.critic_dim={self.critic_dim} needs value_head=True (it feeds the value head)"
+            )
 
     @property
     def compute_dtype(self):

@@ -35,8 +35,9 @@ def forward_flops_per_sample(cfg: PolicyConfig, prompt_len: int) -> int:
     language = llm.layers * per_layer
     h, a = cfg.head_hidden, cfg.action_dim
     head = cfg.chunk * 2 * (a * d * h + cfg.head_blocks * h * h + h * a)
-    value = 2 * (a * d * h + h) if cfg.value_head else 0
-    return int(vision + projector + proprio + language + head + value)
+    value = 2 * (a * d * h + cfg.critic_dim * h + h) if cfg.value_head else 0
+    aux = 2 * (a * d * h + h * cfg.aux_dim) if cfg.aux_dim else 0
+    return int(vision + projector + proprio + language + head + value + aux)
 
 
 def forward_flops(cfg: PolicyConfig, batch: int, prompt_len: int) -> int:

@@ -59,7 +59,8 @@ class ProprioProjector(nnx.Module):
 
 
 class ValueHead(nnx.Module):
-    """Final states of the first action_dim placeholders (flattened) -> LayerNorm -> Linear -> GELU -> Linear(1)."""
+    """Final states of the first action_dim placeholders (flattened) -> LayerNorm -> Linear -> GELU -> Linear(1).
+    With cfg.critic_dim, a Linear of the simulator-state vector is added before the GELU (asymmetric critic)."""
 
     def __init__(self, cfg: PolicyConfig, *, rngs):
         kw = dict(dtype=cfg.compute_dtype, param_dtype=cfg.trainable_dtype, rngs=rngs)
@@ -67,8 +68,31 @@ class ValueHead(nnx.Module):
         in_dim = cfg.action_dim * cfg.llm.hidden
         self.norm = nnx.LayerNorm(in_dim, epsilon=1e-5, **kw)
         self.fc1 = nnx.Linear(in_dim, cfg.head_hidden, **dense)
+        self.critic = nnx.Linear(cfg.critic_dim, cfg.head_hidden, **dense) if cfg.critic_dim else None
         self.fc2 = nnx.Linear(cfg.head_hidden, 1, **dense)
 
+    def __call__(self, states, critic_obs=None):
+        """(B, action_dim * D) [, (B, critic_dim)] -> (B,)."""
+        h = self.fc1(self.norm(states))
+        if self.critic is not None:
+            if critic_obs is None:
+                raise ValueError("this value head reads simulator state (critic_dim > 0): pass critic_obs")
+            h = h + self.critic(critic_obs.astype(h.dtype))
+        return self.fc2(jax.nn.gelu(h, approximate=False))[:, 0]
+
+
+class AuxHead(nnx.Module):
+    """The same placeholder states as the value head -> LayerNorm -> Linear -> GELU -> Linear(aux_dim): a
+    training-time prediction (the target's offset from the tool) whose loss reaches the shared trunk."""
+
+    def __init__(self, cfg: PolicyConfig, *, rngs):
+        kw = dict(dtype=cfg.compute_dtype, param_dtype=cfg.trainable_dtype, rngs=rngs)
+        dense = dict(kw, kernel_init=DENSE_INIT)
+        in_dim = cfg.action_dim * cfg.llm.hidden
+        self.norm = nnx.LayerNorm(in_dim, epsilon=1e-5, **kw)
+        self.fc1 = nnx.Linear(in_dim, cfg.head_hidden, **dense)
+        self.fc2 = nnx.Linear(cfg.head_hidden, cfg.aux_dim, **dense)
+
     def __call__(self, states):
-        """(B, action_dim * D) -> (B,)."""
-        return self.fc2(jax.nn.gelu(self.fc1(self.norm(states)), approximate=False))[:, 0]
+        """(B, action_dim * D) -> (B, aux_dim)."""
+        return self.fc2(jax.nn.gelu(self.fc1(self.norm(states)), approximate=False))

@@ -7,7 +7,7 @@ import jax.numpy as jnp
 from flax import nnx, struct
 
 from policies.configs import PolicyConfig
-from policies.heads import L1ActionHead, ProprioProjector, ValueHead
+from policies.heads import AuxHead, L1ActionHead, ProprioProjector, ValueHead
 from policies.keys import KeyStream
 from policies.llama import Llama
 from policies.lora import LoRAParam
@@ -15,7 +15,7 @@ from policies.projector import FusedGELUProjector
 from policies.vision import FusedVisionBackbone
 
 # Module attributes holding the fully trained (non-LoRA) parts; used by the filters below.
-HEAD_MODULES = ("action_head", "value_head", "log_std")
+HEAD_MODULES = ("action_head", "value_head", "aux_head", "log_std")
 
 
 @struct.dataclass
@@ -23,6 +23,7 @@ class PolicyOutput:
     mean: jax.Array  # (B, chunk, action_dim) pre-tanh
     log_std: jax.Array  # (chunk, action_dim)
     value: jax.Array  # (B,)
+    aux: jax.Array | None = None  # (B, aux_dim) training-time prediction (cfg.aux_dim), else None
 
 
 class OpenVLAOFT(nnx.Module):
@@ -35,6 +36,7 @@ class OpenVLAOFT(nnx.Module):
         self.proprio_projector = ProprioProjector(cfg, rngs=rngs) if cfg.proprio_dim else None
         self.action_head = L1ActionHead(cfg, rngs=rngs)
         self.value_head = ValueHead(cfg, rngs=rngs) if cfg.value_head else None
+        self.aux_head = AuxHead(cfg, rngs=rngs) if cfg.aux_dim else None
         self.log_std = nnx.Param(jnp.full((cfg.chunk, cfg.action_dim), cfg.log_std_init, cfg.trainable_dtype))
 
     def trainable_filter(self):
@@ -42,7 +44,8 @@ class OpenVLAOFT(nnx.Module):
         (+ proprio projector, FiLM when configured); every Param when cfg.train_base."""
         return trainable_filter(self.cfg)
 
-    def __call__(self, images, tokens, token_mask, proprio=None) -> PolicyOutput:
+    def __call__(self, images, tokens, token_mask, proprio=None, critic_obs=None) -> PolicyOutput:
+        """critic_obs (B, cfg.critic_dim): simulator state for the value head only (the actions never see it)."""
         cfg = self.cfg
         check_inputs(cfg, images, tokens, token_mask, proprio)
         batch, prompt_len = tokens.shape
@@ -92,14 +95,17 @@ class OpenVLAOFT(nnx.Module):
         action_states = jnp.take_along_axis(hidden, index[..., None], axis=1)
         mean = self.action_head(action_states.reshape(batch, cfg.chunk, cfg.action_dim * cfg.llm.hidden))
 
+        head_states = hidden[:, first_placeholder : first_placeholder + cfg.action_dim].reshape(batch, -1)
         if self.value_head is not None:
-            value_states = hidden[:, first_placeholder : first_placeholder + cfg.action_dim]
-            if cfg.value_detach:  # the value loss trains the value head only, not the shared LoRA trunk
-                value_states = jax.lax.stop_gradient(value_states)
-            value = self.value_head(value_states.reshape(batch, -1)).astype(jnp.float32)
+            # value_detach: the value loss trains the value head only, not the shared trunk
+            value_states = jax.lax.stop_gradient(head_states) if cfg.value_detach else head_states
+            value = self.value_head(value_states, critic_obs).astype(jnp.float32)
         else:
             value = jnp.zeros((batch,), jnp.float32)
-        return PolicyOutput(mean=mean.astype(jnp.float32), log_std=self.log_std[...].astype(jnp.float32), value=value)
+        aux = self.aux_head(head_states).astype(jnp.float32) if self.aux_head is not None else None
+        return PolicyOutput(
+            mean=mean.astype(jnp.float32), log_std=self.log_std[...].astype(jnp.float32), value=value, aux=aux
+        )
 
 
 def trainable_filter(cfg: PolicyConfig):

@@ -29,7 +29,7 @@ from policies.lora import LoRALinear, LoRAParam
 from policies.model import OpenVLAOFT
 
 LINEAR, CONV, RAW = "linear", "conv", "raw"
-GROUPS = ("base", "action_head", "proprio_projector", "film", "value_head", "log_std")
+GROUPS = ("base", "action_head", "proprio_projector", "film", "value_head", "aux_head", "log_std")
 
 
 class CheckpointKeyError(KeyError, ValueError):
@@ -127,6 +127,12 @@ def checkpoint_entries(cfg: PolicyConfig) -> list[Entry]:
         _layernorm(entries, "value_head.norm", ("value_head", "norm"), "value_head")
         _linear(entries, "value_head.fc1", ("value_head", "fc1"), "value_head")
         _linear(entries, "value_head.fc2", ("value_head", "fc2"), "value_head")
+        if cfg.critic_dim:
+            _linear(entries, "value_head.critic", ("value_head", "critic"), "value_head")
+    if cfg.aux_dim:
+        _layernorm(entries, "aux_head.norm", ("aux_head", "norm"), "aux_head")
+        _linear(entries, "aux_head.fc1", ("aux_head", "fc1"), "aux_head")
+        _linear(entries, "aux_head.fc2", ("aux_head", "fc2"), "aux_head")
     entries.append(Entry("log_std", ("log_std",), RAW, "log_std"))
     return entries
 

@@ -113,6 +113,7 @@ def train_test_config(out_dir, **sections):
             "test_directions": 2,
             "test_per_object": 1,
             "batch_size": 16,
+            "baselines": False,  # the stay-put / random columns compile a second runner (tests/test_validator.py)
         },
         "log": {"tensorboard": True, "progress": False},
     }

@@ -33,6 +33,9 @@ def direction_oracle(instructions, magnitude=0.9, chunk=8):
         ({"test_stream": 0}, "test_stream"),
         ({"val_stream": "2"}, "val_stream"),
         ({"ctrl_dt": -0.05}, "ctrl_dt"),
+        ({"views": "top"}, "views"),
+        ({"object_share": 1.5, "instructions": "all"}, "object_share"),
+        ({"object_share": 0.5}, "object_share"),  # directions only: no object instruction to draw
     ],
 )
 def test_config_rejects_out_of_range(changes, field):
@@ -64,6 +67,9 @@ def test_reset_matches_contract(warp_env):
     np.testing.assert_allclose(obs["proprio"][:, 2], 0.40, atol=2e-3)
     assert set(TERM_NAMES) | {"success", "distance", "nan_actions"} <= set(state.metrics)
     assert float(jnp.abs(state.reward).sum()) == 0 and float(state.done.sum()) == 0
+    # obs["critic"]: the target's offset from the tool and the tool's position (simulator state, training only)
+    np.testing.assert_allclose(obs["critic"][:, :3], priv["target_pos"] - priv["tool_pos"], atol=1e-6)
+    np.testing.assert_allclose(obs["critic"][:, 3:], priv["tool_pos"], atol=1e-6)
     # "move to <object>" is only ever drawn for objects in the scene.
     ids = np.asarray(state.pipeline_state.scene.object_ids)
     for world, instruction in enumerate(np.asarray(obs["instruction"])):

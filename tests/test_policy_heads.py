@@ -201,3 +201,34 @@ def test_flops_match_xla_cost_analysis(inputs):
     assert 0.8 < ours / xla["flops"] <= 1.0
     big = forward_flops_per_sample(get_config("openvla-7b"), 20)
     assert 7e12 < big < 1e13  # ~2 * 7.5e9 params * ~570 tokens
+
+
+def test_asymmetric_critic_and_auxiliary_head_stay_out_of_the_actions(inputs):
+    """critic_dim: the value head reads simulator state, the action mean never does (no leak of privileged
+    state into the actor). aux_dim: the auxiliary head's loss reaches the vision towers (it shapes the trunk),
+    while a detached value head's loss does not."""
+    cfg = dataclasses.replace(CFG, critic_dim=6, aux_dim=3, train_base=True)
+    net = OpenVLAOFT(cfg, rngs=nnx.Rngs(1))
+    images = jnp.asarray(np.random.default_rng(0).integers(0, 255, inputs[0].shape, dtype=np.uint8))
+    args = (images,) + tuple(inputs[1:])
+    critic_a, critic_b = jnp.zeros((2, 6)), jnp.full((2, 6), 0.5)
+    out_a, out_b = forward(net, *args, critic_a), forward(net, *args, critic_b)
+    np.testing.assert_array_equal(out_a.mean, out_b.mean)
+    assert float(jnp.abs(out_a.value - out_b.value).max()) > 1e-4
+    assert out_a.aux.shape == (2, 3)
+    with pytest.raises(ValueError, match="critic_obs"):
+        forward(net, *args)
+
+    graphdef, state = nnx.split(net)
+
+    def patch_grad(loss_of):
+        def loss(state):
+            return loss_of(nnx.merge(graphdef, state)(*args, critic_a))
+
+        grads = nnx.to_pure_dict(jax.grad(loss)(state))
+        return float(jnp.abs(grads["vision_backbone"]["featurizer"]["patch_embed"]["kernel"]).sum())
+
+    assert patch_grad(lambda out: jnp.sum(out.aux**2)) > 0
+    assert patch_grad(lambda out: jnp.sum(out.value**2)) == 0.0
+    with pytest.raises(ValueError, match="critic_dim=6 needs value_head"):
+        dataclasses.replace(CFG, critic_dim=6, value_head=False)

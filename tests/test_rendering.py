@@ -123,3 +123,55 @@ def test_video_rollout_writes_side_by_side_mp4(tmp_path):
     assert np.abs(frames[-1].astype(int) - frames[0].astype(int)).max() > 8  # the robot moved
     with pytest.raises(ValueError, match="exactly one of policy= or actions="):
         video.rollout_frames(cfg, jax.random.PRNGKey(0))
+
+
+def _camera_at_rest(views: str, name: str):
+    """A camera's pose with the EE at its start height, from the C model (no rendering)."""
+    import mujoco
+
+    from mjx_cdpr import robot
+
+    model, index = robot.build_model(EnvConfig(views=views))
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    cam = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, name)
+    return {
+        "pos": data.cam_xpos[cam].copy(),
+        "mat": data.cam_xmat[cam].reshape(3, 3).copy(),
+        "fovy": model.cam_fovy[cam],
+    }
+
+
+def test_workspace_overview_puts_the_table_across_the_image():
+    """views="workspace": the object area (|x|, |y| <= 0.30 m on the table top) spans most of the overview
+    image in both axes; the paper's overview squeezes its depth into about a quarter of the rows."""
+    size = 32
+    corners = np.array([[x, y, 0.15] for x in (-0.3, 0.3) for y in (-0.3, 0.3)])
+    span = {}
+    for views in ("paper", "workspace"):
+        pixels = video.project(_camera_at_rest(views, "overview"), corners, size)
+        assert np.all((pixels >= 0) & (pixels <= size)), (views, pixels)
+        span[views] = np.ptp(pixels, axis=0) / size  # (rows, cols) covered
+    assert np.all(span["workspace"] >= 0.6), span
+    assert span["paper"][0] <= 0.3 and span["workspace"][0] >= 2.5 * span["paper"][0], span
+
+
+def test_workspace_wrist_camera_sees_objects_a_paper_wrist_camera_misses():
+    """views="workspace": the wrist camera (110 deg) sees a table point 0.25 m beside the tool, the paper's
+    (60 deg) does not."""
+    size = 32
+    for views, seen in (("paper", False), ("workspace", True)):
+        camera = _camera_at_rest(views, "wrist")
+        point = camera["pos"] * np.array([1, 1, 0]) + np.array([0.25, 0.0, 0.15])
+        row, col = video.project(camera, point, size)
+        assert (0 <= row < size and 0 <= col < size) == seen, (views, row, col)
+
+
+def test_the_table_is_not_burnt_out_in_either_camera(warp_env):
+    """Exposure: at nominal and randomised light intensity the wrist camera, which looks straight down at
+    the table, keeps most of it below white (before the fix: a saturated table in most wrist frames)."""
+    state = warp_env.reset(warp_env.keys(21))
+    for cam in ("overview", "wrist"):
+        images = np.asarray(state.obs[f"pixels/{cam}"])
+        saturated = (images.max(-1) >= 250).mean(axis=(1, 2))
+        assert np.all(saturated < 0.2), (cam, saturated)

@@ -73,3 +73,18 @@ def test_sample_instruction_only_present_objects():
     assert set(ids.tolist()) == {0, 1, 2, 3, 4 + 2, 4 + 6}
     dir_only = np.asarray(jax.vmap(lambda k: tasks.sample_instruction(k, 4, present))(keys))
     assert set(dir_only.tolist()) == {0, 1, 2, 3}
+
+
+def test_object_share_sets_the_family_mix_of_training_instructions():
+    """env.object_share: a "move to" with that probability, split evenly over the present objects; < 0 keeps
+    the paper's uniform draw over the valid ids (4 of 6 directions with two objects present)."""
+    present = jnp.zeros(8, bool).at[jnp.array([2, 6])].set(True)
+    keys = jax.random.split(jax.random.key(1), 8000)
+    draw = lambda share: np.asarray(jax.vmap(lambda k: tasks.sample_instruction(k, 12, present, share))(keys))
+    mixed = draw(0.75)
+    assert set(mixed.tolist()) == {0, 1, 2, 3, 4 + 2, 4 + 6}
+    assert abs(np.mean(mixed >= 4) - 0.75) < 0.02
+    assert abs(np.mean(mixed == 4 + 2) - np.mean(mixed == 4 + 6)) < 0.03
+    assert abs(np.mean(draw(-1.0) >= 4) - 2 / 6) < 0.02
+    assert set(draw(0.0).tolist()) == {0, 1, 2, 3}
+    assert set(draw(1.0).tolist()) == {4 + 2, 4 + 6}

@@ -295,3 +295,65 @@ def test_shipped_config_eval_and_checkpoint_schedule(name):
             assert cfg.eval.episodes_per_object > 0
     # the validator forwards at most as many worlds at once as the rollout does (the size known to fit)
     assert cfg.eval.batch_size <= cfg.num_worlds
+
+
+def test_aux_target_loss_on_fixed_numbers_counts_only_object_samples():
+    """The auxiliary target: squared error of the offset in units of 10 cm, over "move to" samples only (a
+    direction's target depends on where its episode started, which the images do not show)."""
+    obs = {
+        "critic": jnp.array([[0.1, -0.2, 0.05, 0, 0, 0.4], [0.3, 0.3, 0.3, 0, 0, 0.4], [0.0, 0.1, 0.0, 0, 0, 0.4]]),
+        "instruction": jnp.array([5, 0, 11]),  # move to baseball, move left, move to plate
+    }
+    prediction = jnp.array([[1.0, -1.0, 0.5], [9.0, 9.0, 9.0], [0.0, 0.0, 0.0]])
+    loss, stats = ppo.aux_target_loss(prediction, obs)
+    per_sample = [(1 - 1) ** 2 + (-1 + 2) ** 2 + (0.5 - 0.5) ** 2, 0.0**2 + 1.0**2 + 0.0**2]
+    assert float(loss) == pytest.approx(np.mean(per_sample), rel=1e-5)
+    planar = np.sqrt(np.mean([1.0, 1.0])) * ppo.AUX_SCALE
+    assert float(stats["aux_error_m"]) == pytest.approx(planar, rel=1e-5)
+
+
+def test_episode_trace_reports_each_episode_across_auto_resets():
+    """Per-family metrics: start distance, closest approach and final distance belong to the episode that
+    ended, not to the one the auto-reset began (its start distance is the next episode's)."""
+    from types import SimpleNamespace
+
+    from train.rollout import EpisodeTrace
+
+    def state(done, reward, distance, closest, start):
+        return SimpleNamespace(
+            done=jnp.array(done, jnp.float32),
+            reward=jnp.array(reward, jnp.float32),
+            metrics={"distance": jnp.array(distance), "closest_distance": jnp.array(closest)},
+            info={"start_distance": jnp.array(start)},
+        )
+
+    trace = EpisodeTrace.begin(state([0.0], [0.0], [0.30], [0.30], [0.30]))
+    trace, ret, ends = trace.advance(state([0.0], [1.0], [0.20], [0.15], [0.30]))
+    assert float(ends.final_distance[0]) == 0.0 and float(ret[0]) == 0.0  # nothing ended yet
+    trace, ret, ends = trace.advance(state([1.0], [0.5], [0.25], [0.18], [0.40]))  # ends; next starts at 0.40
+    np.testing.assert_allclose([ends.start_distance[0], ends.closest[0], ends.final_distance[0]], [0.30, 0.15, 0.25])
+    assert float(ret[0]) == pytest.approx(1.5)
+    trace, ret, ends = trace.advance(state([1.0], [2.0], [0.10], [0.05], [0.22]))
+    np.testing.assert_allclose([ends.start_distance[0], ends.closest[0], ends.final_distance[0]], [0.40, 0.05, 0.10])
+    assert float(ret[0]) == pytest.approx(2.0)
+
+
+def test_training_options_size_the_policy_and_the_camera_reaches_the_towers():
+    """ppo.critic=privileged and ppo.aux_coef add the critic input and the auxiliary head; the towers take
+    the camera's resolution (no silent resize), and a different explicit tower size is refused in one line."""
+    from mjx_cdpr.config import CRITIC_OBS_DIM, TARGET_OFFSET_DIM
+    from train.trainer import policy_config
+
+    cfg = load_config("cpu_pixels_objects")
+    pcfg = policy_config(cfg, cfg.env_config(), value_head=True)
+    assert (pcfg.critic_dim, pcfg.aux_dim) == (CRITIC_OBS_DIM, TARGET_OFFSET_DIM)
+    assert pcfg.image_size == pcfg.input_size == cfg.env_config().image_size
+    wide = load_config("cpu_pixels", ["env.image_size=48"])
+    assert policy_config(wide, wide.env_config(), value_head=True).image_size == 48
+    plain = policy_config(load_config("cpu_pixels"), load_config("cpu_pixels").env_config(), value_head=True)
+    assert (plain.critic_dim, plain.aux_dim) == (0, 0)
+    bad = load_config("cpu_pixels", ["env.image_size=48", "policy.overrides.image_size=32"])
+    with pytest.raises(ConfigError, match=r"policy.overrides.image_size=32 differs from env.image_size=48"):
+        policy_config(bad, bad.env_config(), value_head=True)
+    with pytest.raises(ConfigError, match="ppo.critic"):
+        load_config("cpu", ["ppo.critic=oracle"])

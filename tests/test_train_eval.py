@@ -38,6 +38,10 @@ def test_validator_counts_oracle_and_random(ppo_run, tmp_path):
         assert lo <= report["per_instruction"]["move left"]["rate"] <= hi
         md = (out / "test.md").read_text()
         assert "| Move left |" in md and "Four-direction mean" in md and "Move to <object>" in md
+    # every table reads its rates against the stay-put and random policies on the same scenes
+    assert set(oracle["baselines"]) == {"stay", "random"} and rand["baselines"] is None
+    assert oracle["baselines"]["random"]["per_instruction"] == rand["per_instruction"]
+    assert "Against baselines on the same scenes" in (tmp_path / "oracle" / "test.md").read_text()
     assert (tmp_path / "oracle" / "learning_curve.png").stat().st_size > 1000
 
 
@@ -77,6 +81,7 @@ def test_eval_names_the_checkpoint_it_loaded_not_the_one_asked_for(ppo_run, tmp_
     shutil.rmtree(run / "checkpoints" / "best")
     (run / "checkpoints" / "best").mkdir()  # what a run with eval.every = 0 leaves
     args = ["--run", str(run), "--directions", "1", "--per-object", "0", "--videos", "0", "--batch-size", "4"]
+    args.append("--no-baselines")
     assert eval_main([*args, "--checkpoint", "best", "--out", str(tmp_path / "eval")]) == 0
     report = json.loads((tmp_path / "eval" / "test.json").read_text())
     assert report["checkpoint"].startswith("latest (update ")

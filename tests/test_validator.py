@@ -203,9 +203,62 @@ def test_runs_outside_the_paper_setting_never_stand_beside_its_numbers():
         "pushed_over_2cm": 0,
     }
     meta = {"observation": "instruction + proprio", "paper_setting": False}
-    demo = report.run_report({"move left": row}, {"direction_mean": 100.0}, meta)
+    demo = report.run_report({"per_instruction": {"move left": row}, "direction_mean": 100.0}, meta)
     md = report.run_markdown(demo)
     assert "paper PPO" not in md and "34.25" not in md and "| 17.0 |" not in md
     both = report.table1(demo, None)
     assert not both["paper_setting"] and all(r["paper"] == {"ppo": None, "ppo->grpo": None} for r in both["rows"])
     assert "17.00" not in report.table1_markdown(both)
+
+
+@pytest.fixture(scope="module")
+def baselines(state_env):
+    from train.validator import baseline_reports
+
+    cfg = state_env.replace(episode_decisions=4)
+    return baseline_reports(cfg, "test", directions=2, per_object=2, seed=7, batch_size=N)
+
+
+def test_stay_put_baseline_ends_where_it_started_on_the_same_scenes(baselines):
+    """The stay-put policy (zero action) is what the learned "move to" rates are read against: its tool
+    ends where it started, it succeeds at nothing, and it runs on exactly the scenes the random policy sees.
+    Its nearest-object rate is chance for scenes of 2-3 objects, not 1/8."""
+    stay, rand = baselines["stay"], baselines["random"]
+    for name, row in stay["per_instruction"].items():
+        assert row["rate"] == 0.0, name
+        assert abs(row["final_distance_median_m"] - row["start_distance_median_m"]) < 0.01, (name, row)
+        assert row["start_distance_median_m"] == rand["per_instruction"][name]["start_distance_median_m"]
+    assert stay["families"]["objects"]["final_over_start"] == pytest.approx(1.0, abs=0.05)
+    assert 20.0 <= stay["move_to_object"]["nearest_is_target"]["rate"] <= 80.0
+    assert rand["families"]["objects"]["net_progress_mean_m"] < 0.05
+
+
+def test_every_table_prints_the_baselines_beside_the_learned_rates(baselines):
+    """run_markdown and Table 1: stay-put and random columns beside the learned policy's."""
+    learned = dict(baselines["random"])  # stands in for a learned policy's evaluation
+    rep = report.run_report(learned, {"label": "PPO tiny", "paper_setting": False}, baselines)
+    md = report.run_markdown(rep)
+    assert "stay (%)" in md and "random (%)" in md and "Against baselines on the same scenes" in md
+    assert "median final / median start distance" in md and "nearest the tool at the end is the instructed" in md
+    table = report.table1(rep, rep)
+    row = next(r for r in table["rows"] if r["instruction"] == "move to <object>")
+    assert set(row["baselines"]) == {"stay", "random"}
+    assert "stay (%)" in report.table1_markdown(table)
+
+
+def test_sampled_actions_differ_from_the_mean_and_repeat_with_the_key():
+    """--actions sampled: the learned policy's samples (reproducible for a key), beside the deterministic mean."""
+    from types import SimpleNamespace
+
+    from train.validator import learned_policy
+
+    mean = jnp.full((3, 8, 5), 0.3)
+    agent = SimpleNamespace(
+        act_deterministic=lambda params, obs: jnp.tanh(mean),
+        act=lambda params, obs, keys: (jnp.tanh(mean + jax.vmap(lambda k: jax.random.normal(k, (8, 5)))(keys)),),
+    )
+    state = SimpleNamespace(obs={}, reward=jnp.zeros(3))
+    key = jax.random.PRNGKey(0)
+    sampled = learned_policy(agent, sample=True)(None, state, key)
+    np.testing.assert_array_equal(sampled, learned_policy(agent, sample=True)(None, state, key))
+    assert float(jnp.abs(sampled - learned_policy(agent)(None, state, key)).max()) > 0.1

@@ -27,6 +27,7 @@ class Agent:
     mask_table: jax.Array  # (num_instructions, L) bool/int
     num_images: int
     image_size: int
+    reads_critic: bool  # the value head takes obs["critic"] (simulator state); the action never does
     sample_fn: Callable
     log_prob_fn: Callable
     entropy_fn: Callable
@@ -52,7 +53,8 @@ class Agent:
         return images, tokens, mask, proprio
 
     def forward(self, params, obs):
-        return self.model(params)(*self.inputs(obs))
+        critic_obs = obs["critic"] if self.reads_critic else None
+        return self.model(params)(*self.inputs(obs), critic_obs=critic_obs)
 
     def value(self, params, obs):
         return self.forward(params, obs).value
@@ -115,6 +117,7 @@ def build_agent(model, instructions, tokenize: Callable, distribution, num_image
         mask_table=jnp.asarray(mask),
         num_images=num_images,
         image_size=image_size,
+        reads_critic=bool(model.cfg.critic_dim),
         sample_fn=distribution.sample,
         log_prob_fn=distribution.log_prob,
         entropy_fn=distribution.entropy,

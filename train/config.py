@@ -19,6 +19,7 @@ import yaml
 
 CONFIG_DIR = pathlib.Path(__file__).parent / "configs"
 STAGES = ("ppo", "grpo")
+CRITICS = ("features", "privileged")
 GRPO_MODES = ("step", "episode")
 CONTINUE_WITH = ("sample", "best")
 
@@ -84,6 +85,12 @@ class PPOSection:
     # drives V towards R / (1 - gamma^T) (measured: value mean 0 -> 7.7 in 45 CPU updates). True also
     # renders each truncated world's final view and runs the policy on it once more per decision.
     bootstrap_truncation: bool = False
+    # "privileged": an asymmetric critic, the value head also reads simulator state (obs["critic"]: the target's
+    # offset and the tool's position) in training; the actor never does. "features": the policy's features only.
+    critic: str = "features"
+    # > 0: an auxiliary head learns the target's offset from the tool (in units of AUX_SCALE) from the policy's
+    # own features, on "move to <object>" samples; this weight scales its squared error (training only).
+    aux_coef: float = 0.0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -100,6 +107,7 @@ class GRPOSection:
     minibatches: int = 4
     grad_accum: int = 1
     continue_with: str = "sample"  # step mode: which candidate continues the episode
+    aux_coef: float = 0.0  # as ppo.aux_coef
 
 
 @dataclasses.dataclass(frozen=True)
@@ -117,6 +125,7 @@ class EvalSection:
     test_per_object: int = 50
     batch_size: int = 800  # worlds per validator batch
     seed: int = 12345
+    baselines: bool = True  # the final table also runs the stay-put and random policies on its test scenes
 
 
 @dataclasses.dataclass(frozen=True)
@@ -220,11 +229,13 @@ class TrainConfig:
             _positive_int(f"{name}.epochs", section.epochs)
             _positive_int(f"{name}.minibatches", section.minibatches)
             _positive_int(f"{name}.grad_accum", section.grad_accum)
+            _number(f"{name}.aux_coef", section.aux_coef, 0)
         _number("ppo.value_lr", self.ppo.value_lr, 0, 1, lo_open=True)
         _number("ppo.gamma", self.ppo.gamma, 0, 1)
         _number("ppo.lam", self.ppo.lam, 0, 1)
         _number("ppo.value_clip", self.ppo.value_clip, 0, lo_open=True)
         _number("ppo.vf_coef", self.ppo.vf_coef, 0)
+        _check(self.ppo.critic in CRITICS, "ppo.critic", self.ppo.critic, f"one of {CRITICS}")
         _check(self.grpo.mode in GRPO_MODES, "grpo.mode", self.grpo.mode, f"one of {GRPO_MODES}")
         _check(
             isinstance(self.grpo.group_size, int) and self.grpo.group_size >= 2,

@@ -1,14 +1,16 @@
 """mjx-cdpr-eval: the paper's protocol on held-out scenes, deterministic actions.
 
     mjx-cdpr-eval --run runs/gpu_ppo [--checkpoint best|latest|STEP] [--split test|val]
-                  [--policy learned|oracle|random] [--directions 100] [--per-object 50]
+                  [--policy learned|oracle|random|stay] [--actions deterministic|sampled]
+                  [--no-baselines] [--directions 100] [--per-object 50]
                   [--videos 2] [--out DIR] [dotted.overrides ...]
     mjx-cdpr-eval --table runs/gpu_ppo runs/gpu_grpo [--out DIR]     # the paper's Table 1 from two runs
     mjx-cdpr-eval --run runs/gpu_grpo --video "move to apple" [--scenes 2]
 
 A run's evaluation writes <out>/<split>.md and <split>.json (per instruction: first-passage success
 with its 95% Wilson interval, success at 0.02 m, success at the end of the episode, closest approach,
-final distance, pushing of other objects, and the object the tool ended nearest), the learning curve,
+final distance, pushing of other objects, and the object the tool ended nearest; beside them the
+stay-put and random policies on the same scenes), the learning curve,
 videos/<instruction>_<k>.mp4 (overview | wrist), and with --figure the paper's Figure 1 (figure1.png).
 `--table` reads each run's eval/test.json (the test table its training run wrote) and writes
 table1.md / table1.json. Checkpoints are chosen on validation scenes; the test split is for the final
@@ -26,7 +28,7 @@ import jax
 import jax.numpy as jnp
 
 from train import report as report_lib
-from train.validator import SCRIPTED, Validator, learned_policy, scripted_policy, summarize, summarize_episodes
+from train.validator import BASELINES, SCRIPTED, Validator, learned_policy, policy_report, scripted_policy
 
 
 def one_world_policy(agent, params, use_pixels: bool = True):
@@ -84,6 +86,8 @@ def evaluate_run(
     checkpoint=None,
     base_env_factory=None,
     figure=False,
+    sample=False,
+    baselines=True,
 ):
     """The validator for a run config and its flat trainable params (or a scripted policy); returns the
     report it writes to <out_dir>/<split>.json and .md."""
@@ -99,31 +103,44 @@ def evaluate_run(
     if policy_kind == "learned":
         agent, trainable, frozen, pcfg = build_policy(cfg, env_cfg, value_head=cfg.stage == "ppo")
         params = (unflat_params(trainable, trainable_flat), frozen)
-        policy = learned_policy(agent)
+        policy = learned_policy(agent, sample=sample)
         observation, paper = report_lib.observation_of(env_cfg, pcfg)
     elif policy_kind in SCRIPTED:
         params = jnp.float32(SCRIPTED[policy_kind])
         policy = scripted_policy(env_cfg.chunk)
-        observation, paper = f"privileged state (scripted {policy_kind} policy)", False
+        seen = {"oracle": "privileged state", "random": "nothing", "stay": "nothing"}[policy_kind]
+        observation, paper = f"{seen} (scripted {policy_kind} policy)", False
     else:
-        raise ValueError(f"--policy {policy_kind!r} must be one of learned, oracle, random")
+        raise ValueError(f"--policy {policy_kind!r} must be one of learned, {', '.join(SCRIPTED)}")
     validator = Validator(env_cfg, policy, batch_size, base_env_factory)
     seed = cfg.eval.seed if seed is None else seed
-    episodes = validator.run(params, split, directions=directions, per_object=per_object, seed=seed, progress=True)
-    table = summarize_episodes(episodes, validator.instructions)
-    summary = summarize(table)
+    actions = "sampled" if sample else "deterministic"
     meta = {
-        "label": f"{cfg.stage.upper()} {cfg.policy.name} ({policy_kind})",
+        "label": f"{cfg.stage.upper()} {cfg.policy.name} ({policy_kind}{', sampled actions' if sample else ''})",
         "run": str(pathlib.Path(cfg.out_dir)),
         "policy": policy_kind,
+        "actions": actions if policy_kind == "learned" else "scripted",
         "stage": cfg.stage,
         "split": split,
         "seed": seed,
         "checkpoint": checkpoint,
         "observation": observation,
+        "trained_with": report_lib.training_help(cfg) if policy_kind == "learned" else None,
         "paper_setting": paper,
     }
-    report = report_lib.run_report(table, summary, meta)
+    report = policy_report(
+        validator,
+        params,
+        split,
+        meta,
+        directions=directions,
+        per_object=per_object,
+        seed=seed,
+        baselines=baselines and policy_kind not in BASELINES,
+        base_env_factory=base_env_factory,
+        progress=True,
+        scripted=policy_kind in SCRIPTED,
+    )
     if metrics_path is not None:
         png = out_dir / "learning_curve.png"
         report["learning_curve"] = str(png) if report_lib.plot_learning_curve(metrics_path, png) else None
@@ -136,8 +153,7 @@ def evaluate_run(
         report["videos"] = write_videos(
             out_dir / "videos", env_cfg, validator.instructions, agent, params, videos, seed, split
         )
-    (out_dir / f"{split}.json").write_text(json.dumps(report, indent=2))
-    (out_dir / f"{split}.md").write_text(report_lib.run_markdown(report))
+    report_lib.write_report(out_dir, split, report)
     return report
 
 
@@ -169,7 +185,19 @@ def parse_args(argv):
     p.add_argument("--run", default=None, help="run directory written by mjx-cdpr-train (default: newest in runs/)")
     p.add_argument("--checkpoint", default="best", help="best (selected on validation scenes), latest, or a step")
     p.add_argument("--split", default="test", choices=("test", "val"))
-    p.add_argument("--policy", default="learned", choices=("learned", "oracle", "random"))
+    p.add_argument(
+        "--policy",
+        default="learned",
+        choices=("learned", *SCRIPTED),
+        help="learned (the run's checkpoint), or a scripted policy: oracle (privileged), random, stay (zero action)",
+    )
+    p.add_argument(
+        "--actions",
+        default="deterministic",
+        choices=("deterministic", "sampled"),
+        help="the learned policy's actions: its mean (the paper's protocol) or samples from its distribution",
+    )
+    p.add_argument("--no-baselines", action="store_true", help="skip the stay-put and random policies' columns")
     p.add_argument("--directions", type=int, default=100, help="episodes per directional instruction")
     p.add_argument("--per-object", type=int, default=50, help="episodes per move-to-<object> instruction")
     p.add_argument("--videos", type=int, default=2, help="videos per instruction (Warp renderer)")
@@ -223,7 +251,7 @@ def run(args) -> int:
         if not (run_dir / "checkpoints").is_dir():
             raise FileNotFoundError(
                 f"--run {run_dir}: no checkpoints/ (the run saved nothing yet): train it first, "
-                "or pass --policy oracle|random to evaluate a scripted policy"
+                "or pass --policy oracle|random|stay to evaluate a scripted policy"
             )
         try:
             flat, meta = load_params(run_dir / "checkpoints", prefer=checkpoint)
@@ -264,6 +292,8 @@ def run(args) -> int:
         metrics_path=run_dir / "metrics.jsonl",
         checkpoint=label,
         figure=args.figure,
+        sample=args.actions == "sampled",
+        baselines=not args.no_baselines,
     )
     print((out / f"{args.split}.md").read_text())
     mean = report.get("direction_mean")

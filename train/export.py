@@ -15,7 +15,7 @@ Writes into --out (a new or empty folder; written aside and renamed into place w
                                         so BOUNDS_Q99 q01 = -1, q99 = +1 (un-normalising is the identity); proprio
                                         passes through (mask false; OFT still clips it to [-1, 1])
     tokenizer files                     the run's tokenizer (the snapshot's files, or the word-level one)
-    rl_heads--<update>.safetensors      this project's value head and log-std (not read by OFT)
+    rl_heads--<update>.safetensors      this project's value head, auxiliary head and log-std (not read by OFT)
     mjx_cdpr_export.json                what was exported from where, and how to use it
 
 Tensors the port never holds (the last block of each ViT, the final ViT norms, SigLIP's attention-pool head,
@@ -229,7 +229,8 @@ def _write_side_files(model, folder: pathlib.Path, step: int) -> list[str]:
 
     pcfg = model.cfg
     groups = ["action_head"] + (["proprio_projector"] if pcfg.proprio_dim else [])
-    state = export_state_dict(model, groups=tuple(groups) + ("value_head", "log_std"))
+    rl_groups = ("value_head", "log_std") + (("aux_head",) if pcfg.aux_dim else ())
+    state = export_state_dict(model, groups=tuple(groups) + rl_groups)
     written = []
     for group in groups:
         prefix = group + "."
@@ -241,7 +242,7 @@ def _write_side_files(model, folder: pathlib.Path, step: int) -> list[str]:
         file = f"{group}--{step}_checkpoint.pt"
         torch.save(side, folder / file)
         written.append(file)
-    rl = {k: np.ascontiguousarray(v) for k, v in state.items() if k.startswith(("value_head.", "log_std"))}
+    rl = {k: np.ascontiguousarray(v) for k, v in state.items() if k.startswith(("value_head.", "aux_head.", "log_std"))}
     file = f"rl_heads--{step}.safetensors"
     save_file(rl, str(folder / file), metadata={"format": "mjx_cdpr"})
     written.append(file)

@@ -17,7 +17,8 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from train.rollout import policy_obs, success_of, world_major
+from train.ppo import with_aux
+from train.rollout import EpisodeEnds, EpisodeTrace, policy_obs, success_of, world_major
 
 STD_FLOOR = 1e-6
 
@@ -40,6 +41,7 @@ class GroupBatch(NamedTuple):
     success: jax.Array  # (T, B)
     episode_return: jax.Array  # (T, B) return of the followed episode where it ended, else 0
     nan_actions: jax.Array  # (T, B) non-finite action entries the env replaced by 0 (all candidates)
+    ends: EpisodeEnds | None = None  # (T, B) distances of the followed episodes that ended there
 
 
 def step_group_rollout(env, agent, params, state, candidate_keys, choice_keys, reset_keys, cfg):
@@ -47,7 +49,7 @@ def step_group_rollout(env, agent, params, state, candidate_keys, choice_keys, r
     group = cfg.group_size
 
     def step(carry, keys):
-        state, running_return = carry
+        state, trace = carry
         cand_key, choice_key, reset_key = keys
         out = agent.forward(params, state.obs)
         sample = jax.vmap(jax.vmap(lambda k, m: agent.sample_fn(k, m[None], out.log_std), (0, None)))
@@ -63,7 +65,7 @@ def step_group_rollout(env, agent, params, state, candidate_keys, choice_keys, r
         # Only the continuing candidate is rendered, after the worlds that ended restart.
         next_state = env.observe(env.reset_done(env.pick(stepped, group, choice), reset_key))
         done = next_state.done.astype(jnp.float32)
-        running_return = running_return + next_state.reward
+        trace, episode_return, ends = trace.advance(next_state)
         record = GroupBatch(
             obs=policy_obs(state.obs),
             action=action,
@@ -73,13 +75,14 @@ def step_group_rollout(env, agent, params, state, candidate_keys, choice_keys, r
             reward=next_state.reward,
             done=done,
             success=success_of(next_state),
-            episode_return=running_return * done,
+            episode_return=episode_return,
             nan_actions=jnp.sum(stepped.metrics["nan_actions"].reshape(-1, group), axis=-1),
+            ends=ends,
         )
-        return (next_state, running_return * (1.0 - done)), record
+        return (next_state, trace), record
 
-    zeros = jnp.zeros(choice_keys.shape[1], jnp.float32)
-    (state, _), batch = jax.lax.scan(step, (state, zeros), (candidate_keys, choice_keys, reset_keys))
+    start = (state, EpisodeTrace.begin(state))
+    (state, _), batch = jax.lax.scan(step, start, (candidate_keys, choice_keys, reset_keys))
     return state, batch
 
 
@@ -93,10 +96,12 @@ def episode_group_rollout(env, agent, params, group_reset_keys, instructions, sa
     state = env.reset_with(jnp.repeat(group_reset_keys, group, axis=0), jnp.repeat(instructions, group, axis=0))
 
     def step(carry, keys):
-        state, alive = carry
+        state, alive, trace = carry
         action, log_prob, _ = agent.act(params, state.obs, keys)
         next_state = env.observe(env.advance(state, action))  # one episode per world: no auto-reset
         done = next_state.done.astype(jnp.float32)
+        ended = next_state.replace(done=done * alive, reward=next_state.reward * alive)
+        trace, _, ends = trace.advance(ended)
         record = (
             policy_obs(state.obs),
             action,
@@ -106,12 +111,13 @@ def episode_group_rollout(env, agent, params, group_reset_keys, instructions, sa
             success_of(next_state) * alive,
             alive,
             next_state.metrics["nan_actions"] * alive,
+            ends,
         )
-        return (next_state, alive * (1.0 - done)), record
+        return (next_state, alive * (1.0 - done), trace), record
 
     alive = jnp.ones(sample_keys.shape[1], jnp.float32)
-    (state, _), (obs, action, log_prob, reward, done, success, mask, nan) = jax.lax.scan(
-        step, (state, alive), sample_keys
+    (state, _, _), (obs, action, log_prob, reward, done, success, mask, nan, ends) = jax.lax.scan(
+        step, (state, alive, EpisodeTrace.begin(state)), sample_keys
     )
     returns = jnp.sum(reward, axis=0)
     advantages = group_advantages(returns.reshape(-1, group), cfg.adv_clip).reshape(-1)
@@ -126,6 +132,7 @@ def episode_group_rollout(env, agent, params, group_reset_keys, instructions, sa
         success=success,
         episode_return=done * returns[None, :],
         nan_actions=nan,
+        ends=ends,
     )
     return state, batch, returns
 
@@ -179,6 +186,7 @@ def make_grpo_loss(agent, frozen, ref_trainable, cfg):
         else:
             ref_log_prob = jax.lax.stop_gradient(log_prob)
         entropy = agent.entropy_fn(out.mean, out.log_std)
-        return grpo_loss_terms(log_prob, ref_log_prob, entropy, batch, cfg)
+        loss, stats = grpo_loss_terms(log_prob, ref_log_prob, entropy, batch, cfg)
+        return with_aux(loss, stats, out, batch["obs"], cfg.aux_coef)
 
     return loss_fn

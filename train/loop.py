@@ -33,7 +33,8 @@ def init_from_checkpoint(trainer, init_from):
     if not path.exists():
         raise FileNotFoundError(f"--init-from {init_from}: no such directory")
     flat, meta = ckpt.load_params(path, prefer="best")
-    trainable = ckpt.unflat_params(trainer.trainable, flat)
+    # An auxiliary head the previous stage did not have starts fresh (it only shapes training).
+    trainable = ckpt.unflat_params(trainer.trainable, flat, allow_missing=("aux_head",))
     want = meta.get("frozen_fingerprint")
     have = ckpt.fingerprint(trainer.frozen)
     if want is not None and not np.isclose(want, have, rtol=1e-5):
@@ -94,24 +95,12 @@ def validate(trainer, cache: dict) -> dict:
 
 
 def test_table(trainer, cache: dict, checkpoint: str, log=None) -> dict:
-    """The paper's protocol on test scenes for the trainer's current parameters -> eval/test.{json,md}."""
+    """The paper's protocol on test scenes for the trainer's current parameters, beside the stay-put and random
+    baselines -> eval/test.{json,md}."""
     from train import report as report_lib
-    from train.validator import summarize, summarize_episodes
+    from train.validator import policy_report
 
     cfg = trainer.cfg
-    validator = evaluation(trainer, cache)
-    directions = cfg.eval.test_directions
-    per_object = cfg.eval.test_per_object
-    episodes = validator.run(
-        (trainer.trainable, trainer.frozen),
-        "test",
-        directions=directions,
-        per_object=per_object,
-        seed=cfg.eval.seed,
-        progress=cfg.log.progress,
-    )
-    table = summarize_episodes(episodes, validator.instructions)
-    summary = summarize(table)
     observation, paper = report_lib.observation_of(trainer.env_cfg, trainer.policy_cfg)
     meta = {
         "label": f"{cfg.stage.upper()} {trainer.policy_cfg.name}",
@@ -121,21 +110,32 @@ def test_table(trainer, cache: dict, checkpoint: str, log=None) -> dict:
         "seed": cfg.eval.seed,
         "checkpoint": checkpoint,
         "observation": observation,
+        "trained_with": report_lib.training_help(cfg),
         "paper_setting": paper,
         "init_from": trainer.init_from,
     }
-    result = report_lib.run_report(table, summary, meta)
+    result = policy_report(
+        evaluation(trainer, cache),
+        (trainer.trainable, trainer.frozen),
+        "test",
+        meta,
+        directions=cfg.eval.test_directions,
+        per_object=cfg.eval.test_per_object,
+        seed=cfg.eval.seed,
+        baselines=cfg.eval.baselines,
+        base_env_factory=trainer.base_env_factory,
+        progress=cfg.log.progress,
+    )
     out_dir = pathlib.Path(cfg.out_dir) / "eval"
-    out_dir.mkdir(parents=True, exist_ok=True)
-    (out_dir / "test.json").write_text(json.dumps(result, indent=2))
-    (out_dir / "test.md").write_text(report_lib.run_markdown(result))
+    report_lib.write_report(out_dir, "test", result)
     report_lib.plot_learning_curve(pathlib.Path(cfg.out_dir) / "metrics.jsonl", out_dir / "learning_curve.png")
     if log is not None:
+        table = result["per_instruction"]
         scalars = {f"test/{name}": row["rate"] / 100.0 for name, row in table.items()}
-        if summary.get("direction_mean") is not None:
-            scalars["test/direction_mean"] = summary["direction_mean"] / 100.0
-        if "move_to_object" in summary:
-            scalars["test/move_to_object"] = summary["move_to_object"]["rate"] / 100.0
+        if result.get("direction_mean") is not None:
+            scalars["test/direction_mean"] = result["direction_mean"] / 100.0
+        if "move_to_object" in result:
+            scalars["test/move_to_object"] = result["move_to_object"]["rate"] / 100.0
         log.scalars(scalars, step=trainer.env_steps_per_update * cfg.num_updates)
     return result
 
@@ -259,10 +259,16 @@ def fit(
                 progress.update(1)
             elif not quiet:  # a log file instead of a terminal: one line per update
                 val = f" val_success {record['val_success']:.3f}" if "val_success" in record else ""
+                families = "".join(
+                    f" {family} {record[family + '/success']:.2f}/{record[family + '/net_progress']:+.3f} m"
+                    for family in ("dir", "obj")
+                    if record.get(family + "/episodes")
+                )
+                aux = f" aux_error {record['aux_error_m']:.3f} m" if "aux_error_m" in record else ""
                 print(
                     f"[{cfg.stage} {run_dir.name}] update {update + 1}/{cfg.num_updates}: success "
-                    f"{record['success']:.3f} return {record['episode_return']:.3f} sps {record['sps']:.0f} "
-                    f"({elapsed:.2f} s){val}",
+                    f"{record['success']:.3f} return {record['episode_return']:.3f}{families}{aux} "
+                    f"sps {record['sps']:.0f} ({elapsed:.2f} s){val}",
                     flush=True,
                 )
             if on_update is not None:

@@ -2,10 +2,15 @@
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 
+from mjx_cdpr.config import TARGET_OFFSET_DIM
+from mjx_cdpr.tasks import is_object_instruction
 from train.gae import compute_gae
 from train.rollout import Transition, world_major
+
+AUX_SCALE = 0.1  # m: the auxiliary head predicts the target's offset in units of 10 cm (entries of order 1)
 
 
 def normalize(x, eps: float = 1e-8):
@@ -41,6 +46,27 @@ def ppo_loss_terms(log_prob, entropy, values, batch, cfg):
     return loss, dict(stats, policy_loss=policy_loss, value_loss=value_loss, entropy=entropy_mean)
 
 
+def aux_target_loss(prediction, obs) -> tuple[jax.Array, dict]:
+    """Squared error of the auxiliary head's target offset on "move to <object>" samples (obs["critic"][:, :3]
+    is target - tool), in units of AUX_SCALE; and its RMS planar error in metres, the measure of whether the
+    policy's features locate the target."""
+    target = obs["critic"][:, :TARGET_OFFSET_DIM] / AUX_SCALE
+    weight = is_object_instruction(obs["instruction"]).astype(jnp.float32)
+    count = jnp.maximum(jnp.sum(weight), 1.0)
+    squared = jnp.square(prediction[:, :TARGET_OFFSET_DIM] - target)
+    loss = jnp.sum(weight * jnp.sum(squared, axis=-1)) / count
+    planar = jnp.sum(weight * jnp.sum(squared[:, :2], axis=-1)) / count
+    return loss, {"aux_loss": loss, "aux_error_m": AUX_SCALE * jnp.sqrt(planar)}
+
+
+def with_aux(loss, stats, out, obs, coef: float):
+    """loss + coef * the auxiliary loss, when the policy has the head and coef > 0."""
+    if coef <= 0 or out.aux is None:
+        return loss, stats
+    aux, aux_stats = aux_target_loss(out.aux, obs)
+    return loss + coef * aux, dict(stats, **aux_stats)
+
+
 def ppo_batch(transitions: Transition, last_value, cfg) -> dict:
     """Flattens a (T, B) rollout into per-sample training arrays with GAE targets."""
     truncation = transitions.truncation if cfg.bootstrap_truncation else jnp.zeros_like(transitions.truncation)
@@ -70,6 +96,7 @@ def make_ppo_loss(agent, frozen, cfg):
         out = agent.forward((trainable, frozen), batch["obs"])
         log_prob = agent.log_prob_fn(out.mean, out.log_std, batch["action"])
         entropy = agent.entropy_fn(out.mean, out.log_std)
-        return ppo_loss_terms(log_prob, entropy, out.value, batch, cfg)
+        loss, stats = ppo_loss_terms(log_prob, entropy, out.value, batch, cfg)
+        return with_aux(loss, stats, out, batch["obs"], cfg.aux_coef)
 
     return loss_fn

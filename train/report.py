@@ -3,8 +3,11 @@ learning curve.
 
 API:
     PAPER                                   the paper's Table 1 (percent) and move-to-object 39/400.
-    run_report(table, summary, meta) -> dict        the JSON of one evaluation (eval/<split>.json).
-    run_markdown(report) -> str                     its markdown table.
+    run_report(evaluation, meta, baselines=None) -> dict   the JSON of one evaluation (eval/<split>.json):
+                                                    validator.evaluation_summary of the policy's episodes, the
+                                                    run's facts, and the stay-put / random baselines' summaries.
+    run_markdown(report) -> str                     its markdown table, the baselines beside the learned rates.
+    write_report(out_dir, split, report)            <out_dir>/<split>.json and .md.
     table1(ppo_report, grpo_report) -> dict         the paper's rows, our two columns, the paper's, deltas.
     table1_markdown(table) -> str
     plot_learning_curve(metrics_path, png_path) -> bool
@@ -12,6 +15,7 @@ API:
 
 from __future__ import annotations
 
+import json
 import pathlib
 
 from mjx_cdpr.tasks import DIRECTIONS, MOVE_TO
@@ -29,18 +33,96 @@ PAPER_MEANS = {"ppo": 34.25, "ppo->grpo": 53.50}
 
 
 def observation_of(env_cfg, policy_cfg) -> tuple[str, bool]:
-    """(what the policy saw, whether that is the paper's setting: the two cameras and the instruction only).
-    Only runs in the paper's setting are ever shown beside the paper's numbers."""
+    """(what the policy saw, whether that is the paper's setting: the paper's two cameras and the instruction
+    only). Only runs in the paper's setting are ever shown beside the paper's numbers."""
     seen = ["instruction"]
-    seen.insert(0, f"two {env_cfg.image_size} px RGB cameras" if env_cfg.render else "blank images")
+    cameras = f"two {env_cfg.image_size} px RGB cameras" + (
+        "" if env_cfg.views == "paper" else f" ({env_cfg.views} views)"
+    )
+    seen.insert(0, cameras if env_cfg.render else "blank images")
     if policy_cfg.proprio_dim:
         seen.append("proprio + privileged target offset" if env_cfg.privileged_obs else "proprio")
-    paper = bool(env_cfg.render and not policy_cfg.proprio_dim and not env_cfg.privileged_obs)
+    paper = bool(
+        env_cfg.render and env_cfg.views == "paper" and not policy_cfg.proprio_dim and not env_cfg.privileged_obs
+    )
     return " + ".join(seen), paper
 
 
-def run_report(table: dict, summary: dict, meta: dict) -> dict:
-    return {**meta, "per_instruction": table, **summary, "paper": PAPER}
+def training_help(cfg) -> str:
+    """What the run used in training only (never a policy input): the critic's inputs, the auxiliary target,
+    the training stream's instruction mix."""
+    section = cfg.grpo if cfg.stage == "grpo" else cfg.ppo
+    env = cfg.env_config()
+    parts = []
+    if cfg.stage == "ppo":
+        parts.append(
+            "critic on the policy's features + simulator state (target offset, tool position)"
+            if cfg.ppo.critic == "privileged"
+            else "critic on the policy's features"
+        )
+    if section.aux_coef > 0:
+        parts.append(f"auxiliary target-offset loss (weight {section.aux_coef:g})")
+    if env.instructions == "all":
+        parts.append(
+            "instructions uniform over the valid ones"
+            if env.object_share < 0
+            else f"{100 * env.object_share:.0f}% move-to-<object> training episodes"
+        )
+    return "; ".join(parts) or "nothing beyond the reward"
+
+
+def run_report(evaluation: dict, meta: dict, baselines: dict | None = None) -> dict:
+    return {**meta, **evaluation, "baselines": baselines, "paper": PAPER}
+
+
+def write_report(out_dir, split: str, report: dict) -> None:
+    out_dir = pathlib.Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / f"{split}.json").write_text(json.dumps(report, indent=2))
+    (out_dir / f"{split}.md").write_text(run_markdown(report))
+
+
+def _headline(report: dict) -> dict:
+    """The numbers every policy is read by: success per family, and for the objects how far the tool ended
+    from the target relative to where it started and how often the object nearest it is the instructed one."""
+    objects = report.get("move_to_object") or {}
+    distances = report.get("families", {})
+    return {
+        "direction_mean": report.get("direction_mean"),
+        "direction_final_m": distances.get("directions", {}).get("final_distance_median_m"),
+        "objects": objects.get("rate"),
+        "objects_final_over_start": distances.get("objects", {}).get("final_over_start"),
+        "objects_nearest": (objects.get("nearest_is_target") or {}).get("rate"),
+    }
+
+
+HEADLINE_ROWS = (
+    ("direction_mean", "Four directions: success (%)", "{:.1f}"),
+    ("direction_final_m", "Four directions: final distance to the goal (m, median)", "{:.3f}"),
+    ("objects", "Move to <object>: success (%)", "{:.1f}"),
+    ("objects_final_over_start", "Move to <object>: median final / median start distance", "{:.2f}"),
+    ("objects_nearest", "Move to <object>: the object nearest the tool at the end is the instructed one (%)", "{:.1f}"),
+)
+
+
+def baseline_markdown(report: dict) -> list[str]:
+    """The learned policy beside the stay-put and random policies on the same scenes."""
+    baselines = report.get("baselines") or {}
+    columns = {"learned": _headline(report), **{name: _headline(b) for name, b in baselines.items()}}
+    names = {"learned": "this policy", "stay": "stay-put (zero action)", "random": "random (uniform actions)"}
+    lines = [
+        "",
+        "Against baselines on the same scenes:",
+        "",
+        "| | " + " | ".join(names.get(c, c) for c in columns) + " |",
+        "|---|" + "---|" * len(columns),
+    ]
+    for key, title, fmt in HEADLINE_ROWS:
+        cells = [columns[c][key] for c in columns]
+        if all(v is None for v in cells):
+            continue
+        lines.append(f"| {title} | " + " | ".join("-" if v is None else fmt.format(v) for v in cells) + " |")
+    return lines
 
 
 def _ci(row) -> str:
@@ -53,17 +135,32 @@ def run_markdown(report: dict) -> str:
     rates, distances, pushing; then the four-direction mean and move-to-<object>."""
     label = report.get("label", "")
     paper = report.get("paper_setting", False)
-    header = "| pushed > 2 cm | paper PPO | paper PPO->GRPO |" if paper else "| pushed > 2 cm |"
+    baselines = report.get("baselines") or {}
+    base_names = [name for name in ("stay", "random") if name in baselines]
+    header = "| pushed > 2 cm |" + "".join(f" {name} (%) |" for name in base_names)
+    header += " paper PPO | paper PPO->GRPO |" if paper else ""
     lines = [
         f"Policy: {label}. Split: {report.get('split')} scenes (seed {report.get('seed')}); checkpoint: "
         f"{report.get('checkpoint', 'in memory')}. Success = first passage (spec); rates in %, [95% Wilson].",
         f"The policy saw: {report.get('observation', 'see the run config')}."
         + ("" if paper else " Not the paper's setting, so the paper's numbers are not shown beside these."),
+        *([f"Trained with (training only): {report['trained_with']}."] if report.get("trained_with") else []),
         "",
         "| Instruction | success (%) | n | tight 0.02 m (%) | at end (%) | closest (m, median) | final (m, median) "
         + header,
-        "|---|---|---|---|---|---|---|---|" + ("---|---|" if paper else ""),
+        "|---|---|---|---|---|---|---|---|" + "---|" * len(base_names) + ("---|---|" if paper else ""),
     ]
+
+    def base_cells(name):
+        return "".join(
+            f" {baselines[b]['per_instruction'][name]['rate']:.1f} |"
+            if name in baselines[b]["per_instruction"]
+            else " |"
+            for b in base_names
+        )
+
+    def base_pooled(key):
+        return "".join(f" {v:.1f} |" if (v := _headline(baselines[b])[key]) is not None else " |" for b in base_names)
 
     def paper_cells(ppo, grpo):
         return f" {ppo} | {grpo} |" if paper else ""
@@ -73,18 +170,21 @@ def run_markdown(report: dict) -> str:
         lines.append(
             f"| {name.capitalize()} | {_ci(row)} | {row['successes']}/{row['episodes']} | {row['tight']['rate']:.1f} "
             f"| {row['final']['rate']:.1f} | {row['closest_median_m']:.3f} | {row['final_distance_median_m']:.3f} "
-            f"| {row['pushed_over_2cm']} |" + paper_cells(ppo, grpo)
+            f"| {row['pushed_over_2cm']} |" + base_cells(name) + paper_cells(ppo, grpo)
         )
     if report.get("direction_mean") is not None:
         lines.append(
             f"| **Four-direction mean** | {report['direction_mean']:.2f} | | | | | | |"
+            + base_pooled("direction_mean")
             + paper_cells(PAPER_MEANS["ppo"], PAPER_MEANS["ppo->grpo"])
         )
     if "move_to_object" in report:
         m = report["move_to_object"]
         lines.append(
             f"| **Move to <object>** | {_ci(m)} | {m['successes']}/{m['episodes']} | {m['tight']['rate']:.1f} "
-            f"| {m['final']['rate']:.1f} | | | |" + paper_cells("", PAPER["ppo->grpo"][OBJECT_ROW])
+            f"| {m['final']['rate']:.1f} | | | |"
+            + base_pooled("objects")
+            + paper_cells("", PAPER["ppo->grpo"][OBJECT_ROW])
         )
         confusion = [
             f"| {name.removeprefix(MOVE_TO)} | " + " | ".join(str(v) for v in row["nearest_object"].values()) + " |"
@@ -103,6 +203,8 @@ def run_markdown(report: dict) -> str:
                 "|---|" + "---|" * len(objects),
                 *confusion,
             ]
+    if baselines:
+        lines += baseline_markdown(report)
     return "\n".join(lines) + "\n"
 
 
@@ -114,6 +216,16 @@ def _column(report: dict | None, name: str):
     if name == OBJECT_ROW:
         return report.get("move_to_object")
     return report["per_instruction"].get(name)
+
+
+def _baseline_rates(report: dict | None, name: str) -> dict:
+    """{baseline: rate (%)} of one Table 1 row, from a report's stay-put / random columns (same scenes)."""
+    out = {}
+    for baseline, summary in ((report or {}).get("baselines") or {}).items():
+        cell = _column(summary, name)
+        if cell is not None and cell.get("rate") is not None:
+            out[baseline] = cell["rate"]
+    return out
 
 
 def table1(ppo: dict, grpo: dict | None) -> dict:
@@ -130,7 +242,7 @@ def table1(ppo: dict, grpo: dict | None) -> dict:
         }
         if not comparable:
             paper = {"ppo": None, "ppo->grpo": None}
-        row = {"instruction": name, "paper": paper}
+        row = {"instruction": name, "paper": paper, "baselines": _baseline_rates(grpo or ppo, name)}
         for stage, cell in ours.items():
             if cell is None or cell.get("rate") is None:
                 row[stage] = None
@@ -167,31 +279,36 @@ def table1_markdown(table: dict) -> str:
         return "-" if v is None else f"{v:.2f}"
 
     comparable = table.get("paper_setting", True)
+    baselines = [b for b in ("stay", "random") if any(b in row.get("baselines", {}) for row in table["rows"])]
+    base_header = "".join(f" {b} (%) |" for b in baselines)
     if comparable:
         lines = [
             "| Instruction | ours PPO (%) | paper PPO (%) | Δ (pp) | ours PPO->GRPO (%) | paper PPO->GRPO (%) "
-            "| Δ (pp) |",
-            "|---|---|---|---|---|---|---|",
+            "| Δ (pp) |" + base_header,
+            "|---|---|---|---|---|---|---|" + "---|" * len(baselines),
         ]
     else:
         lines = [
-            "Not the paper's setting (the policies did not see only the two cameras and the instruction): the "
-            "paper's columns are left out.",
+            "Not the paper's setting (the policies did not see only the paper's two cameras and the instruction): "
+            "the paper's columns are left out.",
             "",
-            "| Instruction | ours PPO (%) | ours PPO->GRPO (%) |",
-            "|---|---|---|",
+            "| Instruction | ours PPO (%) | ours PPO->GRPO (%) |" + base_header,
+            "|---|---|---|" + "---|" * len(baselines),
         ]
     for row in table["rows"]:
         name = {"mean": "**Mean (4 directions)**", OBJECT_ROW: "**Move to <object>**"}.get(
             row["instruction"], row["instruction"].capitalize()
         )
+        rates = row.get("baselines", {})
+        base_cells = "".join(f" {paper(rates.get(b))} |" for b in baselines)
         if comparable:
             lines.append(
                 f"| {name} | {cell(row['ppo'])} | {paper(row['paper']['ppo'])} | {delta(row['ppo'])} "
                 f"| {cell(row['ppo->grpo'])} | {paper(row['paper']['ppo->grpo'])} | {delta(row['ppo->grpo'])} |"
+                + base_cells
             )
         else:
-            lines.append(f"| {name} | {cell(row['ppo'])} | {cell(row['ppo->grpo'])} |")
+            lines.append(f"| {name} | {cell(row['ppo'])} | {cell(row['ppo->grpo'])} |" + base_cells)
     lines.append("")
     for stage, src in table["sources"].items():
         lines.append(
@@ -203,6 +320,12 @@ def table1_markdown(table: dict) -> str:
     lines.append(
         "- Rates: first-passage success on held-out test scenes, [95% Wilson interval]; the mean row's "
         "interval pools the directional episodes."
+        + (
+            " Baselines on the same scenes: stay = the zero action (the tool holds its start), random = uniform "
+            "actions."
+            if baselines
+            else ""
+        )
         + (f" Paper move to <object>: {PAPER_OBJECT_COUNTS[0]}/{PAPER_OBJECT_COUNTS[1]}." if comparable else "")
     )
     return "\n".join(lines) + "\n"
@@ -222,21 +345,39 @@ def plot_learning_curve(metrics_path, png_path) -> bool:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    families = [f for f in ("dir", "obj") if any(r.get(f"{f}/episodes") for r in records)]
+    panels = [("success", "success rate"), ("episode_return", "episode return")]
+    if families:
+        panels += [("net_progress", "net progress per episode (m)"), ("closest", "closest approach (m)")]
+    fig, axes = plt.subplots(1, len(panels), figsize=(5 * len(panels), 4))
+    labels = {"dir": "directions", "obj": "move to <object>"}
     for stage in sorted({r.get("stage", "ppo") for r in records}):
         rows = [r for r in records if r.get("stage", "ppo") == stage]
         steps = [r["env_steps"] for r in rows]
-        axes[0].plot(steps, [r["success"] for r in rows], label=f"{stage} train success")
-        axes[1].plot(steps, [r["episode_return"] for r in rows], label=f"{stage} episode return")
+        for ax, (key, _) in zip(axes, panels):
+            pooled = {"success": "success", "episode_return": "episode_return"}.get(key)
+            if pooled and not families:
+                ax.plot(steps, [r[pooled] for r in rows], label=f"{stage} train")
+            family_key = {"episode_return": "return"}.get(key, key)
+            for family in families:
+                ax.plot(
+                    steps,
+                    [r.get(f"{family}/{family_key}", float("nan")) for r in rows],
+                    label=f"{stage} train, {labels[family]}",
+                )
         evals = [r for r in rows if r.get("val_success") is not None]
         if evals:
-            axes[0].plot(
-                [r["env_steps"] for r in evals], [r["val_success"] for r in evals], "o--", label=f"{stage} validation"
-            )
-    for ax, title in zip(axes, ("success rate", "episode return")):
+            val_steps = [r["env_steps"] for r in evals]
+            axes[0].plot(val_steps, [r["val_success"] for r in evals], "o--", label=f"{stage} validation")
+            for key, name in (("val/direction_mean", "directions"), ("val/move_to_object", "move to <object>")):
+                if any(key in r for r in evals):
+                    axes[0].plot(
+                        val_steps, [r.get(key, float("nan")) for r in evals], "s:", label=f"{stage} validation, {name}"
+                    )
+    for ax, (_, title) in zip(axes, panels):
         ax.set_xlabel("env decisions")
         ax.set_title(title)
-        ax.legend()
+        ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(png_path, dpi=100)
     plt.close(fig)

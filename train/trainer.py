@@ -26,16 +26,30 @@ AXIS = sharding.AXIS
 
 
 def policy_config(cfg, env_cfg, value_head: bool):
+    """The run's PolicyConfig: the named config with policy.overrides, sized to the env (chunk, proprio, the
+    cameras' resolution as the towers' input) and to the training options (critic, auxiliary head)."""
+    from mjx_cdpr.config import CRITIC_OBS_DIM, TARGET_OFFSET_DIM
     from policies import get_config
 
     overrides = dict(cfg.policy.overrides)
     overrides["chunk"] = env_cfg.chunk
-    if env_cfg.render:
-        overrides["input_size"] = env_cfg.image_size
+    if env_cfg.render:  # the towers see the camera's pixels as rendered: no resize in the graph
+        tower = overrides.get("image_size", env_cfg.image_size)
+        if tower != env_cfg.image_size:
+            raise ConfigError(
+                f"config policy.overrides.image_size={tower!r} differs from env.image_size={env_cfg.image_size}: "
+                "the towers take the camera's resolution as it is (set both to the same size)"
+            )
+        overrides["image_size"] = overrides["input_size"] = env_cfg.image_size
     if overrides.get("proprio_dim", 1):  # a proprio token reads the env's whole proprio vector
         overrides["proprio_dim"] = env_cfg.proprio_size
     if not value_head:
         overrides["value_head"] = False
+    elif cfg.ppo.critic == "privileged":
+        overrides["critic_dim"] = CRITIC_OBS_DIM
+    section = cfg.grpo if cfg.stage == "grpo" else cfg.ppo
+    if section.aux_coef > 0:
+        overrides["aux_dim"] = TARGET_OFFSET_DIM
     try:
         return get_config(cfg.policy.name, **overrides)
     except (ValueError, TypeError) as err:
@@ -269,14 +283,5 @@ class Trainer:
         batch = grpo_lib.grpo_batch(rollout_batch)
         loss_fn = grpo_lib.make_grpo_loss(agent, frozen, ref_trainable, cfg.grpo)
         trainable, opt_state, metrics = self._sgd(loss_fn, trainable, opt_state, batch, keys[4])
-        finished = jnp.maximum(jnp.sum(rollout_batch.done), 1.0)
-        metrics.update(
-            {
-                "episodes": jnp.sum(rollout_batch.done),
-                "success": jnp.sum(rollout_batch.done * rollout_batch.success) / finished,
-                "episode_return": jnp.sum(rollout_batch.episode_return) / finished,
-                "reward_per_decision": jnp.mean(rollout_batch.reward),
-                "nan_actions": jnp.sum(rollout_batch.nan_actions),
-            }
-        )
+        metrics.update(episode_stats(rollout_batch))
         return trainable, opt_state, metrics

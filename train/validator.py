@@ -2,11 +2,14 @@
 
 API:
     Validator(env_cfg, policy, batch_size, base_env_factory=None)
-        policy(params, state, key) -> actions (N, chunk, ACTION_DIM); see learned_policy / scripted_policy.
+        policy(params, state, key) -> actions (N, chunk, ACTION_DIM); see learned_policy / scripted_policy
+        (params of a scripted policy: SCRIPTED[name], "oracle", "random" or "stay").
         .run(params, split, directions=100, per_object=50, seed=12345, progress=False) -> Episodes
     Episodes    per-episode numpy arrays (instruction ids, success, ...), one row per episode.
     summarize_episodes(episodes, instructions) -> {instruction: metrics}, the per-instruction table.
     summarize(table)     four-direction mean (and its pooled interval), pooled move-to-<object> rates.
+    baseline_reports(env_cfg, split, ...) -> {"stay": ..., "random": ...}: the do-nothing and the random
+                         policy on the same scenes (same seed and split), summarised as the learned table is.
     protocol_instructions(instructions, directions, per_object)   instruction id per episode.
 
 Every episode runs the full episode length (env.episode_decisions decisions), so that besides the
@@ -14,6 +17,7 @@ paper's first-passage success (the episode would end there in training) the tabl
 end-effector was still at the target at the end ("reaches, then drifts away"). Per episode:
     success, success_tight      first passage within the spec's radius (0.05 m) / tight radius (0.02 m)
     final_success, final_tight  the same criteria on the final state
+    start_distance              distance to the target at reset (m)
     closest, final_distance     closest approach over all sub-actions, distance at the end (m)
     episode_return              reward summed until the first success or the limit
     pushed                      largest XY displacement of a scene object other than the target (m)
@@ -39,6 +43,7 @@ EPISODE_FIELDS = (
     "success_tight",
     "final_success",
     "final_tight",
+    "start_distance",
     "closest",
     "final_distance",
     "episode_return",
@@ -65,25 +70,30 @@ def oracle_actions(state, chunk: int):
     return jnp.broadcast_to(action[:, None, :], (xy.shape[0], chunk, ACTION_DIM))
 
 
+SCRIPTED = {"oracle": 1.0, "random": 0.0, "stay": -1.0}
+BASELINES = ("stay", "random")  # what every table reads a learned rate against
+
+
 def scripted_policy(chunk: int):
-    """params = 1.0: the oracle; 0.0: uniform random actions. One compiled runner serves both."""
+    """params = SCRIPTED[name]: 1.0 the oracle, 0.0 uniform random actions, -1.0 stay put (zero actions: the
+    tool holds its start). One compiled runner serves all three."""
 
     def act(params, state, key):
         noise = jax.random.uniform(key, (state.reward.shape[0], chunk, ACTION_DIM), minval=-1.0, maxval=1.0)
-        return jnp.where(params > 0.5, oracle_actions(state, chunk), noise)
+        moving = jnp.where(params > 0.5, oracle_actions(state, chunk), noise)
+        return jnp.where(params < -0.5, jnp.zeros_like(noise), moving)
 
     return act
 
 
-SCRIPTED = {"oracle": 1.0, "random": 0.0}
-
-
-def learned_policy(agent):
-    """Deterministic actions (the squashed mean) of the trained policy."""
+def learned_policy(agent, sample: bool = False):
+    """The trained policy's actions: deterministic (the squashed mean), or sampled from its distribution."""
 
     def act(params, state, key):
-        del key
-        return agent.act_deterministic(params, state.obs)
+        if not sample:
+            return agent.act_deterministic(params, state.obs)
+        keys = jax.random.split(key, state.reward.shape[0])
+        return agent.act(params, state.obs, keys)[0]
 
     return act
 
@@ -120,6 +130,7 @@ def make_episode_runner(env: BatchedEnv, policy):
 
     def run(params, keys, instructions, stream, policy_key):
         state = env.reset_with(keys, instructions, stream=stream)
+        start_distance = state.metrics["distance"]
         zeros = jnp.zeros(keys.shape[0], jnp.float32)
         start = (state, zeros + 1.0, zeros, zeros, zeros, state.metrics["distance"])
 
@@ -141,6 +152,7 @@ def make_episode_runner(env: BatchedEnv, policy):
             "success_tight": tight,
             "final_success": final_ok,
             "final_tight": final_tight,
+            "start_distance": start_distance,
             "closest": closest,
             "final_distance": state.metrics["distance"],
             "episode_return": ret,
@@ -238,9 +250,12 @@ def summarize_episodes(episodes: Episodes, instructions) -> dict:
             pushed_over_2cm=int(np.sum(f["pushed"][mask] > 0.02)),
             mean_return=float(np.mean(f["episode_return"][mask])),
         )
+        row["start_distance_median_m"] = float(np.median(f["start_distance"][mask]))
+        row["net_progress_mean_m"] = float(np.mean(f["start_distance"][mask] - f["final_distance"][mask]))
         if name not in tasks.DIRECTIONS:
             nearest = f["nearest_object"][mask].astype(int)
             row["nearest_object"] = {obj: int(np.sum(nearest == k)) for k, obj in enumerate(OBJECT_NAMES)}
+            row["nearest_is_target"] = _rate(nearest == OBJECT_NAMES.index(name.removeprefix(tasks.MOVE_TO)))
         table[name] = row
     return table
 
@@ -258,7 +273,102 @@ def summarize(table: dict) -> dict:
         s, n = sum(v["successes"] for v in objects), sum(v["episodes"] for v in objects)
         lo, hi = wilson_interval(s, n)
         summary["move_to_object"] = {"successes": s, "episodes": n, "rate": 100.0 * s / n, "ci95": [100 * lo, 100 * hi]}
-        for key in ("tight", "final"):
+        for key in ("tight", "final", "nearest_is_target"):
             ks = sum(v[key]["successes"] for v in objects)
             summary["move_to_object"][key] = {"successes": ks, "episodes": n, "rate": 100.0 * ks / n}
     return summary
+
+
+def family_distances(episodes: Episodes, instructions) -> dict:
+    """Per family ("directions", "objects"): median start and final distance (m) and their ratio, and the
+    mean net progress (start minus final distance, m), over the episodes of that family."""
+    is_object = np.asarray([name not in tasks.DIRECTIONS for name in instructions])[episodes.instruction]
+    out = {}
+    for family, mask in (("directions", ~is_object), ("objects", is_object)):
+        if not mask.any():
+            continue
+        start = float(np.median(episodes.fields["start_distance"][mask]))
+        final = float(np.median(episodes.fields["final_distance"][mask]))
+        out[family] = {
+            "start_distance_median_m": start,
+            "final_distance_median_m": final,
+            "final_over_start": final / start if start > 0 else None,
+            "net_progress_mean_m": float(
+                np.mean(episodes.fields["start_distance"][mask] - episodes.fields["final_distance"][mask])
+            ),
+        }
+    return out
+
+
+def evaluation_summary(episodes: Episodes, instructions) -> dict:
+    """What a table reports of one policy's episodes: the per-instruction table, the pooled summary and the
+    per-family distances."""
+    table = summarize_episodes(episodes, instructions)
+    return {"per_instruction": table, **summarize(table), "families": family_distances(episodes, instructions)}
+
+
+def baseline_reports(
+    env_cfg,
+    split: str,
+    *,
+    directions: int,
+    per_object: int,
+    seed: int,
+    batch_size: int,
+    base_env_factory=None,
+    progress: bool = False,
+    scripted: Validator | None = None,
+) -> dict:
+    """The stay-put and the random policy on the protocol's scenes of `split` (the same scenes as a learned
+    policy's run with the same seed), each summarised by evaluation_summary. `scripted`: a Validator of
+    scripted_policy to reuse (its compiled runner), else one is built."""
+    validator = scripted or Validator(env_cfg, scripted_policy(env_cfg.chunk), batch_size, base_env_factory)
+    out = {}
+    for name in BASELINES:
+        episodes = validator.run(
+            jnp.float32(SCRIPTED[name]),
+            split,
+            directions=directions,
+            per_object=per_object,
+            seed=seed,
+            progress=progress,
+        )
+        out[name] = evaluation_summary(episodes, validator.instructions)
+    return out
+
+
+def policy_report(
+    validator: Validator,
+    params,
+    split: str,
+    meta: dict,
+    *,
+    directions: int,
+    per_object: int,
+    seed: int,
+    baselines: bool = True,
+    base_env_factory=None,
+    progress: bool = False,
+    scripted: bool = False,
+) -> dict:
+    """The report of one policy on `split` (report.run_report): its episodes' summary, `meta`, and unless
+    baselines=False the stay-put and random policies on the same scenes. The final test of a training run and
+    mjx-cdpr-eval both make their tables here. `scripted`: `validator` runs scripted_policy, so the baselines
+    reuse its compiled runner."""
+    from train import report as report_lib
+
+    protocol = dict(directions=directions, per_object=per_object, seed=seed)
+    episodes = validator.run(params, split, progress=progress, **protocol)
+    evaluation = evaluation_summary(episodes, validator.instructions)
+    base = None
+    if baselines:
+        base = baseline_reports(
+            validator.env.config,
+            split,
+            batch_size=validator.batch_size,
+            base_env_factory=base_env_factory,
+            progress=progress,
+            scripted=validator if scripted else None,
+            **protocol,
+        )
+    return report_lib.run_report(evaluation, meta, base)
