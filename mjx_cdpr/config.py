@@ -55,6 +55,10 @@ def substeps(ctrl_dt: float, timestep: float) -> int:
     return n
 
 
+def _is_number(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
 def _check(owner: str, name: str, value, ok: bool, allowed: str) -> None:
     if not ok:
         raise ValueError(f"{owner}.{name}={value!r} is invalid: must be {allowed}")
@@ -160,6 +164,13 @@ class EnvConfig:
             value = getattr(self, name)
             check(name, isinstance(value, (int, float)) and math.isfinite(value) and value >= 0, "a finite number >= 0")
 
+        for field in dataclasses.fields(self):  # kinds first: the range checks below compare numbers
+            value, default = getattr(self, field.name), field.default
+            if isinstance(default, float):
+                check(field.name, _is_number(value), "a finite number")
+            elif isinstance(default, tuple):
+                pair = isinstance(value, (tuple, list)) and len(value) == len(default)
+                check(field.name, pair and all(map(_is_number, value)), f"a pair of numbers like {default}")
         check("impl", self.impl in IMPLS, f"one of {IMPLS}")
         check("render", isinstance(self.render, bool), "a bool")
         check(

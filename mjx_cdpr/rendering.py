@@ -16,14 +16,50 @@ impl="warp"). Per-world visual randomisation works by batching model fields the 
 
 from __future__ import annotations
 
+import contextlib
+import ctypes
+import functools
+import os
+import sys
 from collections.abc import Sequence
 
 import warp
 
 
+@functools.cache
+def _cuda_driver_loads() -> bool:
+    """Whether the NVIDIA CUDA driver library loads (the one Warp's native init looks for)."""
+    for name in ("nvcuda.dll",) if sys.platform == "win32" else ("libcuda.so", "libcuda.so.1"):
+        try:
+            ctypes.CDLL(name)
+        except OSError:
+            continue
+        return True
+    return False
+
+
+@contextlib.contextmanager
+def _native_stderr_muted():
+    """File descriptor 2 goes to the null device (native code's fprintf(stderr) included), then comes back."""
+    sys.stderr.flush()
+    saved = os.dup(2)
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), 2)
+        yield
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+
+
 def quiet_warp() -> None:
-    """Keep Warp to warnings: it otherwise logs an init banner and a line per kernel module it loads."""
+    """Keep Warp to warnings: it otherwise logs an init banner and a line per kernel module it loads. Where the
+    CUDA driver does not load (a CPU machine), Warp's runtime is started here with native stderr muted: its init
+    prints "Could not find or load the NVIDIA CUDA driver" there, which on the CPU is no news."""
     warp.config.log_level = warp.LOG_WARNING
+    if not _cuda_driver_loads():
+        with _native_stderr_muted():
+            warp.init()
 
 
 quiet_warp()

@@ -14,6 +14,27 @@ SIGLIP_MEAN = (0.5, 0.5, 0.5)
 SIGLIP_STD = (0.5, 0.5, 0.5)
 
 _DTYPES = {"float32": jnp.float32, "bfloat16": jnp.bfloat16, "float16": jnp.float16}
+# The smallest value of each size field of the model's layers (every one an int); 0 turns a part off where it is
+# allowed. (num_images, action_dim, chunk and input_size: checked at the end of PolicyConfig.__post_init__.)
+_VIT_SIZES = {"width": 1, "depth": 2, "heads": 1, "mlp_dim": 1, "num_registers": 0}
+_LLM_SIZES = {"vocab_size": 1, "hidden": 1, "layers": 1, "heads": 1, "mlp_dim": 1}
+_SIZES = {
+    "image_size": 1,
+    "patch_size": 1,
+    "projector_dim": 1,
+    "proprio_dim": 0,
+    "head_hidden": 1,
+    "head_blocks": 0,
+    "lora_rank": 0,
+}
+
+
+def _check_sizes(owner: str, config, sizes: dict) -> None:
+    for name, lo in sizes.items():
+        value = getattr(config, name)
+        if not (isinstance(value, int) and not isinstance(value, bool) and value >= lo):
+            why = " (features come from block depth-2)" if name == "depth" else ""
+            raise ValueError(f"{owner}.{name}={value!r} is invalid: must be an int >= {lo}{why}")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -92,12 +113,14 @@ class PolicyConfig:
         for field in ("dtype", "param_dtype", "base_dtype"):
             if getattr(self, field) not in _DTYPES:
                 raise ValueError(f"PolicyConfig.{field}={getattr(self, field)!r}; valid: {sorted(_DTYPES)}")
+        _check_sizes("PolicyConfig", self, _SIZES)  # sizes first: the checks below divide by them
+        for tower in ("dino", "siglip"):
+            _check_sizes(tower, getattr(self, tower), _VIT_SIZES)
+        _check_sizes("llm", self.llm, _LLM_SIZES)
         if self.image_size % self.patch_size:
             raise ValueError(f"image_size {self.image_size} is not a multiple of patch_size {self.patch_size}")
         for tower in ("dino", "siglip"):
             vit = getattr(self, tower)
-            if vit.depth < 2:
-                raise ValueError(f"{tower}.depth={vit.depth}: features come from block depth-2, need depth >= 2")
             if vit.width % vit.heads:
                 raise ValueError(f"{tower}.width {vit.width} not divisible by heads {vit.heads}")
         if self.llm.hidden % self.llm.heads or self.llm.head_dim % 2:
@@ -249,6 +272,17 @@ def get_config(name: str, **overrides) -> PolicyConfig:
     if unknown:
         raise ValueError(f"unknown PolicyConfig field(s) {sorted(unknown)}; valid: {sorted(fields)}")
     for nested in ("dino", "siglip", "llm"):
-        if isinstance(overrides.get(nested), dict):
-            overrides[nested] = dataclasses.replace(getattr(cfg, nested), **overrides[nested])
+        if nested not in overrides:
+            continue
+        current, value = getattr(cfg, nested), overrides[nested]
+        valid = sorted(f.name for f in dataclasses.fields(current))
+        if isinstance(value, dict):
+            unknown = set(value) - set(valid)
+            if unknown:
+                raise ValueError(f"unknown {nested} field(s) {sorted(unknown)}; valid: {valid}")
+            overrides[nested] = dataclasses.replace(current, **value)
+        elif not isinstance(value, type(current)):
+            raise ValueError(
+                f"{nested}={value!r} is invalid: must be a mapping of {nested} fields ({', '.join(valid)})"
+            )
     return dataclasses.replace(cfg, **overrides)

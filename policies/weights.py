@@ -40,13 +40,41 @@ class CheckpointKeyError(KeyError, ValueError):
         return str(self.args[0]) if self.args else ""
 
 
+# The paragraphs torch wraps a weights_only refusal in (its advice: load the file with weights_only=False).
+_TORCH_REFUSAL = ("Weights only load failed", "(1)", "(2)", "Please file an issue", "Check the documentation")
+
+
 def _first_line(err: BaseException) -> str:
     text = str(err)
-    if "WeightsUnpickler error:" in text:  # torch.load(weights_only=True): the reason follows its boilerplate
-        reason = text.split("WeightsUnpickler error:", 1)[1].strip().splitlines()
-        return f"{type(err).__name__}: {reason[0] if reason else ''} (torch.load with weights_only=True)"
+    if "Weights only load failed" in text:  # torch.load(weights_only=True) refused a pickled object
+        found = re.search(r"GLOBAL ([\w.]+)", text)
+        if found:
+            return f"it holds a pickled {found.group(1)}, which torch.load(weights_only=True) refuses: tensors only"
+        lines = (line.strip() for line in text.splitlines())
+        reason = next((line for line in lines if line and not line.startswith(_TORCH_REFUSAL)), "")
+        return f"torch.load(weights_only=True) refused it: {reason.removeprefix('WeightsUnpickler error:').strip()}"
     lines = text.strip().splitlines()
     return f"{type(err).__name__}: {lines[0] if lines else ''}"
+
+
+def read_json(path, kind=dict):
+    """A JSON file's content, which must be a `kind` (a JSON object by default); a missing, unreadable or
+    malformed file is a one-line error naming it (FileNotFoundError, ValueError)."""
+    try:
+        with open(path) as f:
+            text = f.read()
+    except FileNotFoundError:
+        raise FileNotFoundError(f"{path}: no such file") from None
+    except (OSError, UnicodeDecodeError) as err:
+        raise ValueError(f"{path}: cannot be read ({getattr(err, 'strerror', None) or err})") from None
+    try:
+        value = json.loads(text)
+    except ValueError as err:
+        raise ValueError(f"{path}: not valid JSON ({err})") from None
+    if not isinstance(value, kind):
+        want = {dict: "an object", list: "an array"}.get(kind, kind.__name__)
+        raise ValueError(f"{path}: holds a JSON {type(value).__name__}, expected {want}")
+    return value
 
 
 @dataclasses.dataclass(frozen=True)
@@ -332,10 +360,21 @@ def _require(path: str, what: str) -> str:
     return path
 
 
+def read_weight_map(folder: str) -> tuple[str, dict[str, str]]:
+    """(index path, {tensor name: shard file}) of a snapshot's model.safetensors.index.json."""
+    index_path = _require(os.path.join(folder, "model.safetensors.index.json"), "model.safetensors.index.json")
+    weight_map = read_json(index_path).get("weight_map")
+    if not isinstance(weight_map, dict) or not all(isinstance(v, str) for v in weight_map.values()):
+        raise ValueError(f"{index_path}: has no weight_map {{tensor name: shard file}} (not a safetensors index)")
+    return index_path, weight_map
+
+
 def _check_hf_config(path: str, cfg: PolicyConfig):
-    with open(_require(os.path.join(path, "config.json"), "config.json")) as f:
-        hf = json.load(f)
+    config_path = _require(os.path.join(path, "config.json"), "config.json")
+    hf = read_json(config_path)
     text = hf.get("text_config", {})
+    if not isinstance(text, dict):
+        raise ValueError(f"{config_path}: text_config={text!r} is invalid: must be an object")
     checks = {
         "text_config.hidden_size": (text.get("hidden_size"), cfg.llm.hidden),
         "text_config.num_hidden_layers": (text.get("num_hidden_layers"), cfg.llm.layers),
@@ -431,9 +470,7 @@ def load_pretrained(
     path = os.fspath(path)
     _require(path, "snapshot folder")
     _check_hf_config(path, cfg)
-    index_path = _require(os.path.join(path, "model.safetensors.index.json"), "model.safetensors.index.json")
-    with open(index_path) as f:
-        weight_map = json.load(f)["weight_map"]
+    index_path, weight_map = read_weight_map(path)
     expected = {e.name for e in checkpoint_entries(cfg) if e.group == "base"}
     missing = sorted(expected - set(weight_map))
     if missing:
@@ -487,8 +524,5 @@ def load_pretrained(
     model = assembler.finish(required, path)
 
     stats_path = os.path.join(path, "dataset_statistics.json")
-    stats = None
-    if os.path.exists(stats_path):
-        with open(stats_path) as f:
-            stats = json.load(f)
+    stats = read_json(stats_path) if os.path.exists(stats_path) else None
     return Pretrained(model=model, tokenizer=load_tokenizer(path), dataset_statistics=stats)

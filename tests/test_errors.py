@@ -4,7 +4,6 @@ mjx-cdpr-bench, in-process through each CLI's main (SystemExit) and, for a few, 
 
 import json
 import os
-import pathlib
 import subprocess
 import sys
 
@@ -149,19 +148,53 @@ def snapshot(tmp_path_factory):
     return folder
 
 
+class _RunsCode:
+    """What a pickle that runs code on load holds (torch.load(weights_only=True) must refuse it)."""
+
+    def __reduce__(self):
+        return (os.system, ("echo pwned",))
+
+
+def _pickle_that_runs_code() -> bytes:
+    import io
+
+    import torch
+
+    buffer = io.BytesIO()
+    torch.save({"module.model.fc1.weight": _RunsCode()}, buffer)
+    return buffer.getvalue()
+
+
+GARBAGE = b"\x00garbage, not a weights file"
+
+
 @pytest.mark.parametrize(
-    "broken,needles",
+    "broken,content,needles",
     [
-        ("model-00001-of-00002.safetensors", ["model-00001-of-00002.safetensors", "not a readable safetensors shard"]),
-        ("action_head--100_checkpoint.pt", ["action_head--100_checkpoint.pt", "not a readable PyTorch state dict"]),
+        (
+            "model-00001-of-00002.safetensors",
+            GARBAGE,
+            ["model-00001-of-00002.safetensors", "not a readable safetensors shard"],
+        ),
+        ("action_head--100_checkpoint.pt", GARBAGE, ["action_head--100_checkpoint.pt", "not a readable PyTorch"]),
+        # issue 21: what the refused pickle tried to load, not torch's advice to retry with weights_only=False
+        (
+            "action_head--100_checkpoint.pt",
+            _pickle_that_runs_code,
+            ["action_head--100_checkpoint.pt", "it holds a pickled posix.system", "refuses: tensors only"],
+        ),
+        ("model.safetensors.index.json", b"[]", ["model.safetensors.index.json: holds a JSON list"]),
+        ("model.safetensors.index.json", b'{"metadata": {}}', ["model.safetensors.index.json: has no weight_map"]),
+        ("config.json", b'{"text_config": ', ["snapshot/config.json: not valid JSON"]),
+        ("dataset_statistics.json", b"{", ["snapshot/dataset_statistics.json: not valid JSON"]),
     ],
 )
-def test_train_broken_pretrained_snapshot(snapshot, tmp_path, broken, needles):
+def test_train_broken_pretrained_snapshot(snapshot, tmp_path, broken, content, needles):
     copy = tmp_path / "snapshot"
     copy.mkdir()
     for f in snapshot.iterdir():
         (copy / f.name).write_bytes(f.read_bytes())
-    (copy / broken).write_bytes(b"\x00garbage, not a weights file")
+    (copy / broken).write_bytes(content() if callable(content) else content)
     argv = ["cpu", *SMALL_RUN, f"policy.pretrained={copy}", f"out_dir={tmp_path / 'run'}"]
     _one_line(train_main, argv, "error: ", *needles)
     assert not (tmp_path / "run").exists()
@@ -222,7 +255,7 @@ def test_eval_checkpoint_names(run_without_checkpoints):
 def test_eval_bad_run_folders_and_values(tmp_path, run_without_checkpoints, capsys):
     _one_line(eval_main, ["--run", str(tmp_path / "missing")], "no config.json", "not a mjx-cdpr-train run")
     (run_without_checkpoints / "config.json").write_text('{"stage": "ppo",')
-    _one_line(eval_main, ["--run", str(run_without_checkpoints)], "config.json is not valid JSON")
+    _one_line(eval_main, ["--run", str(run_without_checkpoints)], "config.json: not valid JSON")
     (run_without_checkpoints / "config.json").write_text('{"stage": "dpo"}')
     _one_line(eval_main, ["--run", str(run_without_checkpoints)], "stage='dpo' is invalid", "'ppo', 'grpo'")
     _one_line(eval_main, ["--run", "x", "--directions", "-1"], "--directions and --per-object must be >= 0")
@@ -276,4 +309,4 @@ def test_bench_errors_are_one_line_in_a_fresh_process(tmp_path):
 def test_eval_errors_are_one_line_in_a_fresh_process(tmp_path):
     rc, lines, err = _fresh_process(tmp_path, "train.evaluate", "--run", "missing")
     assert rc == 1 and lines == ["error: --run missing: no config.json (not a mjx-cdpr-train run directory)"], err
-    assert pathlib.Path(tmp_path).exists()
+    assert list(tmp_path.iterdir()) == []  # nothing written in the working directory (no missing/eval/)

@@ -4,7 +4,8 @@ Bugs caught: LoRA adapters dropped instead of merged into the exported base weig
 name the authors' loaders do not find (no `module.` prefix, missing index entries); action statistics that
 would re-scale actions the env already takes in [-1, 1]; an export that `policy.pretrained=DIR` cannot load
 or loads to other actions; files the PyTorch reference composition (tests/test_policy_parity.py) reads to
-other actions than the Flax model; errors that are tracebacks instead of one line with exit status 2.
+other actions than the Flax model; errors that are tracebacks instead of one line with exit status 1 (as the other
+commands' errors).
 """
 
 import dataclasses
@@ -247,15 +248,15 @@ def test_torch_reference_reads_the_export_to_the_flax_actions(exported, trained,
 
 
 def _cli_error(capsys, argv):
+    """The export's one-line error: SystemExit with it as the message (exit status 1, printed to stderr)."""
     with pytest.raises(SystemExit) as stop:
         export.main(argv)
-    assert stop.value.code == 2
-    err = capsys.readouterr().err.strip()
-    assert err.startswith("mjx-cdpr-export: error: ") and "\n" not in err, err
+    err = stop.value.code
+    assert isinstance(err, str) and err.startswith("mjx-cdpr-export: error: ") and "\n" not in err, err
     return err
 
 
-def test_errors_are_one_line_exit_2(run, exported, tmp_path, capsys):
+def test_errors_are_one_line_exit_1(run, exported, tmp_path, capsys):
     missing = tmp_path / "no_such_run"
     assert str(missing) in _cli_error(capsys, ["--run", str(missing), "--out", str(tmp_path / "a")])
 
@@ -272,6 +273,9 @@ def test_errors_are_one_line_exit_2(run, exported, tmp_path, capsys):
     assert "999" in err
     err = _cli_error(capsys, ["--run", run.out_dir, "--out", str(tmp_path / "d"), "--max-shard-size", "lots"])
     assert "lots" in err
+    (tmp_path / "a_file").write_text("x")
+    err = _cli_error(capsys, ["--run", run.out_dir, "--out", str(tmp_path / "a_file" / "e")])
+    assert f"--out {tmp_path / 'a_file' / 'e'} cannot be created: {tmp_path / 'a_file'} is a file" in err
     assert not any((tmp_path / d).exists() for d in "abcd")
 
 

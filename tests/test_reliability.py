@@ -1,4 +1,4 @@
-"""Issue 13, items 1-4: nothing a user owns is lost. Run folders (only runs are moved, and only aside),
+"""Issues 13 and 21 (items 1-4, 6): nothing a user owns is lost. Run folders (only runs are moved, and only aside),
 checkpoints (an unreadable newest step cannot block later saves; a checkpoint of other settings is refused),
 metrics.jsonl (never emptied, a torn last line skipped, TensorBoard not re-logged) and the NaN stop.
 
@@ -11,6 +11,7 @@ import json
 import math
 import os
 import pathlib
+import re
 import struct
 import subprocess
 import sys
@@ -25,7 +26,7 @@ from train.cli import main
 from train.config import ConfigError, load_config
 from train.loop import NonFiniteError, _stop_if_not_finite, fit
 from train.metrics_log import read_metrics
-from train.rundir import MARKER, check_run_dir
+from train.rundir import MARKER, check_run_dir, discard_run
 
 OVERRIDES = [
     "env.impl=jax",
@@ -118,17 +119,19 @@ def test_init_from_inside_out_dir_is_refused_and_nothing_moves(tmp_path):
 
 @pytest.mark.parametrize("where", ["cwd", "parent", "home"])
 def test_protected_folders_are_refused(tmp_path, monkeypatch, where):
-    """Inside tmp_path only (HOME too), so that a regression cannot reach a real folder; the root: below."""
-    work = tmp_path / "home" / "work"
+    """Inside tmp_path only (HOME too), so that a regression cannot reach a real folder; the root: below. Each case
+    by its own reason: home is a parent of the working directory here too, and `..` is not home."""
+    work = tmp_path / "home" / "projects" / "work"
     work.mkdir(parents=True)
     (work / "keep.txt").write_text("x")
     monkeypatch.chdir(work)
     monkeypatch.setenv("HOME", str(tmp_path / "home"))
     out_dir = {"cwd": ".", "parent": "..", "home": "~/"}[where]
+    reason = {"cwd": "the working directory", "parent": "the working directory or one", "home": "the home folder"}
     with pytest.raises(SystemExit) as err:
         main(["cpu", f"out_dir={out_dir}", "--no-resume"])
-    named = os.fspath(pathlib.Path(out_dir))
-    assert str(err.value).startswith(f"error: out_dir={named!r} is the ") and "\n" not in str(err.value)
+    named = os.fspath(pathlib.Path(out_dir).expanduser())
+    assert str(err.value).startswith(f"error: out_dir={named!r} is {reason[where]}") and "\n" not in str(err.value)
     assert (work / "keep.txt").read_text() == "x" and sorted(p.name for p in tmp_path.iterdir()) == ["home"]
 
 
@@ -144,6 +147,48 @@ def test_a_folder_that_is_not_a_run_is_never_moved_or_written(tmp_path):
         with pytest.raises(SystemExit, match="is a non-empty folder that is not a mjx-cdpr-train run"):
             main(["cpu", f"out_dir={tmp_path / 'photos'}", *flags])
     assert _tree(tmp_path) == {"photos/a.jpg": b"jpg"}
+
+
+def test_a_folder_another_tool_wrote_is_not_taken_for_a_run(tmp_path):
+    """Issue 21, item 1: config.json + checkpoints/ is a layout many ML tools write. Without the marker, and with a
+    config.json that is not this trainer's, it was a run "made before the marker": resumed (its config.json
+    overwritten) or, with --no-resume, renamed. It is neither."""
+    other = tmp_path / "hf_model"
+    (other / "checkpoints").mkdir(parents=True)
+    (other / "config.json").write_text(json.dumps({"model_type": "llama", "hidden_size": 64}))
+    (other / "checkpoints" / "step_1.bin").write_bytes(b"weights")
+    before = _tree(tmp_path)
+    with pytest.raises(ConfigError, match="is a non-empty folder that is not a mjx-cdpr-train run"):
+        check_run_dir(other)
+    with pytest.raises(ConfigError, match="is not a mjx-cdpr-train run; it is left untouched"):
+        discard_run(other)
+    for flags in ([], ["--no-resume"]):
+        with pytest.raises(SystemExit, match="not a mjx-cdpr-train run"):
+            main(["cpu", *OVERRIDES, f"out_dir={other}", *flags])
+    assert _tree(tmp_path) == before and sorted(p.name for p in tmp_path.iterdir()) == ["hf_model"]
+
+
+def test_a_run_made_before_the_marker_is_still_a_run(tmp_path):
+    """Its config.json parses as this trainer's: checked as a run, and --no-resume moves it aside."""
+    run = tmp_path / "old_run"
+    (run / "checkpoints").mkdir(parents=True)
+    (run / "config.json").write_text(json.dumps(_cfg(run).to_dict()))
+    assert check_run_dir(run) == run.resolve()
+    aside = discard_run(run)
+    assert aside.name.startswith("old_run.old-") and (aside / "config.json").is_file() and not run.exists()
+
+
+def test_out_dir_under_home_is_expanded_for_every_writer(trainer, tmp_path, monkeypatch):
+    """Issue 21, item 4: `out_dir=~/x` was expanded by the checks, not by the writers: the run failed after the
+    model was built (config.json into a literal ./~/x), leaving a marker in ~/x."""
+    monkeypatch.setenv("HOME", str(tmp_path / "home"))
+    monkeypatch.chdir(tmp_path)
+    cfg = _cfg("~/runs/x", num_updates=1)
+    assert cfg.out_dir == str(tmp_path / "home" / "runs" / "x") and cfg.replace(seed=1).out_dir == cfg.out_dir
+    fit(cfg, quiet=True, trainer=trainer, final_eval=False)
+    run = tmp_path / "home" / "runs" / "x"
+    assert json.loads((run / "config.json").read_text())["out_dir"] == str(run) and _steps(run) == [0]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["home"]  # no literal ~ folder
 
 
 def test_no_resume_moves_the_previous_run_aside(trainer, tmp_path, capsys):
@@ -180,16 +225,106 @@ def test_corrupt_newest_checkpoint_is_moved_aside_and_later_saves_land(trainer, 
     assert [r["update"] for r in read_metrics(run)] == [0, 1, 2, 3]
 
 
-def test_resume_with_another_policy_seed_is_refused_naming_both(trainer, tmp_path):
+def test_resume_with_another_policy_seed_is_refused_by_name(trainer, tmp_path):
     """In a fresh CLI process: the refusal comes before anything in the run is rewritten (config.json too)."""
     run = tmp_path / "run"
     _fit(trainer, run, num_updates=1)
     before = _tree(run)
     rc, _, err = _cli("cpu", *OVERRIDES, f"out_dir={run}", "num_updates=2", "policy.seed=1", cwd=tmp_path)
     assert rc == 1
-    line = _one_error_line(err)
-    assert "policy_seed: checkpoint 0, config 1" in line and "frozen base fingerprint: checkpoint" in line
+    assert "policy.seed: checkpoint 0, config 1" in _one_error_line(err)
     assert _tree(run) == before
+
+
+@pytest.mark.parametrize(
+    "setting,named",
+    [
+        ("env.chunk=4", "env.chunk: checkpoint 8, config 4"),
+        ("env.privileged_obs=true", "env.privileged_obs: checkpoint False, config True"),
+        ("env.instructions=all", "env.instructions: checkpoint 'directions', config 'all'"),
+        ("env.image_size=64", "env.image_size: checkpoint 224, config 64"),
+        ("policy.max_prompt_len=8", "policy.max_prompt_len: checkpoint 32, config 8"),
+        ("policy.random_weights=true", "policy.random_weights: checkpoint False, config True"),
+        ("policy.name=small", "policy.name: checkpoint 'tiny', config 'small'"),
+        ("policy.overrides={lora_rank: 2}", "policy.overrides: checkpoint {'llm': {'layers': 1}"),
+    ],
+)
+def test_resume_with_a_setting_that_changes_the_weights_is_refused_by_name(trainer, tmp_path, setting, named):
+    """Issue 21, item 2: with env.chunk changed, every good checkpoint was called unreadable, moved aside, and the
+    run restarted at update 0 (exit 0). Every setting that changes a parameter's shape or what the weights mean is
+    refused by its config key, before the model is built and before anything is moved."""
+    run = tmp_path / "run"
+    _fit(trainer, run, num_updates=1)
+    before = _tree(run)
+    with pytest.raises(ConfigError, match=re.escape(named)):
+        fit(_cfg(run, 2, [setting]), quiet=True, base_env_factory=PointMassEnv, final_eval=False)
+    assert _tree(run) == before
+
+
+def test_a_checkpoint_of_other_shapes_is_refused_not_set_aside(tmp_path):
+    """One saved before a setting was recorded in its meta (or of a setting not compared): parameters of other
+    shapes make it another configuration's checkpoint, not a damaged one. Refused naming the parameter."""
+    saver = ckpt.Checkpointer(tmp_path / "checkpoints", keep=2)
+    saver.save(0, {"head": jnp.ones((4, 8))}, (), {"update": 0})
+    saver.close()
+    before = _tree(tmp_path)
+    with pytest.raises(ConfigError, match=r"its parameter 'head' has shape \(4, 8\), this config's \(4, 4\)"):
+        ckpt.restore_latest(tmp_path / "checkpoints", {"head": jnp.ones((4, 4))}, ())
+    with pytest.raises(ConfigError, match=r"latest/0 belongs to another configuration \(it has no parameter 'tail'"):
+        ckpt.restore_latest(tmp_path / "checkpoints", {"head": jnp.ones((4, 8)), "tail": jnp.ones(2)}, ())
+    assert _tree(tmp_path) == before
+
+
+def test_a_checkpoint_of_another_frozen_base_is_refused(trainer, tmp_path):
+    """Same settings, another frozen base (e.g. policy.pretrained's folder now holds other weights)."""
+    run = tmp_path / "run"
+    _fit(trainer, run, num_updates=1)
+    meta_file = run / "checkpoints" / "latest" / "0" / "meta" / "metadata"
+    meta_file.write_text(json.dumps(dict(json.loads(meta_file.read_text()), frozen_fingerprint=1.0)))
+    before = _tree(run)
+    with pytest.raises(ConfigError, match="frozen base fingerprint: checkpoint 1, config"):
+        _fit(trainer, run, num_updates=2)
+    assert _tree(run) == before
+
+
+def test_a_best_save_orbax_drops_is_an_error(tmp_path):
+    """Issue 21, item 3: orbax refuses a best/ save at or below the step it holds without raising: the Checkpointer
+    must, as for latest/. A save that ranks below the kept best is written and then dropped: no error."""
+    saver = ckpt.Checkpointer(tmp_path / "checkpoints", keep=2)
+    saver.save(3, {"w": jnp.ones(2)}, (), {"update": 3}, val_success=0.5)
+    saver.close()
+    (tmp_path / "checkpoints" / "latest" / "3").rename(tmp_path / "latest-3")  # so latest/ takes step 3 again
+    saver = ckpt.Checkpointer(tmp_path / "checkpoints", keep=2)
+    with pytest.raises(ckpt.CheckpointError, match="update 3 was not written to .*best"):
+        saver.save(3, {"w": jnp.zeros(2)}, (), {"update": 3}, val_success=0.9)
+    saver.save(4, {"w": jnp.zeros(2)}, (), {"update": 4}, val_success=0.1)
+    saver.close()
+    assert ckpt.load_params(tmp_path, prefer="best")[1]["update"] == 3
+
+
+def test_a_restarted_run_keeps_no_best_of_the_updates_it_redoes(trainer, tmp_path, monkeypatch):
+    """Issue 21, item 3: a run restarted from scratch (every latest save unreadable) validated its updates again,
+    but orbax dropped their best/ saves (steps at or below the old best's) with at most a warning: the final table,
+    `--checkpoint best` and --init-from then used the best of the run before. The old best saves are moved to
+    checkpoints/superseded/ and the new ones land."""
+    import train.loop
+
+    scores = iter([0.9, 0.1, 0.2, 0.3])  # the first run's update 0 scores above all of the second run's
+    monkeypatch.setattr(train.loop, "validate", lambda trainer, cache: {"val_success": next(scores)})
+    run = tmp_path / "run"
+    cfg = _cfg(run, 2, ["eval.every=1"])
+    fit(cfg, quiet=True, trainer=trainer, final_eval=False)
+    assert ckpt.load_params(run, prefer="best")[1]["update"] == 0
+    for f in (run / "checkpoints" / "latest").rglob("*"):
+        if f.is_file() and "params" in f.parts:
+            f.write_bytes(b"garbage")
+    with pytest.warns(RuntimeWarning, match="superseded"):
+        assert fit(cfg, quiet=True, trainer=trainer, final_eval=False)["start"] == 0
+    best, meta = ckpt.load_params(run, prefer="best")
+    assert meta["update"] == 1 and meta["metrics"]["val_success"] == 0.3
+    latest, _ = ckpt.load_params(run, prefer="latest")
+    assert all((jnp.asarray(best[k]) == jnp.asarray(latest[k])).all() for k in latest)  # this run's update 1
+    assert len(list((run / "checkpoints" / "superseded").glob("best-0-*"))) == 1  # kept, not deleted
 
 
 def test_a_ppo_checkpoint_is_not_resumed_or_set_aside_by_a_grpo_run(trainer, tmp_path):
@@ -208,7 +343,7 @@ def test_a_ppo_checkpoint_is_not_resumed_or_set_aside_by_a_grpo_run(trainer, tmp
     [
         (["mesh.devices=99"], ValueError, "mesh.devices=99 is invalid: must be an int from 0", (True, False)),
         (["env.num_worlds=6"], ValueError, "env.num_worlds=6 is invalid: must be a multiple of", (True, False)),
-        (["policy.seed=3"], ConfigError, "policy_seed: checkpoint 0, config 3", (True,)),
+        (["policy.seed=3"], ConfigError, "policy.seed: checkpoint 0, config 3", (True,)),
     ],
 )
 def test_config_json_is_not_rewritten_before_the_config_is_validated(trainer, tmp_path, extra, error, match, resumes):

@@ -275,7 +275,8 @@ def test_shipped_grpo_configs_continue_from_their_ppo_config(ppo_name, grpo_name
 
     ppo_cfg, grpo_cfg = load_config(ppo_name), load_config(grpo_name)
     assert (ppo_cfg.stage, grpo_cfg.stage) == ("ppo", "grpo")
-    settings = lambda cfg: {k: v for k, v in _run_settings(cfg).items() if k != "stage"}
+    # what a new stage may change: the algorithm (value head) and the task it trains on (instructions widen)
+    settings = lambda cfg: {k: v for k, v in _run_settings(cfg).items() if k not in ("stage", "instructions")}
     assert settings(grpo_cfg) == settings(ppo_cfg)
     assert grpo_cfg.policy.random_weights == ppo_cfg.policy.random_weights
     shapes = lambda cfg, value_head: expected_shapes(policy_config(cfg, cfg.env_config(), value_head=value_head))

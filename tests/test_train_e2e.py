@@ -93,23 +93,36 @@ def test_warp_rendering_trainer_smoke(tmp_path):
     assert any(not np.array_equal(grpo_flat[k], ppo_flat[k]) for k in grpo_flat)  # the GRPO update moved it
 
 
-def test_kill_and_resume_reproduces_the_uninterrupted_run(ppo_run, tmp_path):
-    """Killed after update 1, resumed from its checkpoint: updates 2-3 match the uninterrupted run.
-    Reuses the shared run's compiled Trainer; its in-memory params are scrambled before resuming, so
-    only the checkpoint can carry the state over."""
+def test_kill_and_resume_reproduces_the_uninterrupted_run(ppo_run, tmp_path, monkeypatch):
+    """Killed inside update 1's save (its files written, not yet renamed into place: a `*.orbax-checkpoint-tmp*`
+    folder is all it leaves, and update 1's metrics line is already written), resumed: the half-written save is
+    skipped, update 1 is redone, and updates 0-3 match the uninterrupted run. Reuses the shared run's compiled
+    Trainer; its in-memory params are scrambled before resuming, so only the checkpoint can carry the state over.
+    (tests/test_soak.py kills real processes with SIGKILL at random points, mid-save included.)"""
+    from orbax.checkpoint._src.handlers import composite_checkpoint_handler as composite
+
     cfg = train_test_config(tmp_path / "run")
     trainer = ppo_run["trainer"]
+    finalize, saves = composite.CompositeCheckpointHandler.finalize, []
 
-    def kill_after_second_update(update):
-        if update == 1:
-            raise KeyboardInterrupt("simulated kill")
+    def killed_in_the_second_save(self, directory):
+        saves.append(directory)
+        if len(saves) == 2:
+            raise KeyboardInterrupt("simulated kill mid-save")
+        return finalize(self, directory)
 
+    monkeypatch.setattr(composite.CompositeCheckpointHandler, "finalize", killed_in_the_second_save)
     with pytest.raises(KeyboardInterrupt):
-        fit(cfg, resume=False, quiet=True, on_update=kill_after_second_update, trainer=trainer, final_eval=False)
+        fit(cfg, resume=False, quiet=True, trainer=trainer, final_eval=False)
+    monkeypatch.setattr(composite.CompositeCheckpointHandler, "finalize", finalize)
+    latest = tmp_path / "run" / "checkpoints" / "latest"
+    assert [p.name for p in latest.iterdir() if p.name.isdigit()] == ["0"], list(latest.iterdir())
+    assert list(latest.glob("1.orbax-checkpoint-tmp*")) and len(read_metrics(tmp_path / "run")) == 2
     trainer.set_trainable(jax.tree.map(lambda x: x + 1.0, trainer.trainable))
-    resumed = fit(cfg, resume=True, quiet=True, trainer=trainer, final_eval=False)
-    assert resumed["start"] == 2
-    got = [json.loads(x) for x in (tmp_path / "run" / "metrics.jsonl").read_text().splitlines()]
+    with pytest.warns(RuntimeWarning, match="half-written"):
+        resumed = fit(cfg, resume=True, quiet=True, trainer=trainer, final_eval=False)
+    assert resumed["start"] == 1
+    got = read_metrics(tmp_path / "run")
     assert [r["update"] for r in got] == [0, 1, 2, 3]
     assert_records_match(ppo_run["records"], got, rtol=1e-5, atol=1e-6)
 

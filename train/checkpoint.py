@@ -2,12 +2,14 @@
 
 Layout under <run>/checkpoints/:
     latest/<step>/   the last `keep` saves      best/<step>/   the best by validation success
+    unreadable/      saves that failed to load  superseded/    best saves of updates a resumed run redid
 Each save holds `params` (trainable leaves by dotted path), `train_state` (optimiser leaves in
 tree order, `update`) and a JSON `meta` (policy fingerprint, metrics, update, what it started from);
 `params` alone is what evaluation and export read. Orbax
 writes into a temporary directory and renames it on completion, so a killed save
 leaves a `*.orbax-checkpoint-tmp*` folder, which restore skips with a warning; a
-finished folder that fails to load is skipped the same way and the previous one used.
+finished folder that fails to load is skipped the same way and the previous one used; one whose
+parameters have other names or shapes than the model's belongs to another configuration and is refused.
 
 What is NOT saved, by design: the frozen base (re-derived from policy name + seed or
 the pretrained weights; the fingerprint in `meta` checks it) and env/RNG state: every
@@ -19,6 +21,7 @@ run would have used.
 from __future__ import annotations
 
 import datetime
+import logging
 import os
 import pathlib
 import warnings
@@ -29,6 +32,26 @@ import orbax.checkpoint as ocp
 from flax import nnx
 
 from train.agent import path_string
+from train.config import ConfigError
+
+RESUME_HINT = "resume with the settings it was saved with, or start over with --no-resume (the old run is moved aside)"
+
+
+class _ReadOnlyNotices(logging.Filter):
+    """orbax's absl notices that a manager opened to read is read-only: said on every read, and not news."""
+
+    def filter(self, record):
+        return not record.getMessage().startswith(("Given directory is read only", "Metadata file does not exist"))
+
+
+logging.getLogger("absl").addFilter(_ReadOnlyNotices())
+
+
+def _reader(root) -> ocp.CheckpointManager:
+    """A read-only manager of a checkpoint folder (the options orbax would otherwise reset with a warning each)."""
+    return ocp.CheckpointManager(
+        root, options=ocp.CheckpointManagerOptions(read_only=True, create=False, save_interval_steps=0)
+    )
 
 
 def flat_params(state) -> dict:
@@ -93,18 +116,25 @@ class Checkpointer:
         )
 
     def save(self, update: int, trainable, opt_state, meta: dict, val_success: float | None = None):
-        """Saves update `update`; a save orbax drops (a step at or below one on disk) is an error."""
-        saved = self.latest.save(update, args=self._args(update, trainable, opt_state, meta))
-        if not saved or update not in self.latest.all_steps():
-            raise CheckpointError(
-                f"checkpoint of update {update} was not written to {self.directory / 'latest'} (it holds steps "
-                f"{sorted(self.latest.all_steps())}): move that run aside or resume it"
-            )
+        """Saves update `update` (validated: to best/ first, so a kill between the two leaves a best that resuming
+        sets aside, never a latest whose best is missing); a save orbax drops (a step at or below one on disk) is
+        an error. A best save that ranks below the kept one is written, then dropped by orbax: that is no error."""
         if val_success is not None:
-            self.best.save(
+            saved = self.best.save(
                 update,
                 args=self._args(update, trainable, opt_state, meta),
                 metrics={"val_success": float(val_success)},
+            )
+            self._check_saved(self.best, update, saved, kept=True)
+        saved = self.latest.save(update, args=self._args(update, trainable, opt_state, meta))
+        self._check_saved(self.latest, update, saved, kept=update in self.latest.all_steps())
+
+    @staticmethod
+    def _check_saved(manager, update: int, saved: bool, kept: bool):
+        if not saved or not kept:
+            raise CheckpointError(
+                f"checkpoint of update {update} was not written to {manager.directory} (it holds steps "
+                f"{sorted(manager.all_steps())}): move that run aside or resume it"
             )
 
     @staticmethod
@@ -134,20 +164,61 @@ def _warn_half_written(root: pathlib.Path):
         warnings.warn(f"skipping half-written checkpoint {tmp} (an interrupted save)", RuntimeWarning, stacklevel=3)
 
 
+def _set_aside(root: pathlib.Path, step: int, folder: str, why: str):
+    """Moves <root>/<step> to checkpoints/<folder>/<root name>-<step>-<time> (never deletes it), with a warning."""
+    aside = root.parent / folder / f"{root.name}-{step}-{datetime.datetime.now():%Y%m%d-%H%M%S}"
+    aside.parent.mkdir(parents=True, exist_ok=True)
+    os.replace(root / str(step), aside)
+    warnings.warn(f"moved the {why} checkpoint {root / str(step)} to {aside}", RuntimeWarning, stacklevel=3)
+
+
+def set_aside_best_after(directory, update: int):
+    """Moves best/<step> of every step after `update` to checkpoints/superseded/: a run resumed from `update`
+    redoes those updates (or, restarted from scratch (update -1), all of them), so they are not its history and
+    orbax would refuse the new saves of their steps."""
+    root = pathlib.Path(directory).absolute() / "best"
+    for step in sorted(int(p.name) for p in root.iterdir() if p.name.isdigit()) if root.is_dir() else []:
+        if step > update:
+            _set_aside(root, step, "superseded", f"superseded (after update {update}) best")
+
+
+def _other_shapes(step_dir: pathlib.Path, params: dict) -> str | None:
+    """How a save's parameters differ in name or shape from `params` (None: they agree, or its metadata is
+    unreadable: then it is a damaged save, not one of another configuration)."""
+    try:
+        with ocp.StandardCheckpointer() as reader:
+            saved = {name: tuple(m.shape) for name, m in reader.metadata(step_dir / "params").item_metadata.items()}
+    except Exception:  # noqa: BLE001 - unreadable metadata: the caller treats the save as unreadable
+        return None
+    want = {name: tuple(np.shape(v)) for name, v in params.items()}
+    for name in sorted(set(saved) | set(want)):
+        if name not in want:
+            return f"its parameter {name!r} is not in this config's model"
+        if name not in saved:
+            return f"it has no parameter {name!r}"
+        if saved[name] != want[name]:
+            return f"its parameter {name!r} has shape {saved[name]}, this config's {want[name]}"
+    return None
+
+
 def restore_latest(directory, trainable_like, opt_state_like):
     """(update, trainable, opt_state, meta) from the newest loadable save, or None if there is none.
 
-    A save that cannot be restored (corrupt, or of another shape: e.g. a PPO checkpoint in a GRPO run)
-    is moved to checkpoints/unreadable/, with a warning, so it cannot block later saves of its step."""
+    A save that cannot be restored (damaged) is moved to checkpoints/unreadable/, with a warning, so it cannot
+    block later saves of its step; one whose parameters have other names or shapes (another configuration's:
+    e.g. another env.chunk, or a PPO checkpoint in a GRPO run) is refused (ConfigError), nothing moved."""
     root = pathlib.Path(directory).absolute() / "latest"
     if not root.exists():
         return None
     _warn_half_written(root)
-    manager = ocp.CheckpointManager(root, options=ocp.CheckpointManagerOptions(read_only=True))
+    manager = _reader(root)
     unreadable, found = [], None
     try:
         for step in sorted(manager.all_steps(), reverse=True):
             params, train_state = Checkpointer._items(step, trainable_like, opt_state_like)
+            other = _other_shapes(root / str(step), params)  # before orbax tries (and logs its failure at length)
+            if other:
+                raise ConfigError(f"{root / str(step)} belongs to another configuration ({other}): {RESUME_HINT}")
             abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, (params, train_state))
             try:
                 restored = manager.restore(
@@ -174,10 +245,7 @@ def restore_latest(directory, trainable_like, opt_state_like):
     finally:
         manager.close()
     for step in unreadable:
-        aside = root.parent / "unreadable" / f"latest-{step}-{datetime.datetime.now():%Y%m%d-%H%M%S}"
-        aside.parent.mkdir(parents=True, exist_ok=True)
-        os.replace(root / str(step), aside)
-        warnings.warn(f"moved the unreadable checkpoint {root / str(step)} to {aside}", RuntimeWarning, stacklevel=2)
+        _set_aside(root, step, "unreadable", "unreadable")
     return found
 
 
@@ -202,7 +270,7 @@ def load_params(directory, *, prefer: str = "latest"):
         if not root.exists():
             continue
         _warn_half_written(root)
-        manager = ocp.CheckpointManager(root, options=ocp.CheckpointManagerOptions(read_only=True))
+        manager = _reader(root)
         try:
             for step in sorted(manager.all_steps(), reverse=True):
                 if steps is not None and step not in steps:

@@ -105,8 +105,11 @@ def _test_line(report: dict) -> str:
 
 
 def run(args) -> int:
+    from train.errors import path_option
     from train.loop import fit
+    from train.trainer import policy_config
 
+    out = path_option("--out", args.out)
     names = [i for i in args.items if "=" not in i]
     overrides = [i for i in args.items if "=" in i]
     if len(names) > 1:
@@ -125,10 +128,11 @@ def run(args) -> int:
         extra = list(overrides)
         if args.stage:
             extra.append(f"stage={args.stage}")
-        if args.out:
-            extra.append(f"out_dir={args.out}" if len(plan) == 1 else f"out_dir={args.out}/{name}")
+        if out is not None:
+            extra.append(f"out_dir={out}" if len(plan) == 1 else f"out_dir={out / name}")
         cfg = load_config(name, extra)
         check_divisible(cfg.num_worlds, make_mesh(cfg.mesh.devices))  # before the line that names the mesh
+        policy_config(cfg, cfg.env_config(), value_head=cfg.stage == "ppo")  # and the policy's sizes
         device = jax.devices()[0]
         print(
             f"[mjx-cdpr-train] {name}: stage {cfg.stage}, {cfg.num_worlds} worlds, policy {cfg.policy.name}, "

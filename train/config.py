@@ -4,7 +4,8 @@ API:
     load_config(name_or_path, overrides=()) -> TrainConfig   (validated)
     apply_overrides(tree, ["ppo.lr=3e-4", "env.num_worlds=64"]) -> dict
     TrainConfig.from_dict(d), .to_dict(), .env_config() -> mjx_cdpr EnvConfig
-Every bad value raises ConfigError naming the dotted key and what is allowed.
+    is_config_tree(tree) -> bool   a mapping of this trainer's keys and kinds (a run's config.json)
+Every bad value raises ConfigError naming the dotted key and what is allowed. out_dir's ~ is expanded.
 """
 
 from __future__ import annotations
@@ -147,6 +148,10 @@ class TrainConfig:
     eval: EvalSection = EvalSection()
     mesh: MeshSection = MeshSection()
     log: LogSection = LogSection()
+
+    def __post_init__(self):
+        if isinstance(self.out_dir, str):  # once, so the checks and every writer see the same folder
+            object.__setattr__(self, "out_dir", os.path.expanduser(self.out_dir))
 
     @property
     def num_worlds(self) -> int:
@@ -309,6 +314,16 @@ def _build(cls, tree: Any, prefix: str):
     return cls(**kwargs)
 
 
+def is_config_tree(tree: Any) -> bool:
+    """Whether `tree` (e.g. a run's config.json) has this trainer's layout: a mapping with a stage, of known keys
+    and values of the right kinds (their ranges unchecked)."""
+    try:
+        _build(TrainConfig, tree, "")
+    except ConfigError:
+        return False
+    return "stage" in tree
+
+
 def _coerce(key: str, value: Any, default: Any):
     if isinstance(default, bool):
         _check(isinstance(value, bool), key, value, "true or false")
@@ -342,7 +357,7 @@ def apply_overrides(tree: dict, overrides) -> dict:
         try:
             value = yaml.safe_load(raw)
         except yaml.YAMLError as err:
-            raise ConfigError(f"override {item!r}: value is not valid YAML ({err})") from None
+            raise ConfigError(f"override {item!r}: value is not valid YAML ({_yaml_problem(err)})") from None
         node = tree
         for part in parts[:-1]:
             node = node.setdefault(part, {})
@@ -363,14 +378,35 @@ def resolve_config_path(name_or_path: str) -> pathlib.Path:
     raise ConfigError(f"config {name_or_path!r} not found: give a .yaml path or one of {known}")
 
 
-def read_yaml(path: pathlib.Path) -> dict:
+def _yaml_problem(err: yaml.YAMLError) -> str:
+    """What the YAML parser found wrong, and where, on one line."""
+    mark = getattr(err, "problem_mark", None)
+    where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
+    return f"{getattr(err, 'problem', None) or ' '.join(str(err).split())}{where}"
+
+
+def read_yaml(path: pathlib.Path, _inheriting=()) -> dict:
     """Read a config YAML; a top-level `base: <name>` key inherits from another config."""
-    tree = yaml.safe_load(path.read_text()) or {}
+    try:
+        tree = yaml.safe_load(path.read_text()) or {}
+    except yaml.YAMLError as err:
+        raise ConfigError(f"config file {path} is not valid YAML: {_yaml_problem(err)}") from None
+    except OSError as err:
+        raise ConfigError(f"config file {path} cannot be read: {err.strerror or err}") from None
     if not isinstance(tree, dict):
         raise ConfigError(f"config file {path} must hold a mapping")
     base = tree.pop("base", None)
     if base is not None:
-        tree = _merge(read_yaml(resolve_config_path(base)), tree)
+        _check(isinstance(base, str) and bool(base), f"file {path}: base", base, "a config name or a .yaml path")
+        chain = (*_inheriting, path.resolve())
+        try:
+            base_path = resolve_config_path(base)
+        except ConfigError as err:
+            raise ConfigError(f"config file {path}: base: {err}") from None
+        if base_path.resolve() in chain:
+            cycle = " -> ".join(str(p) for p in (*chain, base_path.resolve()))
+            raise ConfigError(f"config file {path}: base={base!r} makes it inherit from itself ({cycle})")
+        tree = _merge(read_yaml(base_path, chain), tree)
     return tree
 
 

@@ -143,6 +143,8 @@ def evaluate_run(
 
 def write_table1(ppo_run, grpo_run, out_dir) -> dict:
     """The paper's Table 1 from the test reports of a PPO run and a PPO->GRPO run."""
+    from policies.weights import read_json
+
     reports = []
     for run in (ppo_run, grpo_run):
         if run is None:
@@ -153,7 +155,7 @@ def write_table1(ppo_run, grpo_run, out_dir) -> dict:
             raise FileNotFoundError(
                 f"--table {run}: no eval/test.json (its training run writes it; or run `mjx-cdpr-eval --run {run}`)"
             )
-        reports.append(json.loads(path.read_text()))
+        reports.append(read_json(path))
     table = report_lib.table1(*reports)
     out_dir = pathlib.Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -190,15 +192,28 @@ def parse_args(argv):
     return p.parse_intermixed_args(argv)
 
 
+def _output_folder(out: pathlib.Path) -> pathlib.Path:
+    from train.errors import cannot_write
+
+    why = cannot_write(out)
+    if why:
+        raise ValueError(f"--out {out} {why}")
+    return out
+
+
 def run(args) -> int:
+    from policies.weights import read_json
     from train.checkpoint import load_params
     from train.cli import enable_compile_cache
     from train.config import TrainConfig, apply_overrides
+    from train.errors import path_option
+    from train.metrics_log import read_metrics
 
+    out = path_option("--out", args.out)
     if args.table:
         if len(args.table) > 2:
             raise ValueError(f"--table takes PPO_RUN [PPO_GRPO_RUN], got {len(args.table)} runs")
-        out = pathlib.Path(args.out or ".")
+        out = _output_folder(out or pathlib.Path("."))
         write_table1(args.table[0], args.table[1] if len(args.table) > 1 else None, out)
         print((out / "table1.md").read_text())
         print(f"eval outputs: {out / 'table1.md'}, {out / 'table1.json'}")
@@ -210,11 +225,10 @@ def run(args) -> int:
     config_file = run_dir / "config.json"
     if not config_file.exists():
         raise FileNotFoundError(f"--run {run_dir}: no config.json (not a mjx-cdpr-train run directory)")
-    try:
-        tree = json.loads(config_file.read_text())
-    except json.JSONDecodeError as err:
-        raise ValueError(f"--run {run_dir}: {config_file} is not valid JSON ({err})") from None
-    cfg = TrainConfig.from_dict(apply_overrides(tree, args.overrides))
+    cfg = TrainConfig.from_dict(apply_overrides(read_json(config_file), args.overrides))
+    out = _output_folder(out or run_dir / "eval")
+    if (run_dir / "metrics.jsonl").exists():
+        read_metrics(run_dir)  # a line that is not a record fails here, not after the evaluation
     flat, label = None, None
     if args.policy == "learned":
         checkpoint = str(args.checkpoint)
@@ -235,7 +249,6 @@ def run(args) -> int:
         # what was loaded, not what was asked for: best falls back to latest when nothing was validated
         loaded = meta.get("selected", checkpoint) if checkpoint in ("best", "latest") else checkpoint
         label = f"{loaded} (update {meta.get('update')})"
-    out = pathlib.Path(args.out) if args.out else run_dir / "eval"
     if args.video:
         if args.policy != "learned":
             raise ValueError("--video shows the learned policy (drop --policy)")

@@ -23,7 +23,7 @@ the LM head) are copied unchanged from the run's snapshot when it started from o
 action forward), so a 7B export has the published 982 keys; a from-scratch run has no values for them and
 they are left out. The action head outputs the pre-tanh mean: this project's deterministic action is
 tanh(head output). Load the export back with `policy.pretrained=DIR` (same policy.name and overrides).
-Errors (no such run, no checkpoint, a non-empty --out) are one line on stderr, exit status 2.
+Errors (no such run, no checkpoint, a non-empty or unwritable --out) are one line on stderr, exit status 1.
 """
 
 from __future__ import annotations
@@ -170,10 +170,9 @@ def _snapshot_unused_tensors(snapshot: str, pcfg) -> dict:
     """{name: numpy} of the snapshot tensors the port skips (unused by the forward), in their stored dtype."""
     from safetensors import safe_open
 
-    from policies.weights import is_unused
+    from policies.weights import is_unused, read_weight_map
 
-    with open(os.path.join(snapshot, "model.safetensors.index.json")) as f:
-        weight_map = json.load(f)["weight_map"]
+    _, weight_map = read_weight_map(snapshot)
     out = {}
     for shard in sorted(set(weight_map.values())):
         names = [n for n, s in weight_map.items() if s == shard and is_unused(n, pcfg)]
@@ -279,6 +278,7 @@ def write_export(
     import transformers
 
     from policies import prompts
+    from policies.weights import read_json
 
     pcfg = model.cfg
     if pcfg.use_film:
@@ -290,10 +290,7 @@ def write_export(
     out = pathlib.Path(out)
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
         raise ExportError(f"--out {out}: exists and is not an empty folder (give a new or empty one)")
-    snapshot_config = None
-    if snapshot:
-        with open(os.path.join(snapshot, "config.json")) as f:
-            snapshot_config = json.load(f)
+    snapshot_config = read_json(os.path.join(snapshot, "config.json")) if snapshot else None
     tmp = out.parent / f".{out.name}.export-tmp-{os.getpid()}"
     if tmp.exists():
         shutil.rmtree(tmp)
@@ -355,6 +352,7 @@ def write_export(
 
 def load_run_model(run_dir, checkpoint: str = "best"):
     """(model with the checkpoint's trainable params, TrainConfig, meta, tokenizer) of a mjx-cdpr-train run."""
+    from policies.weights import read_json
     from train.checkpoint import fingerprint, load_params, unflat_params
     from train.config import TrainConfig
     from train.trainer import build_policy, policy_tokenizer
@@ -367,7 +365,7 @@ def load_run_model(run_dir, checkpoint: str = "best"):
         raise ExportError(f"--run {run_dir}: no config.json (not a mjx-cdpr-train run directory)")
     if not (run_dir / "checkpoints").is_dir():
         raise ExportError(f"--run {run_dir}: no checkpoints/ folder (the run has saved no checkpoint)")
-    cfg = TrainConfig.from_dict(json.loads(config_file.read_text()))
+    cfg = TrainConfig.from_dict(read_json(config_file))
     try:
         flat, meta = load_params(run_dir / "checkpoints", prefer=checkpoint)
     except (FileNotFoundError, ValueError) as err:
@@ -391,9 +389,14 @@ def load_run_model(run_dir, checkpoint: str = "best"):
 
 
 def export_run(run_dir, out, checkpoint: str = "best", max_shard_size=DEFAULT_MAX_SHARD) -> dict:
+    from train.errors import cannot_write
+
     out = pathlib.Path(out)
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
         raise ExportError(f"--out {out}: exists and is not an empty folder (give a new or empty one)")
+    why = cannot_write(out)  # before the model is built
+    if why:
+        raise ExportError(f"--out {out} {why}")
     model, cfg, meta, tokenizer = load_run_model(run_dir, checkpoint)
     manifest = {
         "run": str(pathlib.Path(run_dir).absolute()),
@@ -427,8 +430,12 @@ def parse_args(argv):
 
 
 def run(args) -> int:
+    from train.errors import path_option
+
     parse_size(args.max_shard_size)  # a bad size fails before the model is built
-    info = export_run(args.run, args.out, args.checkpoint, args.max_shard_size)
+    info = export_run(
+        path_option("--run", args.run), path_option("--out", args.out), args.checkpoint, args.max_shard_size
+    )
     print(
         f"[mjx-cdpr-export] {args.run} ({info['checkpoint']}, update {info['update']}) -> {args.out}: "
         f"{info['shards']} safetensors shard(s), {', '.join(info['side_files'])}, dataset_statistics.json "
@@ -443,7 +450,7 @@ def main(argv=None):
 
     args = parse_args(sys.argv[1:] if argv is None else argv)
     errors = (ExportError, ConfigError, FileNotFoundError, ValueError, KeyError)
-    return run_cli(run, args, errors, code=2, prog="mjx-cdpr-export")
+    return run_cli(run, args, errors, prog="mjx-cdpr-export")
 
 
 if __name__ == "__main__":

@@ -20,7 +20,7 @@ import time
 
 from train import checkpoint as ckpt
 from train.config import ConfigError
-from train.metrics_log import MetricsLog
+from train.metrics_log import MetricsLog, read_metrics
 from train.rundir import check_run_dir, claim_run_dir, discard_run
 from train.sharding import check_divisible, make_mesh, replicate
 
@@ -163,9 +163,14 @@ def fit(
         raise FileNotFoundError(f"--init-from {init_from}: no such directory")
     run_dir = pathlib.Path(cfg.out_dir)
     check_run_dir(run_dir, init_from)
+    if resume and (run_dir / "metrics.jsonl").exists():
+        read_metrics(run_dir)  # a line that is not a record is refused before anything is written
     resumable = resume and (run_dir / "checkpoints" / "latest").exists()
     if cfg.stage == "grpo" and init_from is None and not resumable:
         raise ConfigError("stage grpo continues a PPO run: pass --init-from <ppo run dir>")
+    newest = _newest_meta(run_dir) if resume else None
+    if newest is not None:  # the settings, before the model is built and before restore_latest moves anything
+        _check_resumable(cfg, None, newest, run_dir)
     if trainer is None:
         mesh = make_mesh(cfg.mesh.devices) if mesh is None else mesh
         check_divisible(cfg.num_worlds, mesh)
@@ -173,8 +178,7 @@ def fit(
     else:
         trainer.reinitialize()
     start = 0
-    newest = _newest_meta(run_dir) if resume else None
-    if newest is not None:  # refused before restore_latest sets aside what this config cannot load
+    if newest is not None:  # the frozen base, before restore_latest moves anything
         _check_resumable(cfg, trainer, newest, run_dir)
     restored = ckpt.restore_latest(run_dir / "checkpoints", trainer.trainable, trainer.opt_state) if resume else None
     if cfg.stage == "grpo" and init_from is None and restored is None:
@@ -194,7 +198,9 @@ def fit(
     elif init_from is not None:
         init_meta = init_from_checkpoint(trainer, init_from)
         trainer.init_from = f"{pathlib.Path(init_from).absolute()} update {init_meta.get('update')}"
-    if not resume:
+    if resume:  # best saves of the updates this run redoes are not its history
+        ckpt.set_aside_best_after(run_dir / "checkpoints", start - 1)
+    else:
         discard_run(run_dir, init_from)
     claim_run_dir(run_dir, init_from)
     (run_dir / "config.json").write_text(json.dumps(cfg.to_dict(), indent=2))
@@ -271,7 +277,9 @@ def fit(
                 break
         done_before = start >= cfg.num_updates and (run_dir / "eval" / "test.json").exists()
         if final_eval and done_before:  # a finished run resumed: its table stands
-            test = json.loads((run_dir / "eval" / "test.json").read_text())
+            from policies.weights import read_json
+
+            test = read_json(run_dir / "eval" / "test.json")
         elif final_eval:
             test = _final_test(trainer, cfg, run_dir, eval_cache, log)
     finally:
@@ -320,33 +328,56 @@ def _stop_if_not_finite(update: int, metrics: dict, trainable) -> None:
         )
 
 
+# What a checkpoint must share with the config that resumes it: every setting that changes a parameter's shape
+# or what the weights mean (the frozen base; what the policy sees: pixels, proprio, the prompts' tokens; what it
+# outputs; the task it is validated and selected on). Checkpoint meta key -> the config key it holds (env.*: of
+# cfg.env_config()); a key an older checkpoint lacks is not compared (restore_latest still refuses other shapes).
+RUN_SETTINGS = {
+    "stage": "stage",  # PPO has a value head, GRPO none
+    "policy": "policy.name",
+    "policy_seed": "policy.seed",
+    "policy_overrides": "policy.overrides",
+    "pretrained": "policy.pretrained",
+    "tokenizer": "policy.tokenizer",
+    "random_weights": "policy.random_weights",
+    "max_prompt_len": "policy.max_prompt_len",
+    "chunk": "env.chunk",
+    "image_size": "env.image_size",
+    "render": "env.render",
+    "privileged_obs": "env.privileged_obs",  # the proprio vector's size
+    "instructions": "env.instructions",
+}
+
+
 def _run_settings(cfg) -> dict:
-    """What a checkpoint must share with the config that resumes it."""
     env = cfg.env_config()
-    return {
-        "stage": cfg.stage,
-        "policy": cfg.policy.name,
-        "policy_seed": cfg.policy.seed,
-        "policy_overrides": json.loads(json.dumps(cfg.policy.overrides)),
-        "pretrained": cfg.policy.pretrained,
-        "image_size": env.image_size,
-        "render": env.render,
-        "privileged_obs": env.privileged_obs,
-    }
+
+    def value(key):
+        section, _, name = key.rpartition(".")
+        owner = env if section == "env" else getattr(cfg, section) if section else cfg
+        return getattr(owner, name)
+
+    return {meta_key: json.loads(json.dumps(value(key))) for meta_key, key in RUN_SETTINGS.items()}
 
 
 def _check_resumable(cfg, trainer, meta: dict, run_dir) -> None:
+    """Refuses a checkpoint of other RUN_SETTINGS or (given the trainer) of another frozen base, naming them."""
     import numpy as np
 
     want = _run_settings(cfg)
-    differ = [f"{k}: checkpoint {meta[k]!r}, config {v!r}" for k, v in want.items() if k in meta and meta[k] != v]
-    have, saved = ckpt.fingerprint(trainer.frozen), meta.get("frozen_fingerprint")
-    if saved is not None and not np.isclose(saved, have, rtol=1e-5):
-        differ.append(f"frozen base fingerprint: checkpoint {saved:.6g}, config {have:.6g}")
+    differ = [
+        f"{RUN_SETTINGS[k]}: checkpoint {meta[k]!r}, config {v!r}"
+        for k, v in want.items()
+        if k in meta and meta[k] != v
+    ]
+    saved = meta.get("frozen_fingerprint")
+    if trainer is not None and saved is not None:
+        have = ckpt.fingerprint(trainer.frozen)
+        if not np.isclose(saved, have, rtol=1e-5):
+            differ.append(f"frozen base fingerprint: checkpoint {saved:.6g}, config {have:.6g}")
     if differ:
         raise ConfigError(
-            f"{run_dir}: its checkpoint belongs to another configuration ({'; '.join(differ)}): "
-            "resume with the same settings, or start over with --no-resume (the old run is moved aside)"
+            f"{run_dir}: its checkpoint belongs to another configuration ({'; '.join(differ)}): {ckpt.RESUME_HINT}"
         )
 
 

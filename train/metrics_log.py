@@ -61,7 +61,8 @@ class MetricsLog:
 
 def read_metrics(path) -> list[dict]:
     """The records of a metrics.jsonl (or a run folder); a torn line (a kill mid-write) is skipped with a
-    warning."""
+    warning. A whole JSON value that is not an object is no record of ours, nor a torn one: a ValueError naming
+    the line (the file is left as it is)."""
     path = pathlib.Path(path)
     if path.is_dir():
         path = path / "metrics.jsonl"
@@ -70,11 +71,18 @@ def read_metrics(path) -> list[dict]:
         if not line.strip():
             continue
         try:
-            records.append(json.loads(line))
+            record = json.loads(line)
         except json.JSONDecodeError:
             warnings.warn(
                 f"{path}:{number}: skipping a torn line (the run was killed mid-write)", RuntimeWarning, stacklevel=2
             )
+            continue
+        if not isinstance(record, dict):
+            raise ValueError(
+                f"{path}:{number}: holds a JSON {type(record).__name__}, not a record (a JSON object): "
+                "move the file aside or fix the line"
+            )
+        records.append(record)
     return records
 
 

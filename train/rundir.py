@@ -9,16 +9,20 @@ API:
                                                      <name>.old-<timestamp> (returned) and says so.
 Refused with one line (ConfigError): the filesystem root, the home folder, the working directory and
 its parents, a folder that holds the --init-from run, a file, a path under a file or in a folder that
-cannot be written, and a non-empty folder that is not a run.
+cannot be written, and a non-empty folder that is not a run. A run is a folder with the marker, or (made
+before the marker existed) with a checkpoints/ folder and a config.json of this trainer's layout: other
+tools write config.json and checkpoints/ too.
 """
 
 from __future__ import annotations
 
 import datetime
+import json
 import os
 import pathlib
 
-from train.config import ConfigError
+from train.config import ConfigError, is_config_tree
+from train.errors import cannot_write
 
 MARKER = ".mjx-cdpr-run"
 
@@ -36,8 +40,14 @@ def _protected(path: pathlib.Path) -> str | None:
 
 
 def _is_run(path: pathlib.Path) -> bool:
-    # Runs made before the marker existed hold a config.json and a checkpoints/ folder.
-    return (path / MARKER).exists() or ((path / "config.json").is_file() and (path / "checkpoints").is_dir())
+    if (path / MARKER).exists():
+        return True
+    if not ((path / "config.json").is_file() and (path / "checkpoints").is_dir()):
+        return False
+    try:  # a run made before the marker existed: its config.json is one this trainer wrote
+        return is_config_tree(json.loads((path / "config.json").read_text()))
+    except (OSError, ValueError):
+        return False
 
 
 def _check(run_dir, init_from) -> pathlib.Path:
@@ -60,11 +70,9 @@ def _check(run_dir, init_from) -> pathlib.Path:
 
 def _check_writable(path: pathlib.Path, name: str):
     """The run folder (or the nearest folder above it that exists) must be a folder this process can write."""
-    existing = next(p for p in (path, *path.parents) if p.exists())
-    if not existing.is_dir():
-        raise ConfigError(f"out_dir={name!r} cannot be created: {existing} is a file, not a folder")
-    if not os.access(existing, os.W_OK | os.X_OK):
-        raise ConfigError(f"out_dir={name!r} cannot be written: no write permission on {existing}")
+    why = cannot_write(path)
+    if why:
+        raise ConfigError(f"out_dir={name!r} {why}")
 
 
 def check_run_dir(run_dir, init_from=None) -> pathlib.Path:

@@ -186,7 +186,9 @@ class Validator:
         if progress:
             from tqdm import tqdm
 
-            bar = tqdm(total=ids.size, desc=f"eval {split}", unit="episode", leave=False)
+            # left in place when done: its closing newline puts what is printed next (the table) on a line of its
+            # own, in a log file too (a cleared bar leaves the cursor at the start of its line, and no newline)
+            bar = tqdm(total=ids.size, desc=f"eval {split}", unit="episode", leave=True)
         for start in range(0, ids.size, self.batch_size):
             idx = np.arange(start, start + self.batch_size) % ids.size  # last batch padded by wrapping around
             policy_key = jax.random.fold_in(jax.random.PRNGKey(seed), start)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import re
 import sys
 import time
 from collections.abc import Callable
@@ -70,8 +71,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--policies", type=_choices(POLICIES), help="policy configs")
     p.add_argument("--batch-sizes", type=_ints, help="policy/update batch sizes")
     p.add_argument("--decisions", type=_ints, help="decisions per timed call (scan length)")
-    p.add_argument("--out", type=Path, default=Path("bench/results"), help="output folder")
-    p.add_argument("--tag", default="", help="suffix for the output file names")
+    p.add_argument("--out", default="bench/results", help="output folder")
+    p.add_argument("--tag", default="", help="suffix for the output file names (letters, digits, '.', '_', '-')")
     p.add_argument(
         "--combine",
         type=Path,
@@ -90,8 +91,17 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
 
 def _check_inputs(args) -> None:
     """The bad inputs that would otherwise surface only inside a part (after minutes of other parts)."""
-    if args.out.exists() and not args.out.is_dir():
-        raise SystemExit(f"error: --out {args.out}: is a file, not a folder")
+    from train.errors import cannot_write, path_option
+
+    try:
+        args.out = path_option("--out", args.out)
+    except ValueError as err:
+        raise SystemExit(f"error: {err}") from None
+    why = cannot_write(args.out)
+    if why:
+        raise SystemExit(f"error: --out {args.out} {why}")
+    if args.tag and not re.fullmatch(r"[\w.-]+", args.tag, re.ASCII):
+        raise SystemExit(f"error: --tag {args.tag!r} is invalid: must be letters, digits, '.', '_' or '-' (no '/')")
     for path in args.combine or ():
         if not path.is_file():
             raise SystemExit(f"error: --combine {path}: no such file (give result .json files of mjx-cdpr-bench)")
