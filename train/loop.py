@@ -349,9 +349,11 @@ RUN_SETTINGS = {
     "max_prompt_len": "policy.max_prompt_len",
     "chunk": "env.chunk",
     "image_size": "env.image_size",
+    "views": "env.views",  # the cameras the weights learned to read
     "render": "env.render",
     "privileged_obs": "env.privileged_obs",  # the proprio vector's size
     "instructions": "env.instructions",
+    "critic": "ppo.critic",  # the value head's inputs
 }
 
 
