@@ -50,7 +50,7 @@ r = Results(Path('$out'), 'gpu', 'matmul'); bench_matmul(r, default_sizes(True))
     git log -1 --format=%H 2>/dev/null | tee -a "$out/gpu.txt"
     parts=${BENCH_PARTS:-matmul,baseline,iteration}
     configs=${BENCH_CONFIGS:-bench/configs/gpu-2026-12-13.yaml,gpu,gpu_grpo}
-    python3 -m train.bench --parts "$parts" --iteration-configs "$configs" --image-sizes 64 --out "$out" \
+    python3 -m train.cli.bench --parts "$parts" --iteration-configs "$configs" --image-sizes 64 --out "$out" \
       --tag "${BENCH_TAG:-iteration}" \
       2>&1 | grep -v "Warp CUDA\|absl" | tee "$out/bench.log"
     tar cJf "$out/warp-cache.tar.xz" -C /root/.cache warp 2>/dev/null
@@ -66,7 +66,7 @@ r = Results(Path('$out'), 'gpu', 'matmul'); bench_matmul(r, default_sizes(True))
       read -r -a more <<< "${!var:-}"
       extra+=("${more[@]}")
       start=$(date +%s)
-      timeout "$limit" python3 -m train.cli "$name" "out_dir=/tmp/runs/$name" log.progress=false "${extra[@]}" \
+      timeout "$limit" python3 -m train.cli.train "$name" "out_dir=/tmp/runs/$name" log.progress=false "${extra[@]}" \
         2>&1 | grep -v "Warp CUDA\|absl\|read only" | tee -a "$out/$step.log"
       echo "[gpu_session] $name: $(( $(date +%s) - start )) s wall" | tee -a "$out/$step.log"
       limit=$(( limit - ($(date +%s) - start) ))

@@ -16,7 +16,7 @@ devices=${DEVICES:-$($py -c "from train.bench.iteration import device_counts; pr
 echo "[multi_gpu] $total device(s); scaling over $devices; results to $out"
 
 # Weak scaling: WORLDS_PER_GPU worlds per device of the training config's iteration.
-$py -m train.bench --parts matmul,iteration --devices "$devices" --iteration-configs "$config" \
+$py -m train.cli.bench --parts matmul,iteration --devices "$devices" --iteration-configs "$config" \
     "env.num_worlds=$per_gpu" --out "$out" --tag "scaling"
 
 # Strong scaling of one run: the global batch of the largest device count, on every device count.
@@ -25,7 +25,7 @@ worlds=$((per_gpu * largest))
 runs=()
 for d in ${devices//,/ }; do
     run=runs/scaling/${d}gpu
-    $py -m train.cli "$config" num_updates="$updates" env.num_worlds="$worlds" mesh.devices="$d" \
+    $py -m train.cli.train "$config" num_updates="$updates" env.num_worlds="$worlds" mesh.devices="$d" \
         checkpoint.every="$updates" log.progress=false --out "$run" --no-resume --no-eval
     runs+=("$run")
     mkdir -p "$out/scaling-curves"
@@ -33,4 +33,4 @@ for d in ${devices//,/ }; do
 done
 # Float tolerance: reduction order differs with the device count, and contacts amplify it (2 forced CPU
 # devices, CPU config: policy and value loss within 0.6% after one update).
-$py -m train.metrics_log "${runs[@]}" --rtol 1e-2 --atol 1e-4 | tee "$out/scaling-curves/comparison.txt"
+$py -m train.cli.curves "${runs[@]}" --rtol 1e-2 --atol 1e-4 | tee "$out/scaling-curves/comparison.txt"

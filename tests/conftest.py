@@ -13,10 +13,9 @@ jax.config.update("jax_persistent_cache_min_compile_time_secs", 2.0)
 
 
 # --- metrics.jsonl records of two runs that must agree (resume, kill/restart): everything but the timings ---
-TIMING_KEYS = ("sps", "update_time", "wall_time")
-
-
 def untimed(record: dict) -> dict:
+    from train.run.metrics import TIMING_KEYS
+
     return {k: v for k, v in record.items() if k not in TIMING_KEYS}
 
 
@@ -88,7 +87,7 @@ TRAIN_ENV_FACTORY = _train_env_factory()
 
 def train_test_config(out_dir, **sections):
     """A tiny real-env / tiny-policy TrainConfig (impl="jax", render=False); `sections` override keys."""
-    from train.config import TrainConfig, _merge
+    from train.run.config import TrainConfig, _merge
 
     tree = {
         "stage": "ppo",
@@ -123,7 +122,7 @@ def train_test_config(out_dir, **sections):
 @pytest.fixture(scope="session")
 def ppo_run(tmp_path_factory):
     """4 PPO updates on 8 worlds over all 4 forced CPU devices, checkpoint every update, then the test table."""
-    from train.loop import fit
+    from train.run.loop import fit
 
     cfg = train_test_config(tmp_path_factory.mktemp("ppo_run") / "run")
     result = fit(cfg, resume=False, quiet=True, base_env_factory=TRAIN_ENV_FACTORY)

@@ -62,7 +62,7 @@ def main(argv=None):
     cache_every_compile()
     if args.save_delay > 0:
         hold_saves(args.save_delay)
-    from train.loop import fit
+    from train.run.loop import fit
 
     fit(soak_config(args.run_dir), resume=True, quiet=True, base_env_factory=PointMassEnv, final_eval=False)
     print("soak: done", flush=True)

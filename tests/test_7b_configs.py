@@ -15,8 +15,8 @@ from policies import OpenVLAOFT, build_word_tokenizer, get_config, prompts
 from policies.init import init_rules, leaf_specs, random_init, random_state
 from policies.lora import LoRALinear, LoRAParam
 from policies.model import HEAD_MODULES
-from train.config import ConfigError, load_config
-from train.trainer import policy_config, policy_tokenizer
+from train.run.config import ConfigError, load_config
+from train.run.trainer import policy_config, policy_tokenizer
 
 CONFIGS = ("gpu_7b", "gpu_7b_grpo")
 PAPER_TRAINABLE = 309e6  # LoRA + action head + value head + log-std (openvla-oft.md section 5)
@@ -135,7 +135,7 @@ def test_random_weights_run_uses_the_fast_init_and_says_so(tmp_path, capsys, mon
     from conftest import train_test_config
 
     import policies
-    from train.trainer import build_policy
+    from train.run.trainer import build_policy
 
     calls = []
 

@@ -9,12 +9,12 @@ import pathlib
 
 import pytest
 
-from train import export
-from train.bench import main as bench_main
-from train.cli import main as train_main
-from train.config import load_config
-from train.evaluate import main as eval_main
-from train.rundir import MARKER
+from train.cli.bench import main as bench_main
+from train.cli.eval import main as eval_main
+from train.cli.export import main as export_main
+from train.cli.train import main as train_main
+from train.run.config import load_config
+from train.run.rundir import MARKER
 
 # Fast to refuse: the pure-JAX physics and eight worlds.
 SMALL = ["env.impl=jax", "env.num_worlds=8", "decisions_per_update=4", "ppo.minibatches=2"]
@@ -131,12 +131,12 @@ def _cases(tmp: pathlib.Path) -> dict:
             ["tables/eval/test.json: not valid JSON"],
         ),
         "export --out under a file": (
-            export.main,
+            export_main,
             ["--run", str(run), "--out", str(tmp / "a_file" / "export")],
             [f"--out {tmp / 'a_file' / 'export'} cannot be created", "a_file is a file, not a folder"],
         ),
         "export config.json not JSON": (
-            export.main,
+            export_main,
             ["--run", str(broken), "--out", str(tmp / "export")],
             ["broken_config/config.json: not valid JSON"],
         ),

@@ -4,8 +4,8 @@ import json
 
 import pytest
 
-from train.bench import cli as bench
 from train.bench.results import Results
+from train.cli import bench
 
 
 @pytest.mark.parametrize(

@@ -10,13 +10,13 @@ import sys
 import jax.numpy as jnp
 import pytest
 
-from train import checkpoint as ckpt
-from train.bench import main as bench_main
-from train.cli import main as train_main
-from train.cli import parse_args
-from train.config import load_config
-from train.evaluate import main as eval_main
-from train.evaluate import parse_args as eval_parse_args
+from train.cli.bench import main as bench_main
+from train.cli.eval import main as eval_main
+from train.cli.eval import parse_args as eval_parse_args
+from train.cli.train import main as train_main
+from train.cli.train import parse_args
+from train.run import checkpoint as ckpt
+from train.run.config import load_config
 
 TINY = "policy.overrides={llm: {layers: 1}, dino: {depth: 2}, siglip: {depth: 2}}"
 SMALL_RUN = ["env.impl=jax", "env.num_worlds=8", "decisions_per_update=4", "ppo.minibatches=2", TINY]
@@ -139,7 +139,7 @@ def snapshot(tmp_path_factory):
     from test_policy_import import write_snapshot
 
     from policies import OpenVLAOFT
-    from train.trainer import policy_config
+    from train.run.trainer import policy_config
 
     cfg = load_config("cpu", SMALL_RUN)
     pcfg = policy_config(cfg, cfg.env_config(), value_head=True)
@@ -208,7 +208,7 @@ def _fresh_process(cwd, module, *args):
 
 def test_train_errors_are_one_line_in_a_fresh_process_and_debug_shows_the_traceback(tmp_path):
     def cli(*args):
-        return _fresh_process(tmp_path, "train.cli", *args)
+        return _fresh_process(tmp_path, "train.cli.train", *args)
 
     rc, lines, err = cli("cpu", "out_dir=r", "env.render=3")
     assert rc == 1 and lines == ["error: config env: EnvConfig.render=3 is invalid: must be a bool"], err
@@ -302,11 +302,11 @@ def test_bench_combine_bad_files(tmp_path):
 
 
 def test_bench_errors_are_one_line_in_a_fresh_process(tmp_path):
-    rc, lines, err = _fresh_process(tmp_path, "train.bench", "--combine", "missing.json")
+    rc, lines, err = _fresh_process(tmp_path, "train.cli.bench", "--combine", "missing.json")
     assert rc == 1 and len(lines) == 1 and "missing.json: no such file" in lines[0], err
 
 
 def test_eval_errors_are_one_line_in_a_fresh_process(tmp_path):
-    rc, lines, err = _fresh_process(tmp_path, "train.evaluate", "--run", "missing")
+    rc, lines, err = _fresh_process(tmp_path, "train.cli.eval", "--run", "missing")
     assert rc == 1 and lines == ["error: --run missing: no config.json (not a mjx-cdpr-train run directory)"], err
     assert list(tmp_path.iterdir()) == []  # nothing written in the working directory (no missing/eval/)

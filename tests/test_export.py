@@ -22,9 +22,10 @@ from safetensors.numpy import load_file
 from train_pointmass import PointMassEnv
 
 from policies.weights import checkpoint_entries, expected_shapes
-from train import export
-from train.config import TrainConfig
-from train.trainer import build_policy
+from train.cli.export import main as export_main
+from train.run import export
+from train.run.config import TrainConfig
+from train.run.trainer import build_policy
 
 torch = pytest.importorskip("torch")
 from test_policy_parity import TorchOFT, rel_err  # noqa: E402  (the PyTorch reference composition)
@@ -47,7 +48,7 @@ class _PointMass(PointMassEnv):
 @pytest.fixture(scope="module")
 def run(tmp_path_factory):
     """One PPO update of the tiny policy on the point-mass env; a large lr so LoRA and heads move visibly."""
-    from train.loop import fit
+    from train.run.loop import fit
 
     cfg = train_test_config(tmp_path_factory.mktemp("export_run") / "run", num_updates=1, ppo={"lr": 1e-2})
     fit(cfg, resume=False, quiet=True, final_eval=False, base_env_factory=_PointMass)
@@ -57,7 +58,7 @@ def run(tmp_path_factory):
 @pytest.fixture(scope="module")
 def trained(run):
     """(model, agent, params, policy config) of the run's checkpoint, as mjx-cdpr-eval builds them."""
-    from train.checkpoint import load_params, unflat_params
+    from train.run.checkpoint import load_params, unflat_params
 
     agent, trainable, frozen, pcfg = build_policy(run, run.env_config(), value_head=True)
     flat, _ = load_params(os.path.join(run.out_dir, "checkpoints"), prefer="latest")
@@ -68,7 +69,7 @@ def trained(run):
 @pytest.fixture(scope="module")
 def exported(run, tmp_path_factory):
     out = tmp_path_factory.mktemp("exports") / "oft"
-    export.main(["--run", run.out_dir, "--checkpoint", "latest", "--out", str(out), "--max-shard-size", "100kB"])
+    export_main(["--run", run.out_dir, "--checkpoint", "latest", "--out", str(out), "--max-shard-size", "100kB"])
     return out
 
 
@@ -250,7 +251,7 @@ def test_torch_reference_reads_the_export_to_the_flax_actions(exported, trained,
 def _cli_error(capsys, argv):
     """The export's one-line error: SystemExit with it as the message (exit status 1, printed to stderr)."""
     with pytest.raises(SystemExit) as stop:
-        export.main(argv)
+        export_main(argv)
     err = stop.value.code
     assert isinstance(err, str) and err.startswith("mjx-cdpr-export: error: ") and "\n" not in err, err
     return err

@@ -12,8 +12,8 @@ import subprocess
 
 import pytest
 
-from train import cli
-from train.config import ConfigError
+from train.cli import train as cli
+from train.run.config import ConfigError
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 MAKE = shutil.which("make")

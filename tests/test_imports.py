@@ -1,6 +1,6 @@
 """The package's import graph, read from the source (ast; imports inside functions count too): no cycle
 between modules, and the layers point one way: mjx_cdpr (the env) imports neither policies nor train, and
-policies does not import train."""
+policies does not import train; inside train, each room imports only the rooms below it (TRAIN_ROOMS)."""
 
 import ast
 import pathlib
@@ -9,6 +9,8 @@ ROOT = pathlib.Path(__file__).resolve().parent.parent
 PACKAGES = ("mjx_cdpr", "policies", "train")
 # package -> the packages it must never import
 FORBIDDEN = {"mjx_cdpr": ("policies", "train"), "policies": ("train",)}
+# train's rooms from the ground up: the algorithms, evaluation, a run, the benchmark, the command lines
+TRAIN_ROOMS = ("train.algos", "train.eval", "train.run", "train.bench", "train.cli")
 
 
 def module_name(path: pathlib.Path) -> str:
@@ -82,9 +84,9 @@ def find_cycle(graph: dict[str, set[str]]) -> list[str] | None:
 
 def test_the_graph_sees_the_package():
     graph = import_graph()
-    assert {"mjx_cdpr.env", "mjx_cdpr.cables", "policies.model", "train.loop", "train.bench.cli"} <= set(graph)
+    assert {"mjx_cdpr.env", "mjx_cdpr.cables", "policies.model", "train.run.loop", "train.cli.bench"} <= set(graph)
     # imports inside functions count: the package's lazy env import and trainer.build_policy's policies import
-    assert "mjx_cdpr.env" in graph["mjx_cdpr"] and "policies" in graph["train.trainer"]
+    assert "mjx_cdpr.env" in graph["mjx_cdpr"] and "policies" in graph["train.run.trainer"]
     assert "mjx_cdpr.cables" in graph["mjx_cdpr.robot"]
 
 
@@ -101,6 +103,26 @@ def test_layers_point_one_way():
         if target.split(".")[0] in FORBIDDEN.get(name.split(".")[0], ())
     ]
     assert not bad, "; ".join(bad)
+
+
+def room_of(module: str) -> str | None:
+    return next((room for room in TRAIN_ROOMS if module == room or module.startswith(room + ".")), None)
+
+
+def test_every_train_module_is_in_a_room():
+    loose = [name for name in import_graph() if name.startswith("train.") and room_of(name) is None]
+    assert not loose, loose
+
+
+def test_train_rooms_point_down():
+    up = [
+        f"{name} imports {target}"
+        for name, targets in import_graph().items()
+        if room_of(name)
+        for target in sorted(targets)
+        if room_of(target) and TRAIN_ROOMS.index(room_of(target)) > TRAIN_ROOMS.index(room_of(name))
+    ]
+    assert not up, "; ".join(up)
 
 
 def test_find_cycle_reports_the_cycle():

@@ -12,7 +12,7 @@ import pytest
 
 from mjx_cdpr import EnvConfig
 from mjx_cdpr.rendering import _cuda_driver_loads
-from train.validator import EPISODE_FIELDS, Validator
+from train.eval.validator import EPISODE_FIELDS, Validator
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 
@@ -29,7 +29,7 @@ def test_reading_checkpoints_prints_no_orbax_notices(tmp_path):
     in a fresh process: absl's handler is installed there as in the CLIs, so its warnings would reach stderr."""
     code = f"""
 import jax.numpy as jnp
-from train import checkpoint as ckpt
+from train.run import checkpoint as ckpt
 saver = ckpt.Checkpointer({str(tmp_path / "checkpoints")!r}, keep=2)
 saver.save(3, {{"w": jnp.ones(2)}}, (), {{"update": 3}}, val_success=0.5)
 saver.close()

@@ -2,7 +2,7 @@
 checkpoints (an unreadable newest step cannot block later saves; a checkpoint of other settings is refused),
 metrics.jsonl (never emptied, a torn last line skipped, TensorBoard not re-logged) and the NaN stop.
 
-The CLI runs in a fresh process (`python -m train.cli`) where the behaviour is the CLI's: those runs fail
+The CLI runs in a fresh process (`python -m train.cli.train`) where the behaviour is the CLI's: those runs fail
 before anything is built, or (the policy.seed refusal) before anything is compiled. Training itself runs
 in-process on the pure-JAX stand-in env (tests/train_pointmass.py), with one compiled Trainer shared by
 the tests of this file; its config is the shipped `cpu` config plus OVERRIDES, so the CLI can resume it."""
@@ -21,12 +21,12 @@ import jax.numpy as jnp
 import pytest
 from train_pointmass import PointMassEnv
 
-from train import checkpoint as ckpt
-from train.cli import main
-from train.config import ConfigError, load_config
-from train.loop import NonFiniteError, _stop_if_not_finite, fit
-from train.metrics_log import read_metrics
-from train.rundir import MARKER, check_run_dir, discard_run
+from train.cli.train import main
+from train.run import checkpoint as ckpt
+from train.run.config import ConfigError, load_config
+from train.run.loop import NonFiniteError, _stop_if_not_finite, fit
+from train.run.metrics import read_metrics
+from train.run.rundir import MARKER, check_run_dir, discard_run
 
 OVERRIDES = [
     "env.impl=jax",
@@ -48,7 +48,7 @@ def _cfg(run_dir, num_updates=2, extra=()):
 
 @pytest.fixture(scope="module")
 def trainer(tmp_path_factory):
-    from train.trainer import Trainer
+    from train.run.trainer import Trainer
 
     return Trainer(_cfg(tmp_path_factory.mktemp("unused")), base_env_factory=PointMassEnv)
 
@@ -61,7 +61,7 @@ def _fit(trainer, run_dir, num_updates=2, **kw):
 def _cli(*args, cwd, env=None):
     """`mjx-cdpr-train ARGS` in a fresh process: (exit code, stdout, stderr)."""
     out = subprocess.run(
-        [sys.executable, "-m", "train.cli", *args],
+        [sys.executable, "-m", "train.cli.train", *args],
         cwd=cwd,
         env={**os.environ, **(env or {})},
         capture_output=True,
@@ -307,10 +307,10 @@ def test_a_restarted_run_keeps_no_best_of_the_updates_it_redoes(trainer, tmp_pat
     but orbax dropped their best/ saves (steps at or below the old best's) with at most a warning: the final table,
     `--checkpoint best` and --init-from then used the best of the run before. The old best saves are moved to
     checkpoints/superseded/ and the new ones land."""
-    import train.loop
+    import train.run.loop
 
     scores = iter([0.9, 0.1, 0.2, 0.3])  # the first run's update 0 scores above all of the second run's
-    monkeypatch.setattr(train.loop, "validate", lambda trainer, cache: {"val_success": next(scores)})
+    monkeypatch.setattr(train.run.loop, "validate", lambda trainer, cache: {"val_success": next(scores)})
     run = tmp_path / "run"
     cfg = _cfg(run, 2, ["eval.every=1"])
     fit(cfg, quiet=True, trainer=trainer, final_eval=False)
@@ -442,11 +442,11 @@ def test_nan_parameters_stop_the_run_before_a_checkpoint(trainer, tmp_path, monk
 
 def test_nan_stop_is_one_line_from_the_cli(trainer, tmp_path, monkeypatch):
     """main() -> fit -> NonFiniteError: `error: update 1: ...` and exit, no traceback (fit runs on the stand-in)."""
-    import train.loop
+    import train.run.loop
 
-    real_fit = train.loop.fit
+    real_fit = train.run.loop.fit
     _nan_at(trainer, monkeypatch, bad_update=0)
-    monkeypatch.setattr(train.loop, "fit", lambda cfg, **kw: real_fit(cfg, **dict(kw, trainer=trainer)))
+    monkeypatch.setattr(train.run.loop, "fit", lambda cfg, **kw: real_fit(cfg, **dict(kw, trainer=trainer)))
     with pytest.raises(SystemExit) as err:
         main(["cpu", *OVERRIDES, "num_updates=2", f"out_dir={tmp_path / 'run'}", "--no-eval"])
     assert str(err.value).startswith("error: update 0: non-finite values") and "\n" not in str(err.value)

@@ -21,8 +21,8 @@ import pytest
 from conftest import assert_records_match
 from soak_train import NUM_UPDATES
 
-from train.checkpoint import load_params
-from train.metrics_log import read_metrics
+from train.run.checkpoint import load_params
+from train.run.metrics import read_metrics
 
 pytestmark = pytest.mark.slow
 

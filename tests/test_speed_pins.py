@@ -10,10 +10,10 @@ from train_pointmass import PointMassEnv
 from mjx_cdpr.batched import BatchedEnv
 from policies import get_config
 from policies.flops import forward_flops_per_sample
-from train import grpo as grpo_lib
-from train.config import load_config
-from train.rollout import rollout, world_keys
-from train.trainer import build_policy, policy_config
+from train.algos import grpo as grpo_lib
+from train.algos.rollout import rollout, world_keys
+from train.run.config import load_config
+from train.run.trainer import build_policy, policy_config
 
 
 def test_small_policy_is_bf16_and_about_a_gigaflop_per_decision():

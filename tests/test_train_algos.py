@@ -7,8 +7,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from train import gae, grpo, ppo
-from train.config import (
+from train.algos import gae, grpo, ppo
+from train.run.config import (
     CONFIG_DIR,
     ConfigError,
     GRPOSection,
@@ -143,7 +143,7 @@ def test_bad_config_values_fail_fast():
 
 
 def test_gradient_accumulation_equals_the_full_batch_gradient():
-    from train.update import accumulated_grads
+    from train.algos.update import accumulated_grads
 
     w = {"a": jnp.array([0.5, -1.0]), "b": jnp.array(2.0)}
     batch = {"x": jnp.arange(8.0).reshape(4, 2), "y": jnp.array([1.0, -2.0, 0.5, 3.0])}
@@ -161,7 +161,7 @@ def test_gradient_accumulation_equals_the_full_batch_gradient():
 
 def test_value_gradients_do_not_shrink_the_policy_step():
     """Policy and value-head gradients are clipped by their own norms (make_optimizer)."""
-    from train.update import make_optimizer
+    from train.algos.update import make_optimizer
 
     params = {"action_head": jnp.ones(3), "value_head": jnp.ones(2)}
     opt = make_optimizer(1e-2, max_grad_norm=1.0, value_lr=1e-2)
@@ -183,7 +183,7 @@ def test_value_gradients_do_not_shrink_the_policy_step():
 
 def test_truncation_bootstrap_can_be_turned_off():
     """ppo.bootstrap_truncation=false: a truncated step's return stops there, like a termination."""
-    from train.rollout import Transition
+    from train.algos.rollout import Transition
 
     T, B = 3, 1
     ones = jnp.ones((T, B))
@@ -226,7 +226,7 @@ def _decisions_per_update(cfg) -> int:
     """The update's samples as the Trainer counts them (GRPO episode mode: the episode length)."""
     from types import SimpleNamespace
 
-    from train.trainer import Trainer
+    from train.run.trainer import Trainer
 
     view = SimpleNamespace(cfg=cfg, env_cfg=cfg.env_config(), is_grpo=cfg.stage == "grpo")
     return cfg.num_worlds * Trainer.decisions_per_update.fget(view)
@@ -255,7 +255,7 @@ def _gpu_plan():
     """The stages a bare `mjx-cdpr-train` runs on a GPU machine."""
     from unittest import mock
 
-    from train import cli
+    from train.cli import train as cli
 
     with mock.patch.object(cli.jax, "devices", lambda: [mock.Mock(platform="gpu")]):
         return cli.default_plan()
@@ -270,8 +270,8 @@ def test_shipped_grpo_configs_continue_from_their_ppo_config(ppo_name, grpo_name
     """`--init-from` the PPO run must pass: same frozen base and settings (the resume check's keys), and every
     parameter the GRPO model trains exists in the PPO checkpoint with the same shape."""
     from policies.weights import expected_shapes
-    from train.loop import _run_settings
-    from train.trainer import policy_config
+    from train.run.loop import _run_settings
+    from train.run.trainer import policy_config
 
     ppo_cfg, grpo_cfg = load_config(ppo_name), load_config(grpo_name)
     assert (ppo_cfg.stage, grpo_cfg.stage) == ("ppo", "grpo")
@@ -318,7 +318,7 @@ def test_episode_trace_reports_each_episode_across_auto_resets():
     ended, not to the one the auto-reset began (its start distance is the next episode's)."""
     from types import SimpleNamespace
 
-    from train.rollout import EpisodeTrace
+    from train.algos.rollout import EpisodeTrace
 
     def state(done, reward, distance, closest, start):
         return SimpleNamespace(
@@ -343,7 +343,7 @@ def test_training_options_size_the_policy_and_the_camera_reaches_the_towers():
     """ppo.critic=privileged and ppo.aux_coef add the critic input and the auxiliary head; the towers take
     the camera's resolution (no silent resize), and a different explicit tower size is refused in one line."""
     from mjx_cdpr.config import CRITIC_OBS_DIM, TARGET_OFFSET_DIM
-    from train.trainer import policy_config
+    from train.run.trainer import policy_config
 
     cfg = load_config("cpu_pixels_objects")
     pcfg = policy_config(cfg, cfg.env_config(), value_head=True)

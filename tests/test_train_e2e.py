@@ -11,13 +11,13 @@ import pytest
 from conftest import assert_records_match, train_test_config
 from train_pointmass import PointMassEnv
 
-from train import checkpoint as ckpt
-from train.cli import main
-from train.config import ConfigError
-from train.loop import fit, init_from_checkpoint
-from train.metrics_log import curve_mismatches, largest_differences, read_metrics
-from train.metrics_log import main as metrics_log_main
-from train.sharding import make_mesh
+from train.cli.curves import main as metrics_log_main
+from train.cli.train import main
+from train.run import checkpoint as ckpt
+from train.run.config import ConfigError
+from train.run.loop import fit, init_from_checkpoint
+from train.run.metrics import curve_mismatches, largest_differences, read_metrics
+from train.run.sharding import make_mesh
 
 
 class _OneDirection(PointMassEnv):
@@ -166,7 +166,7 @@ def test_one_and_four_devices_give_the_same_learning_curve(tmp_path):
     update after update, and the same parameters at the end. On the pure-JAX stand-in env (three more
     compiles of the real env would dominate the suite's time on 2 CPU cores; the shared real-env run
     already uses the 4-device mesh)."""
-    from train.trainer import Trainer
+    from train.run.trainer import Trainer
 
     runs = {}
     for name, n, fsdp in (("1 device", 1, False), ("4 devices", 4, False), ("4 devices, fsdp", 4, True)):
@@ -201,7 +201,7 @@ def test_trainer_trains_the_pretrained_snapshot(tmp_path):
 
     from policies import OpenVLAOFT
     from policies.weights import export_state_dict
-    from train.trainer import Trainer, policy_config
+    from train.run.trainer import Trainer, policy_config
 
     plain = train_test_config(tmp_path / "run", num_updates=1)
     pcfg = policy_config(plain, plain.env_config(), value_head=True)
@@ -225,7 +225,7 @@ def test_trainer_trains_the_pretrained_snapshot(tmp_path):
 
 
 def test_policy_folders_fail_fast(tmp_path):
-    from train.trainer import Trainer
+    from train.run.trainer import Trainer
 
     with pytest.raises(ConfigError, match="policy.pretrained"):
         train_test_config(tmp_path / "run", policy={"pretrained": str(tmp_path / "no-such-snapshot")})
@@ -256,7 +256,7 @@ def test_curve_comparison_flags_a_differing_run(tmp_path):
 
 
 def test_grpo_continues_from_the_ppo_checkpoint(ppo_run, tmp_path):
-    from train.trainer import Trainer
+    from train.run.trainer import Trainer
 
     """Loads the real-env PPO checkpoint into a GRPO trainer (stand-in env for the GRPO update itself)."""
     cfg = train_test_config(tmp_path / "grpo", stage="grpo", num_updates=1, grpo={"mode": "step"})

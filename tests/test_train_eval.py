@@ -5,21 +5,22 @@ import pathlib
 
 from conftest import TRAIN_ENV_FACTORY, train_test_config
 
-from train.evaluate import evaluate_run
-from train.evaluate import main as eval_main
+from train.cli.eval import main as eval_main
+from train.eval.evaluate import evaluate_run
+from train.run.metrics import read_metrics
 
 COUNTS = dict(directions=4, per_object=1, batch_size=12)  # 4 x 4 + 8 x 1 = 24 episodes, two batches
 
 
 def test_validator_counts_oracle_and_random(ppo_run, tmp_path):
     cfg = train_test_config(tmp_path / "unused")
-    metrics = pathlib.Path(ppo_run["run_dir"]) / "metrics.jsonl"
+    records = read_metrics(ppo_run["run_dir"])
     oracle = evaluate_run(
         cfg,
         None,
         tmp_path / "oracle",
         policy_kind="oracle",
-        metrics_path=metrics,
+        records=records,
         base_env_factory=TRAIN_ENV_FACTORY,
         **COUNTS,
     )
@@ -92,7 +93,7 @@ def test_validator_videos_of_the_learned_policy(ppo_run, tmp_path):
     import imageio.v2 as imageio
 
     from mjx_cdpr import video
-    from train.evaluate import write_videos
+    from train.eval.evaluate import write_videos
 
     trainer = ppo_run["trainer"]
     env_cfg = trainer.env_cfg.replace(image_size=24, episode_decisions=1)
@@ -123,8 +124,8 @@ def test_table1_from_a_ppo_run_and_its_grpo_continuation(ppo_run, tmp_path):
     Table 1 whose sources name each checkpoint and what GRPO started from."""
     from train_pointmass import PointMassEnv
 
-    from train.evaluate import write_table1
-    from train.loop import fit
+    from train.eval.evaluate import write_table1
+    from train.run.loop import fit
 
     cfg = train_test_config(tmp_path / "grpo", stage="grpo", num_updates=1, grpo={"mode": "step"})
     grpo = fit(cfg, resume=False, quiet=True, init_from=ppo_run["run_dir"], base_env_factory=PointMassEnv)

@@ -8,8 +8,8 @@ import pytest
 
 from mjx_cdpr import EnvConfig, tasks
 from mjx_cdpr.batched import BatchedEnv
-from train import report
-from train.validator import Validator, oracle_actions, summarize, summarize_episodes, wilson_interval
+from train.eval import report
+from train.eval.validator import Validator, oracle_actions, summarize, summarize_episodes, wilson_interval
 
 N = 16
 
@@ -135,7 +135,7 @@ def test_going_to_the_wrong_object_shows_in_the_nearest_object_counts(scripted_v
 
 def test_pushed_metric_counts_only_objects_other_than_the_target():
     """The push measure on known end states: the target's own displacement does not count."""
-    from train.validator import _end_metrics
+    from train.eval.validator import _end_metrics
 
     cfg = EnvConfig(impl="jax", render=False)
     ids = jnp.array([[0, 3, -1]])
@@ -213,7 +213,7 @@ def test_runs_outside_the_paper_setting_never_stand_beside_its_numbers():
 
 @pytest.fixture(scope="module")
 def baselines(state_env):
-    from train.validator import baseline_reports
+    from train.eval.validator import baseline_reports
 
     cfg = state_env.replace(episode_decisions=4)
     return baseline_reports(cfg, "test", directions=2, per_object=2, seed=7, batch_size=N)
@@ -250,7 +250,7 @@ def test_sampled_actions_differ_from_the_mean_and_repeat_with_the_key():
     """--actions sampled: the learned policy's samples (reproducible for a key), beside the deterministic mean."""
     from types import SimpleNamespace
 
-    from train.validator import learned_policy
+    from train.eval.validator import learned_policy
 
     mean = jnp.full((3, 8, 5), 0.3)
     agent = SimpleNamespace(

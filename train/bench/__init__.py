@@ -8,11 +8,6 @@ beside the sequential C-MuJoCo stack the paper used, measured in one run.
 Writes `bench/results/<device>-<date>.json` and `.md`; the JSON is rewritten after every figure,
 so a run that dies keeps what it measured. Compile time is reported apart from run time.
 Parts: matmul.py (the bf16 rate MFU divides by), baseline.py (sequential C MuJoCo), sim.py (physics,
-rendering), policy.py (forward, gradient updates), iteration.py (the training iteration and its split).
+rendering), policy.py (forward, gradient updates), iteration.py (the training iteration and its split);
+suite.py runs the chosen ones in order. The command line is train/cli/bench.py.
 """
-
-
-def main(argv=None) -> int:
-    from train.bench.cli import main as cli_main
-
-    return cli_main(argv)

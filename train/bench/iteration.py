@@ -51,8 +51,8 @@ def _sub_programs(trainer) -> dict:
     import jax
     import jax.numpy as jnp
 
-    from train import ppo as ppo_lib
-    from train.rollout import Transition, policy_obs
+    from train.algos import ppo as ppo_lib
+    from train.algos.rollout import Transition, policy_obs
 
     env, agent, cfg = trainer.env, trainer.agent, trainer.cfg
     params = (trainer.trainable, trainer.frozen)
@@ -85,7 +85,7 @@ def _sub_programs(trainer) -> dict:
     zeros = jnp.zeros((t, n))
     actions = jnp.broadcast_to(action, (t,) + action.shape)
     if trainer.is_grpo:
-        from train import grpo as grpo_lib
+        from train.algos import grpo as grpo_lib
 
         k = group if cfg.grpo.mode == "step" else 1
         batch = {
@@ -132,9 +132,9 @@ def compose(split: dict, decisions: int) -> dict:
 
 def bench_iteration(res: Results, sizes: Sizes, matmul_rate: float | None, configs, overrides=()) -> None:
     from policies.flops import forward_flops
-    from train.config import load_config
-    from train.sharding import make_mesh
-    from train.trainer import Trainer
+    from train.run.config import load_config
+    from train.run.sharding import make_mesh
+    from train.run.trainer import Trainer
 
     for name in configs:
         for devices in sizes.device_counts:

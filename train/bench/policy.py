@@ -57,7 +57,7 @@ def bench_policy(res: Results, sizes: Sizes, matmul_rate: float | None) -> None:
 
 
 def _train_config(policy: str, num_worlds: int, image_size: int, stage: str = "ppo", extra=()):
-    from train.config import load_config
+    from train.run.config import load_config
 
     overrides = [
         f"env.num_worlds={num_worlds}",
@@ -104,10 +104,10 @@ def bench_update(res: Results, sizes: Sizes, matmul_rate: float | None) -> None:
 
     from policies.flops import forward_flops
     from policies.tokenizer import build_word_tokenizer
-    from train import grpo as grpo_lib
-    from train import ppo as ppo_lib
-    from train.trainer import build_policy
-    from train.update import make_optimizer, sgd_epochs
+    from train.algos import grpo as grpo_lib
+    from train.algos import ppo as ppo_lib
+    from train.algos.update import make_optimizer, sgd_epochs
+    from train.run.trainer import build_policy
 
     for name in [p for p in sizes.policies if p != "tiny"] or list(sizes.policies):
         size = 224 if name == "openvla-7b" else 64  # the cameras each policy's recipe uses

@@ -14,7 +14,6 @@ resumes from the newest loadable checkpoint. Flags and key=value overrides may c
 from __future__ import annotations
 
 import argparse
-import os
 import pathlib
 import shutil
 import subprocess
@@ -22,17 +21,9 @@ import sys
 
 import jax
 
-from train.config import ConfigError, load_config
-from train.sharding import check_divisible, make_mesh, maybe_initialize_distributed
-
-TIMING_KEYS = ("sps", "wall_time", "update_time")
-
-
-def enable_compile_cache():
-    """Persistent XLA cache, so re-running a command (e.g. to resume) skips the multi-minute CPU compile."""
-    if not jax.config.jax_compilation_cache_dir:
-        jax.config.update("jax_compilation_cache_dir", os.path.expanduser("~/.cache/mjx_cdpr_jax"))
-        jax.config.update("jax_persistent_cache_min_compile_time_secs", 2.0)
+from train.cli.common import OneLineParser, enable_compile_cache
+from train.run.config import ConfigError, load_config
+from train.run.sharding import check_divisible, make_mesh, maybe_initialize_distributed
 
 
 def nvidia_gpu_present() -> bool:
@@ -63,13 +54,6 @@ def default_plan():
     """(config name, stage list) for a bare `mjx-cdpr-train`: GPU recipe or the CPU demo."""
     on_gpu = any(d.platform == "gpu" for d in jax.devices())
     return ["gpu", "gpu_grpo"] if on_gpu else ["cpu"]
-
-
-class OneLineParser(argparse.ArgumentParser):
-    """argparse with a usage mistake told in one line (exit code 2) instead of the whole usage block."""
-
-    def error(self, message):
-        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
 def parse_args(argv):
@@ -105,9 +89,9 @@ def _test_line(report: dict) -> str:
 
 
 def run(args) -> int:
-    from train.errors import path_option
-    from train.loop import fit
-    from train.trainer import policy_config
+    from train.cli.common import path_option
+    from train.run.loop import fit
+    from train.run.trainer import policy_config
 
     out = path_option("--out", args.out)
     names = [i for i in args.items if "=" not in i]
@@ -157,9 +141,9 @@ def run(args) -> int:
 
 
 def main(argv=None):
-    from train.checkpoint import CheckpointError
-    from train.errors import run_cli
-    from train.loop import NonFiniteError
+    from train.cli.common import run_cli
+    from train.run.checkpoint import CheckpointError
+    from train.run.loop import NonFiniteError
 
     args = parse_args(sys.argv[1:] if argv is None else argv)
     return run_cli(run, args, (ConfigError, OSError, ValueError, CheckpointError, NonFiniteError))

@@ -13,7 +13,7 @@ import jax
 import jax.numpy as jnp
 
 from mjx_cdpr.tasks import NUM_DIRECTIONS
-from train.agent import IMAGE_KEYS
+from train.algos.agent import IMAGE_KEYS
 
 # What a rollout keeps of each observation. "critic" (simulator state) reaches only the value head and the
 # auxiliary loss (Agent.forward), never the action.

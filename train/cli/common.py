@@ -1,17 +1,35 @@
-"""One-line errors for the command lines: a user's mistake ends in one line naming the input (and what
-would be valid), not a traceback; `--debug` shows the traceback instead. Exit status 1 (argparse's usage
-mistakes: 2).
+"""What the command lines share: a parser whose usage mistakes are one line, the persistent compile cache, and
+one-line errors: a user's mistake ends in one line naming the input (and what would be valid), not a traceback;
+`--debug` shows the traceback instead. Exit status 1 (argparse's usage mistakes: 2).
 
+    OneLineParser(...)                      argparse with a usage mistake told in one line
+    enable_compile_cache()                  the persistent XLA cache under ~/.cache/mjx_cdpr_jax
     one_line(err) -> str
     run_cli(run, args, errors, *, prog=None) -> run(args)'s return value
     path_option(flag, value) -> Path | None    a path option, ~ expanded; an empty one is an error
-    cannot_write(path) -> str | None          why a folder cannot be created or written into (None: it can)
 """
 
 from __future__ import annotations
 
+import argparse
 import os
 import pathlib
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """argparse with a usage mistake told in one line (exit code 2) instead of the whole usage block."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def enable_compile_cache():
+    """Persistent XLA cache, so re-running a command (e.g. to resume) skips the multi-minute CPU compile."""
+    import jax
+
+    if not jax.config.jax_compilation_cache_dir:
+        jax.config.update("jax_compilation_cache_dir", os.path.expanduser("~/.cache/mjx_cdpr_jax"))
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 2.0)
 
 
 def one_line(err: BaseException) -> str:
@@ -38,16 +56,3 @@ def path_option(flag: str, value) -> pathlib.Path | None:
     if not str(value).strip():
         raise ValueError(f"{flag} {str(value)!r} is empty: give a path, or drop {flag} for its default")
     return pathlib.Path(value).expanduser()
-
-
-def cannot_write(path) -> str | None:
-    """Why the folder `path` cannot be created or written into, as the end of a sentence naming it (None: it
-    can): it is a file, the nearest part of it that exists is a file, or that part may not be written."""
-    path = pathlib.Path(path)
-    existing = next(p for p in (path, *path.parents) if p.exists())
-    if not existing.is_dir():
-        where = "" if existing == path else f"cannot be created: {existing} "
-        return f"{where}is a file, not a folder"
-    if not os.access(existing, os.W_OK | os.X_OK):
-        return f"cannot be written: no write permission on {existing}"
-    return None

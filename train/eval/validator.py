@@ -357,7 +357,7 @@ def policy_report(
     baselines=False the stay-put and random policies on the same scenes. The final test of a training run and
     mjx-cdpr-eval both make their tables here. `scripted`: `validator` runs scripted_policy, so the baselines
     reuse its compiled runner."""
-    from train import report as report_lib
+    from train.eval import report as report_lib
 
     protocol = dict(directions=directions, per_object=per_object, seed=seed)
     episodes = validator.run(params, split, progress=progress, **protocol)

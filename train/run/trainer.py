@@ -13,14 +13,14 @@ from flax import nnx
 from jax.sharding import PartitionSpec as P
 
 from mjx_cdpr.batched import BatchedEnv
-from train import grpo as grpo_lib
-from train import ppo as ppo_lib
-from train import sharding
-from train.agent import build_agent
-from train.checkpoint import flat_params
-from train.config import ConfigError
-from train.rollout import episode_stats, rollout, world_keys
-from train.update import make_optimizer, sgd_epochs
+from train.algos import grpo as grpo_lib
+from train.algos import ppo as ppo_lib
+from train.algos.agent import build_agent
+from train.algos.rollout import episode_stats, rollout, world_keys
+from train.algos.update import make_optimizer, sgd_epochs
+from train.run import sharding
+from train.run.checkpoint import flat_params, unflat_params
+from train.run.config import ConfigError
 
 AXIS = sharding.AXIS
 
@@ -117,6 +117,13 @@ def build_policy(cfg, env_cfg, value_head: bool = True, make_model=None, tokeniz
         pcfg.input_size,
     )
     return agent, trainable, frozen, pcfg
+
+
+def restore_policy(cfg, flat: dict):
+    """(agent, params, policy config) of the run's policy with a checkpoint's trainable params (`flat`, as
+    checkpoint.load_params reads them) over the frozen base rebuilt from the config."""
+    agent, trainable, frozen, pcfg = build_policy(cfg, cfg.env_config(), value_head=cfg.stage == "ppo")
+    return agent, (unflat_params(trainable, flat), frozen), pcfg
 
 
 class Trainer:

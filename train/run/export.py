@@ -1,9 +1,10 @@
-"""mjx-cdpr-export: a trained run's policy in the public OpenVLA-OFT layout, for the PyTorch stack.
+"""A trained run's policy in the public OpenVLA-OFT layout, for the PyTorch stack.
 
-    mjx-cdpr-export --run runs/gpu_ppo [--checkpoint best|latest|STEP] --out exported/gpu_ppo
-                    [--max-shard-size 7GB]
+    export_run(run_dir, out, checkpoint="best", max_shard_size="7GB") -> manifest
+    write_export(model, out, *, step, tokenizer, snapshot=None, ...) -> manifest
+    load_run_model(run_dir, checkpoint="best") -> (model, TrainConfig, meta, tokenizer)
 
-Writes into --out (a new or empty folder; written aside and renamed into place when complete):
+Writes into `out` (a new or empty folder; written aside and renamed into place when complete):
     config.json                         OpenVLA HF config: the run's snapshot config when it started from one
                                         (policy.pretrained), else one built from the policy's shapes
     model.safetensors.index.json        weight_map + total_size, as save_pretrained writes it
@@ -23,19 +24,16 @@ the LM head) are copied unchanged from the run's snapshot when it started from o
 action forward), so a 7B export has the published 982 keys; a from-scratch run has no values for them and
 they are left out. The action head outputs the pre-tanh mean: this project's deterministic action is
 tanh(head output). Load the export back with `policy.pretrained=DIR` (same policy.name and overrides).
-Errors (no such run, no checkpoint, a non-empty or unwritable --out) are one line on stderr, exit status 1.
 """
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
 import os
 import pathlib
 import re
 import shutil
-import sys
 
 import numpy as np
 
@@ -354,9 +352,9 @@ def write_export(
 def load_run_model(run_dir, checkpoint: str = "best"):
     """(model with the checkpoint's trainable params, TrainConfig, meta, tokenizer) of a mjx-cdpr-train run."""
     from policies.weights import read_json
-    from train.checkpoint import fingerprint, load_params, unflat_params
-    from train.config import TrainConfig
-    from train.trainer import build_policy, policy_tokenizer
+    from train.run.checkpoint import fingerprint, load_params
+    from train.run.config import TrainConfig
+    from train.run.trainer import policy_tokenizer, restore_policy
 
     run_dir = pathlib.Path(run_dir)
     if not run_dir.is_dir():
@@ -371,15 +369,15 @@ def load_run_model(run_dir, checkpoint: str = "best"):
         flat, meta = load_params(run_dir / "checkpoints", prefer=checkpoint)
     except (FileNotFoundError, ValueError) as err:
         raise ExportError(f"--run {run_dir} --checkpoint {checkpoint}: {err}") from None
-    agent, trainable, frozen, pcfg = build_policy(cfg, cfg.env_config(), value_head=cfg.stage == "ppo")
+    agent, params, pcfg = restore_policy(cfg, flat)
     want = meta.get("frozen_fingerprint")
-    have = fingerprint(frozen)
+    have = fingerprint(params[1])
     if want is not None and not np.isclose(want, have, rtol=1e-5):
         raise ExportError(
             f"--run {run_dir}: the frozen base rebuilt from its config (fingerprint {have:.6g}) is not the one it "
             f"trained with ({want:.6g}): policy.pretrained's folder changed?"
         )
-    model = agent.model((unflat_params(trainable, flat), frozen))
+    model = agent.model(params)
     if cfg.policy.pretrained:
         from policies.tokenizer import load_tokenizer
 
@@ -390,7 +388,8 @@ def load_run_model(run_dir, checkpoint: str = "best"):
 
 
 def export_run(run_dir, out, checkpoint: str = "best", max_shard_size=DEFAULT_MAX_SHARD) -> dict:
-    from train.errors import cannot_write
+    from train.run.checkpoint import checkpoint_label
+    from train.run.rundir import cannot_write
 
     out = pathlib.Path(out)
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
@@ -402,7 +401,8 @@ def export_run(run_dir, out, checkpoint: str = "best", max_shard_size=DEFAULT_MA
     manifest = {
         "run": str(pathlib.Path(run_dir).absolute()),
         "stage": cfg.stage,
-        "checkpoint": f"{meta.get('selected')} (asked: {checkpoint})",
+        "checkpoint": checkpoint_label(meta),
+        "asked": checkpoint,
         "policy_name": cfg.policy.name,
         "policy_overrides": cfg.policy.overrides,
         "pretrained": cfg.policy.pretrained or None,
@@ -416,43 +416,3 @@ def export_run(run_dir, out, checkpoint: str = "best", max_shard_size=DEFAULT_MA
         max_shard_size=max_shard_size,
         manifest=manifest,
     )
-
-
-def parse_args(argv):
-    p = argparse.ArgumentParser(
-        prog="mjx-cdpr-export", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
-    p.add_argument("--run", required=True, help="run directory written by mjx-cdpr-train")
-    p.add_argument("--checkpoint", default="best", help="best (selected on validation scenes), latest, or a step")
-    p.add_argument("--out", required=True, help="new or empty folder to write the export into")
-    p.add_argument("--max-shard-size", default=DEFAULT_MAX_SHARD, help="largest safetensors shard (default 7GB)")
-    p.add_argument("--debug", action="store_true", help="show tracebacks instead of one-line errors")
-    return p.parse_args(argv)
-
-
-def run(args) -> int:
-    from train.errors import path_option
-
-    parse_size(args.max_shard_size)  # a bad size fails before the model is built
-    info = export_run(
-        path_option("--run", args.run), path_option("--out", args.out), args.checkpoint, args.max_shard_size
-    )
-    print(
-        f"[mjx-cdpr-export] {args.run} ({info['checkpoint']}, update {info['update']}) -> {args.out}: "
-        f"{info['shards']} safetensors shard(s), {', '.join(info['side_files'])}, dataset_statistics.json "
-        f"(unnorm_key {UNNORM_KEY!r}); load it back with policy.pretrained={args.out}"
-    )
-    return 0
-
-
-def main(argv=None):
-    from train.config import ConfigError
-    from train.errors import run_cli
-
-    args = parse_args(sys.argv[1:] if argv is None else argv)
-    errors = (ExportError, ConfigError, FileNotFoundError, ValueError, KeyError)
-    return run_cli(run, args, errors, prog="mjx-cdpr-export")
-
-
-if __name__ == "__main__":
-    sys.exit(main())

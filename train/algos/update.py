@@ -8,7 +8,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from train.agent import param_labels
+from train.algos.agent import param_labels
 
 
 def make_optimizer(lr: float, max_grad_norm: float, value_lr: float | None = None):

@@ -7,8 +7,8 @@ import jax.numpy as jnp
 
 from mjx_cdpr.config import TARGET_OFFSET_DIM
 from mjx_cdpr.tasks import is_object_instruction
-from train.gae import compute_gae
-from train.rollout import Transition, world_major
+from train.algos.gae import compute_gae
+from train.algos.rollout import Transition, world_major
 
 AUX_SCALE = 0.1  # m: the auxiliary head predicts the target's offset in units of 10 cm (entries of order 1)
 

@@ -1,4 +1,5 @@
-"""Run metrics: one JSON object per line (metrics.jsonl) plus TensorBoard scalars."""
+"""Run metrics: one JSON object per line (metrics.jsonl) plus TensorBoard scalars, and learning curves compared
+across runs."""
 
 from __future__ import annotations
 
@@ -86,7 +87,9 @@ def read_metrics(path) -> list[dict]:
     return records
 
 
-# Metrics that depend only on the numbers (not on wall-clock or the machine).
+# The record's wall-clock keys: the rest of a record depends only on the numbers, not on the machine.
+TIMING_KEYS = ("sps", "update_time", "wall_time")
+# The learning curve's metrics, compared across runs (e.g. one global batch on 1, 2, 4, 8 devices).
 CURVE_METRICS = ("episode_return", "success", "loss", "policy_loss", "value_loss", "entropy", "approx_kl")
 
 
@@ -124,33 +127,3 @@ def largest_differences(reference, other, metrics=CURVE_METRICS) -> dict[str, fl
         if x is not None and y is not None:
             out[key] = max(out.get(key, 0.0), abs(y - x) / max(abs(x), 1e-12))
     return out
-
-
-def main(argv=None) -> int:
-    """python -m train.metrics_log REFERENCE_RUN OTHER_RUN... [--rtol R]: compare learning curves."""
-    import argparse
-
-    p = argparse.ArgumentParser(prog="python -m train.metrics_log", description=main.__doc__)
-    p.add_argument("reference", type=pathlib.Path)
-    p.add_argument("others", type=pathlib.Path, nargs="+")
-    p.add_argument("--rtol", type=float, default=1e-3)
-    p.add_argument("--atol", type=float, default=1e-5)
-    args = p.parse_args(argv)
-    for run in [args.reference, *args.others]:
-        if not (run if run.suffix == ".jsonl" else run / "metrics.jsonl").exists():
-            p.error(f"{run}: no metrics.jsonl")
-    problems = curve_mismatches(args.reference, args.others, rtol=args.rtol, atol=args.atol)
-    for other in args.others:
-        diffs = largest_differences(args.reference, other)
-        print(f"{other}: largest relative difference " + ", ".join(f"{k} {v:.2e}" for k, v in diffs.items()))
-    for line in problems:
-        print(line)
-    print(
-        f"{len(args.others)} run(s) vs {args.reference}: "
-        + ("curves agree" if not problems else f"{len(problems)} mismatch(es)")
-    )
-    return 1 if problems else 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

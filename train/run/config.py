@@ -18,7 +18,7 @@ from typing import Any
 
 import yaml
 
-CONFIG_DIR = pathlib.Path(__file__).parent / "configs"
+CONFIG_DIR = pathlib.Path(__file__).parents[1] / "configs"  # train/configs/
 STAGES = ("ppo", "grpo")
 CRITICS = ("features", "privileged")
 GRPO_MODES = ("step", "episode")

@@ -3,6 +3,8 @@ learning curve.
 
 API:
     PAPER                                   the paper's Table 1 (percent) and move-to-object 39/400.
+    evaluation_meta(cfg, env_cfg, policy_cfg, *, split, seed, checkpoint, ...) -> dict   the facts a report
+                                                    states of the policy, its run and its scenes.
     run_report(evaluation, meta, baselines=None) -> dict   the JSON of one evaluation (eval/<split>.json):
                                                     validator.evaluation_summary of the policy's episodes, the
                                                     run's facts, and the stay-put / random baselines' summaries.
@@ -10,7 +12,7 @@ API:
     write_report(out_dir, split, report)            <out_dir>/<split>.json and .md.
     table1(ppo_report, grpo_report) -> dict         the paper's rows, our two columns, the paper's, deltas.
     table1_markdown(table) -> str
-    plot_learning_curve(metrics_path, png_path) -> bool
+    plot_learning_curve(records, png_path) -> bool   a run's metrics records (metrics.jsonl) as a PNG.
 """
 
 from __future__ import annotations
@@ -69,6 +71,36 @@ def training_help(cfg) -> str:
             else f"{100 * env.object_share:.0f}% move-to-<object> training episodes"
         )
     return "; ".join(parts) or "nothing beyond the reward"
+
+
+# What a scripted policy sees (mjx-cdpr-eval --policy): the oracle reads privileged state.
+SCRIPTED_SEES = {"oracle": "privileged state", "random": "nothing", "stay": "nothing"}
+
+
+def evaluation_meta(
+    cfg, env_cfg, policy_cfg, *, split, seed, checkpoint, policy_kind="learned", sample=False, init_from=None
+) -> dict:
+    """The facts a report states beside its rates: the policy (a run's learned one, with `policy_cfg`, or a
+    scripted one), what it saw, its run and checkpoint, the scenes (split, seed) and what it started from."""
+    learned = policy_kind == "learned"
+    if learned:
+        observation, paper = observation_of(env_cfg, policy_cfg)
+    else:
+        observation, paper = f"{SCRIPTED_SEES[policy_kind]} (scripted {policy_kind} policy)", False
+    return {
+        "label": f"{cfg.stage.upper()} {cfg.policy.name} ({policy_kind}{', sampled actions' if sample else ''})",
+        "run": str(pathlib.Path(cfg.out_dir)),
+        "policy": policy_kind,
+        "actions": ("sampled" if sample else "deterministic") if learned else "scripted",
+        "stage": cfg.stage,
+        "split": split,
+        "seed": seed,
+        "checkpoint": checkpoint,
+        "observation": observation,
+        "trained_with": training_help(cfg) if learned else None,
+        "paper_setting": paper,
+        "init_from": init_from,
+    }
 
 
 def run_report(evaluation: dict, meta: dict, baselines: dict | None = None) -> dict:
@@ -331,13 +363,9 @@ def table1_markdown(table: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def plot_learning_curve(metrics_path, png_path) -> bool:
-    from train.metrics_log import read_metrics
-
-    path = pathlib.Path(metrics_path)
-    if not path.exists():
-        return False
-    records = read_metrics(path)
+def plot_learning_curve(records, png_path) -> bool:
+    """The run's training curves (pooled, or per family when it logged families) and its validation points;
+    False (nothing drawn) when there are no records."""
     if not records:
         return False
     import matplotlib

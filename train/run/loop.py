@@ -18,11 +18,11 @@ import json
 import pathlib
 import time
 
-from train import checkpoint as ckpt
-from train.config import ConfigError
-from train.metrics_log import MetricsLog, read_metrics
-from train.rundir import check_run_dir, claim_run_dir, discard_run
-from train.sharding import check_divisible, make_mesh, replicate
+from train.run import checkpoint as ckpt
+from train.run.config import ConfigError
+from train.run.metrics import MetricsLog, read_metrics
+from train.run.rundir import check_run_dir, claim_run_dir, discard_run
+from train.run.sharding import check_divisible, make_mesh, replicate
 
 
 def init_from_checkpoint(trainer, init_from):
@@ -48,7 +48,7 @@ def init_from_checkpoint(trainer, init_from):
 
 def evaluation(trainer, cache: dict):
     """The run's Validator: all twelve instructions when the run trains on them or evaluates objects."""
-    from train.validator import Validator, learned_policy
+    from train.eval.validator import Validator, learned_policy
 
     if "validator" not in cache:
         cfg = trainer.cfg
@@ -72,7 +72,7 @@ def _per_object(cfg) -> int:
 
 def validate(trainer, cache: dict) -> dict:
     """val_success (the mean over episodes) and val/<instruction> rates, on the validation stream."""
-    from train.validator import summarize, summarize_episodes
+    from train.eval.validator import summarize, summarize_episodes
 
     cfg = trainer.cfg
     validator = evaluation(trainer, cache)
@@ -96,28 +96,25 @@ def validate(trainer, cache: dict) -> dict:
 
 def test_table(trainer, cache: dict, checkpoint: str, log=None) -> dict:
     """The paper's protocol on test scenes for the trainer's current parameters, beside the stay-put and random
-    baselines -> eval/test.{json,md}."""
-    from train import report as report_lib
-    from train.validator import policy_report
+    baselines -> eval/test.{json,md} (evaluate.write_evaluation, the writer mjx-cdpr-eval uses too)."""
+    from train.eval.evaluate import write_evaluation
+    from train.eval.report import evaluation_meta
 
     cfg = trainer.cfg
-    observation, paper = report_lib.observation_of(trainer.env_cfg, trainer.policy_cfg)
-    meta = {
-        "label": f"{cfg.stage.upper()} {trainer.policy_cfg.name}",
-        "run": str(pathlib.Path(cfg.out_dir)),
-        "stage": cfg.stage,
-        "split": "test",
-        "seed": cfg.eval.seed,
-        "checkpoint": checkpoint,
-        "observation": observation,
-        "trained_with": report_lib.training_help(cfg),
-        "paper_setting": paper,
-        "init_from": trainer.init_from,
-    }
-    result = policy_report(
+    meta = evaluation_meta(
+        cfg,
+        trainer.env_cfg,
+        trainer.policy_cfg,
+        split="test",
+        seed=cfg.eval.seed,
+        checkpoint=checkpoint,
+        init_from=trainer.init_from,
+    )
+    result = write_evaluation(
+        pathlib.Path(cfg.out_dir) / "eval",
+        "test",
         evaluation(trainer, cache),
         (trainer.trainable, trainer.frozen),
-        "test",
         meta,
         directions=cfg.eval.test_directions,
         per_object=cfg.eval.test_per_object,
@@ -125,10 +122,8 @@ def test_table(trainer, cache: dict, checkpoint: str, log=None) -> dict:
         baselines=cfg.eval.baselines,
         base_env_factory=trainer.base_env_factory,
         progress=cfg.log.progress,
+        records=read_metrics(cfg.out_dir),
     )
-    out_dir = pathlib.Path(cfg.out_dir) / "eval"
-    report_lib.write_report(out_dir, "test", result)
-    report_lib.plot_learning_curve(pathlib.Path(cfg.out_dir) / "metrics.jsonl", out_dir / "learning_curve.png")
     if log is not None:
         table = result["per_instruction"]
         scalars = {f"test/{name}": row["rate"] / 100.0 for name, row in table.items()}
@@ -155,7 +150,7 @@ def fit(
     """Runs cfg.num_updates updates (resuming when possible), then the test table of the selected
     checkpoint. `trainer`: an already built (and compiled) Trainer for the same config to reuse; its
     parameters are re-initialised or restored exactly as a fresh one's would be."""
-    from train.trainer import Trainer
+    from train.run.trainer import Trainer
 
     # Every check comes before anything in out_dir is moved, created or written (config.json included):
     # paths, the stage, the mesh, the model (Trainer), then the checkpoint to resume.
@@ -299,14 +294,9 @@ def fit(
 def _final_test(trainer, cfg, run_dir, cache, log) -> dict:
     """Test table of the checkpoint selected on validation scenes (the latest when nothing was validated)."""
     flat, meta = ckpt.load_params(run_dir / "checkpoints", prefer="best")
-    which = meta["selected"]
-    if which == "best":
-        current = trainer.trainable
-        trainer.set_trainable(ckpt.unflat_params(current, flat), trainer.opt_state)
-    label = f"{which} (update {meta.get('update')}" + (
-        f", val_success {meta['metrics'].get('val_success'):.3f})" if which == "best" else ")"
-    )
-    return test_table(trainer, cache, label, log)
+    if meta["selected"] == "best":
+        trainer.set_trainable(ckpt.unflat_params(trainer.trainable, flat), trainer.opt_state)
+    return test_table(trainer, cache, ckpt.checkpoint_label(meta), log)
 
 
 class NonFiniteError(RuntimeError):

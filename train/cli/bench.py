@@ -1,4 +1,4 @@
-"""mjx-cdpr-bench: the benchmark's command line. Each part is its own module of train.bench."""
+"""mjx-cdpr-bench: the benchmark's command line. The benchmark is train.bench, each part its own module."""
 
 from __future__ import annotations
 
@@ -7,15 +7,15 @@ import dataclasses
 import json
 import re
 import sys
-import time
 from collections.abc import Callable
 from pathlib import Path
 
+import train.bench
 from train.bench.common import POLICIES, default_sizes, device_name
 from train.bench.results import Results, combine
-
-PARTS = ("matmul", "baseline", "physics", "render", "policy", "update", "iteration")
-IMPLS = ("warp", "jax")
+from train.bench.suite import IMPLS, PARTS
+from train.cli.common import OneLineParser, path_option
+from train.run.rundir import cannot_write
 
 
 def _ints(text: str) -> tuple[int, ...]:
@@ -39,17 +39,10 @@ def _choices(allowed: tuple[str, ...]) -> Callable[[str], tuple[str, ...]]:
     return parse
 
 
-class _OneLineParser(argparse.ArgumentParser):
-    """argparse with a usage mistake told in one line (exit code 2) instead of the whole usage block."""
-
-    def error(self, message):
-        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
-
-
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
-    p = _OneLineParser(
+    p = OneLineParser(
         prog="mjx-cdpr-bench",
-        description=__doc__ + "\n\n" + (sys.modules["train.bench"].__doc__ or ""),
+        description=__doc__ + "\n\n" + (train.bench.__doc__ or ""),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("--parts", type=_choices(PARTS), default=PARTS, help=f"comma list of {PARTS}")
@@ -91,8 +84,6 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
 
 def _check_inputs(args) -> None:
     """The bad inputs that would otherwise surface only inside a part (after minutes of other parts)."""
-    from train.errors import cannot_write, path_option
-
     try:
         args.out = path_option("--out", args.out)
     except ValueError as err:
@@ -118,7 +109,7 @@ def _check_inputs(args) -> None:
 
 
 def _check_iteration_configs(configs, overrides) -> None:
-    from train.config import ConfigError, load_config
+    from train.run.config import ConfigError, load_config
 
     for name in configs:
         try:
@@ -136,10 +127,8 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     import jax
 
-    from mjx_cdpr.rendering import quiet_warp
-    from train.bench import baseline, iteration, matmul, policy, sim
+    from train.bench import iteration, suite
 
-    quiet_warp()
     on_gpu = jax.devices()[0].platform == "gpu"
     sizes = default_sizes(on_gpu)
     overrides = {
@@ -164,33 +153,19 @@ def main(argv: list[str] | None = None) -> int:
     config_overrides = tuple(args.overrides) or (() if on_gpu else iteration.CPU_OVERRIDES)
     if "iteration" in args.parts:
         _check_iteration_configs(configs, config_overrides)
-    res = Results(args.out, device_name(), args.tag)
-    print(f"[bench] {res.meta['device']}: parts {','.join(args.parts)}; writing {res.json_path}", flush=True)
-    matmul_rate = None
-    failed: list[str] = []
-    for part in args.parts:
-        t0 = time.perf_counter()
-        try:
-            if part == "matmul":
-                matmul_rate = matmul.bench_matmul(res, sizes)
-            elif part == "baseline":
-                baseline.bench_baseline(res, sizes, render=not args.no_baseline_render)
-            elif part == "physics":
-                sim.bench_physics(res, sizes, args.impls)
-            elif part == "render":
-                sim.bench_render(res, sizes)
-            elif part == "policy":
-                policy.bench_policy(res, sizes, matmul_rate)
-            elif part == "update":
-                policy.bench_update(res, sizes, matmul_rate)
-            elif part == "iteration":
-                iteration.bench_iteration(res, sizes, matmul_rate, configs, config_overrides)
-        except Exception as err:  # keep the other parts' figures; say what broke
-            res.note(f"part {part} failed: {type(err).__name__}: {str(err)[:400]}")
-            failed.append(part)
-        print(f"[bench] part {part} took {time.perf_counter() - t0:.1f} s", flush=True)
-    res.finalize()
-    print(f"[bench] wrote {res.json_path} and {res.md_path}")
+    failed = suite.run_parts(
+        Results(args.out, device_name(), args.tag),
+        args.parts,
+        sizes,
+        impls=args.impls,
+        configs=configs,
+        config_overrides=config_overrides,
+        baseline_render=not args.no_baseline_render,
+    )
     if failed:
         print(f"[bench] parts that failed: {', '.join(failed)}", file=sys.stderr)
     return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -7,6 +7,8 @@ API:
     claim_run_dir(run_dir, init_from=None) -> Path   checks, creates and marks the run folder.
     discard_run(run_dir, init_from=None) -> Path     `--no-resume`: moves a run aside to
                                                      <name>.old-<timestamp> (returned) and says so.
+    cannot_write(path) -> str | None                 why a folder cannot be created or written into (None: it
+                                                     can); the commands' output folders are checked with it too.
 Refused with one line (ConfigError): the filesystem root, the home folder, the working directory and
 its parents, a folder that holds the --init-from run, a file, a path under a file or in a folder that
 cannot be written, and a non-empty folder that is not a run. A run is a folder with the marker, or (made
@@ -21,10 +23,22 @@ import json
 import os
 import pathlib
 
-from train.config import ConfigError, is_config_tree
-from train.errors import cannot_write
+from train.run.config import ConfigError, is_config_tree
 
 MARKER = ".mjx-cdpr-run"
+
+
+def cannot_write(path) -> str | None:
+    """Why the folder `path` cannot be created or written into, as the end of a sentence naming it (None: it
+    can): it is a file, the nearest part of it that exists is a file, or that part may not be written."""
+    path = pathlib.Path(path)
+    existing = next(p for p in (path, *path.parents) if p.exists())
+    if not existing.is_dir():
+        where = "" if existing == path else f"cannot be created: {existing} "
+        return f"{where}is a file, not a folder"
+    if not os.access(existing, os.W_OK | os.X_OK):
+        return f"cannot be written: no write permission on {existing}"
+    return None
 
 
 def _protected(path: pathlib.Path) -> str | None:

@@ -31,8 +31,8 @@ import numpy as np
 import orbax.checkpoint as ocp
 from flax import nnx
 
-from train.agent import path_string
-from train.config import ConfigError
+from train.algos.agent import path_string
+from train.run.config import ConfigError
 
 RESUME_HINT = "resume with the settings it was saved with, or start over with --no-resume (the old run is moved aside)"
 
@@ -291,3 +291,18 @@ def load_params(directory, *, prefer: str = "latest"):
             manager.close()
     what = f"step {prefer}" if steps is not None else f"{prefer} checkpoint"
     raise FileNotFoundError(f"{directory}: no loadable {what} (looked in {checkpoints})")
+
+
+def checkpoint_label(meta: dict) -> str:
+    """What a loaded save is called in reports: the folder it came from (best or latest), its update and, for a
+    best save, the validation success it was selected on. `meta`: as load_params returns it."""
+    which = meta["selected"]
+    val_success = meta.get("metrics", {}).get("val_success") if which == "best" else None
+    score = "" if val_success is None else f", val_success {val_success:.3f}"
+    return f"{which} (update {meta.get('update')}{score})"
+
+
+def saved_steps(run_dir) -> list[str]:
+    """The step folders under a run's checkpoints/latest and best (finished saves only)."""
+    steps = {p.name for kind in ("latest", "best") for p in (pathlib.Path(run_dir) / "checkpoints" / kind).glob("*")}
+    return sorted((s for s in steps if s.isdigit()), key=int)

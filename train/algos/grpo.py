@@ -17,8 +17,8 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from train.ppo import with_aux
-from train.rollout import EpisodeEnds, EpisodeTrace, policy_obs, success_of, world_major
+from train.algos.ppo import with_aux
+from train.algos.rollout import EpisodeEnds, EpisodeTrace, policy_obs, success_of, world_major
 
 STD_FLOOR = 1e-6
 

@@ -1,0 +1,181 @@
+"""mjx-cdpr-eval: the paper's protocol on held-out scenes, deterministic actions.
+
+    mjx-cdpr-eval --run runs/gpu_ppo [--checkpoint best|latest|STEP] [--split test|val]
+                  [--policy learned|oracle|random|stay] [--actions deterministic|sampled]
+                  [--no-baselines] [--directions 100] [--per-object 50]
+                  [--videos 2] [--out DIR] [dotted.overrides ...]
+    mjx-cdpr-eval --table runs/gpu_ppo runs/gpu_grpo [--out DIR]     # the paper's Table 1 from two runs
+    mjx-cdpr-eval --run runs/gpu_grpo --video "move to apple" [--scenes 2]
+
+A run's evaluation writes <out>/<split>.md and <split>.json (per instruction: first-passage success
+with its 95% Wilson interval, success at 0.02 m, success at the end of the episode, closest approach,
+final distance, pushing of other objects, and the object the tool ended nearest; beside them the
+stay-put and random policies on the same scenes), the learning curve,
+videos/<instruction>_<k>.mp4 (overview | wrist), and with --figure the paper's Figure 1 (figure1.png).
+`--table` reads each run's eval/test.json (the test table its training run wrote) and writes
+table1.md / table1.json. Checkpoints are chosen on validation scenes; the test split is for the final
+tables only.
+"""
+
+from __future__ import annotations
+
+import argparse
+import pathlib
+import sys
+
+from train.cli.common import OneLineParser, enable_compile_cache, path_option, run_cli
+from train.eval.validator import SCRIPTED
+
+
+def parse_args(argv):
+    p = OneLineParser(prog="mjx-cdpr-eval", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--run", default=None, help="run directory written by mjx-cdpr-train (default: newest in runs/)")
+    p.add_argument("--checkpoint", default="best", help="best (selected on validation scenes), latest, or a step")
+    p.add_argument("--split", default="test", choices=("test", "val"))
+    p.add_argument(
+        "--policy",
+        default="learned",
+        choices=("learned", *SCRIPTED),
+        help="learned (the run's checkpoint), or a scripted policy: oracle (privileged), random, stay (zero action)",
+    )
+    p.add_argument(
+        "--actions",
+        default="deterministic",
+        choices=("deterministic", "sampled"),
+        help="the learned policy's actions: its mean (the paper's protocol) or samples from its distribution",
+    )
+    p.add_argument("--no-baselines", action="store_true", help="skip the stay-put and random policies' columns")
+    p.add_argument("--directions", type=int, default=100, help="episodes per directional instruction")
+    p.add_argument("--per-object", type=int, default=50, help="episodes per move-to-<object> instruction")
+    p.add_argument("--videos", type=int, default=2, help="videos per instruction (Warp renderer)")
+    p.add_argument(
+        "--video",
+        action="append",
+        default=None,
+        metavar="INSTRUCTION",
+        help="only write videos of this instruction (repeatable); see --scenes",
+    )
+    p.add_argument("--scenes", type=int, default=2, help="with --video: held-out scenes per instruction")
+    p.add_argument("--figure", action="store_true", help="the paper's Figure 1: figure1.png, one panel per object")
+    p.add_argument("--batch-size", type=int, default=800)
+    p.add_argument("--table", nargs="+", metavar="RUN", help="PPO_RUN [PPO_GRPO_RUN]: the paper's Table 1")
+    p.add_argument("--out", default=None, help="output folder (default: <run>/eval, or . for --table)")
+    p.add_argument("--debug", action="store_true", help="show tracebacks instead of one-line errors")
+    p.add_argument("overrides", nargs="*", help="dotted config overrides, e.g. env.image_size=64")
+    return p.parse_intermixed_args(argv)
+
+
+def _output_folder(out: pathlib.Path) -> pathlib.Path:
+    from train.run.rundir import cannot_write
+
+    why = cannot_write(out)
+    if why:
+        raise ValueError(f"--out {out} {why}")
+    return out
+
+
+def _newest_run():
+    runs = sorted(pathlib.Path("runs").glob("*/config.json"), key=lambda p: p.stat().st_mtime)
+    if not runs:
+        raise FileNotFoundError("no runs found under runs/: pass --run <run dir>")
+    return runs[-1].parent
+
+
+def _checkpoint(run_dir: pathlib.Path, checkpoint: str):
+    """(flat params, meta) of the checkpoint --checkpoint names, with one-line errors naming the saved steps."""
+    from train.run.checkpoint import load_params, saved_steps
+
+    if not (checkpoint in ("best", "latest") or checkpoint.isdigit()):
+        raise ValueError(f"--checkpoint {checkpoint!r} is invalid: must be best, latest or a step number")
+    if not (run_dir / "checkpoints").is_dir():
+        raise FileNotFoundError(
+            f"--run {run_dir}: no checkpoints/ (the run saved nothing yet): train it first, "
+            "or pass --policy oracle|random|stay to evaluate a scripted policy"
+        )
+    try:
+        return load_params(run_dir / "checkpoints", prefer=checkpoint)
+    except FileNotFoundError as err:
+        raise FileNotFoundError(
+            f"--run {run_dir} --checkpoint {checkpoint}: {err}; valid: best, latest or a saved step "
+            f"({', '.join(saved_steps(run_dir)) or 'none saved'})"
+        ) from None
+
+
+def run(args) -> int:
+    from mjx_cdpr import tasks
+    from policies.weights import read_json
+    from train.eval.evaluate import evaluate_run, write_table1, write_videos
+    from train.run.checkpoint import checkpoint_label
+    from train.run.config import TrainConfig, apply_overrides
+    from train.run.metrics import read_metrics
+    from train.run.trainer import restore_policy
+
+    out = path_option("--out", args.out)
+    if args.table:
+        if len(args.table) > 2:
+            raise ValueError(f"--table takes PPO_RUN [PPO_GRPO_RUN], got {len(args.table)} runs")
+        out = _output_folder(out or pathlib.Path("."))
+        write_table1(args.table[0], args.table[1] if len(args.table) > 1 else None, out)
+        print((out / "table1.md").read_text())
+        print(f"eval outputs: {out / 'table1.md'}, {out / 'table1.json'}")
+        return 0
+    enable_compile_cache()
+    if args.directions < 0 or args.per_object < 0 or args.batch_size < 1 or args.scenes < 1:
+        raise ValueError("--directions and --per-object must be >= 0, --batch-size and --scenes >= 1")
+    run_dir = pathlib.Path(args.run) if args.run else _newest_run()
+    config_file = run_dir / "config.json"
+    if not config_file.exists():
+        raise FileNotFoundError(f"--run {run_dir}: no config.json (not a mjx-cdpr-train run directory)")
+    cfg = TrainConfig.from_dict(apply_overrides(read_json(config_file), args.overrides))
+    out = _output_folder(out or run_dir / "eval")
+    # a line that is not a record fails here, not after the evaluation
+    records = read_metrics(run_dir) if (run_dir / "metrics.jsonl").exists() else []
+    learned, label = None, None
+    if args.policy == "learned":
+        flat, meta = _checkpoint(run_dir, str(args.checkpoint))
+        label = checkpoint_label(meta)  # what was loaded: best falls back to latest when nothing was validated
+        for name in args.video or ():  # unknown instructions fail before the policy is built
+            tasks.instruction_id(name)
+        learned = restore_policy(cfg, flat)
+    if args.video:
+        if args.policy != "learned":
+            raise ValueError("--video shows the learned policy (drop --policy)")
+        agent, params, _ = learned
+        env_cfg = cfg.env_config().replace(instructions="all")
+        written = write_videos(out / "videos", env_cfg, args.video, agent, params, args.scenes, cfg.eval.seed)
+        print("\n".join(f"video: {p}" for p in written))
+        return 0
+    report = evaluate_run(
+        cfg,
+        learned,
+        out,
+        policy_kind=args.policy,
+        split=args.split,
+        directions=args.directions,
+        per_object=args.per_object,
+        videos=args.videos,
+        batch_size=args.batch_size,
+        records=records,
+        checkpoint=label,
+        figure=args.figure,
+        sample=args.actions == "sampled",
+        baselines=not args.no_baselines,
+    )
+    print((out / f"{args.split}.md").read_text())
+    mean = report.get("direction_mean")
+    objects = report.get("move_to_object", {}).get("rate")
+    print(
+        f"[mjx-cdpr-eval] {args.split} scenes: direction mean {mean:.1f}%"
+        + (f", move to <object> {objects:.1f}%" if objects is not None else "")
+        + f"; outputs: {out}"
+    )
+    return 0
+
+
+def main(argv=None):
+    args = parse_args(sys.argv[1:] if argv is None else argv)
+    return run_cli(run, args, (OSError, ValueError, KeyError))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
