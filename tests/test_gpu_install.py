@@ -13,6 +13,7 @@ import subprocess
 import pytest
 
 from train.cli import train as cli
+from train.run import backend
 from train.run.config import ConfigError
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
@@ -100,11 +101,11 @@ def test_check_backend_stops_when_a_gpu_answers_but_jax_is_on_cpu(tmp_path, monk
 
     assert jax.default_backend() == "cpu"
     monkeypatch.setenv("PATH", str(stand_in(tmp_path / "gpu", GPU_LIST)) + os.pathsep + os.environ["PATH"])
-    assert cli.nvidia_gpu_present()
+    assert backend.nvidia_gpu_present()
     with pytest.raises(ConfigError, match=r"NVIDIA GPU but JAX sees only the CPU.*\.\[cuda\].*--cpu") as err:
-        cli.check_backend(False)
+        backend.check_backend(False)
     assert "\n" not in str(err.value)
-    assert cli.check_backend(True) == "cpu"
+    assert backend.check_backend(True) == "cpu"
     # the command line: one line, before any config is loaded or anything compiled
     with pytest.raises(SystemExit) as stop:
         cli.main(["cpu"])
@@ -120,5 +121,5 @@ def test_check_backend_passes_without_a_gpu(tmp_path, monkeypatch, case):
     else:
         path = stand_in(tmp_path / "bin", NO_DRIVER, code=9)
         monkeypatch.setenv("PATH", str(path) + os.pathsep + os.environ["PATH"])
-    assert not cli.nvidia_gpu_present()
-    assert cli.check_backend(False) == "cpu"
+    assert not backend.nvidia_gpu_present()
+    assert backend.check_backend(False) == "cpu"

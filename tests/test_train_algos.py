@@ -255,10 +255,10 @@ def _gpu_plan():
     """The stages a bare `mjx-cdpr-train` runs on a GPU machine."""
     from unittest import mock
 
-    from train.cli import train as cli
+    from train.run import backend
 
-    with mock.patch.object(cli.jax, "devices", lambda: [mock.Mock(platform="gpu")]):
-        return cli.default_plan()
+    with mock.patch.object(backend.jax, "devices", lambda: [mock.Mock(platform="gpu")]):
+        return backend.default_plan()
 
 
 # (PPO config, the GRPO config that continues it): the GPU default plan, the 7B pair, and the CPU pair when shipped

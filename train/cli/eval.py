@@ -74,40 +74,14 @@ def _output_folder(out: pathlib.Path) -> pathlib.Path:
     return out
 
 
-def _newest_run():
-    runs = sorted(pathlib.Path("runs").glob("*/config.json"), key=lambda p: p.stat().st_mtime)
-    if not runs:
-        raise FileNotFoundError("no runs found under runs/: pass --run <run dir>")
-    return runs[-1].parent
-
-
-def _checkpoint(run_dir: pathlib.Path, checkpoint: str):
-    """(flat params, meta) of the checkpoint --checkpoint names, with one-line errors naming the saved steps."""
-    from train.run.checkpoint import load_params, saved_steps
-
-    if not (checkpoint in ("best", "latest") or checkpoint.isdigit()):
-        raise ValueError(f"--checkpoint {checkpoint!r} is invalid: must be best, latest or a step number")
-    if not (run_dir / "checkpoints").is_dir():
-        raise FileNotFoundError(
-            f"--run {run_dir}: no checkpoints/ (the run saved nothing yet): train it first, "
-            "or pass --policy oracle|random|stay to evaluate a scripted policy"
-        )
-    try:
-        return load_params(run_dir / "checkpoints", prefer=checkpoint)
-    except FileNotFoundError as err:
-        raise FileNotFoundError(
-            f"--run {run_dir} --checkpoint {checkpoint}: {err}; valid: best, latest or a saved step "
-            f"({', '.join(saved_steps(run_dir)) or 'none saved'})"
-        ) from None
-
-
 def run(args) -> int:
     from mjx_cdpr import tasks
     from policies.weights import read_json
     from train.eval.evaluate import evaluate_run, write_table1, write_videos
-    from train.run.checkpoint import checkpoint_label
+    from train.run.checkpoint import checkpoint_label, load_selected
     from train.run.config import TrainConfig, apply_overrides
     from train.run.metrics import read_metrics
+    from train.run.rundir import newest_run
     from train.run.trainer import restore_policy
 
     out = path_option("--out", args.out)
@@ -122,7 +96,7 @@ def run(args) -> int:
     enable_compile_cache()
     if args.directions < 0 or args.per_object < 0 or args.batch_size < 1 or args.scenes < 1:
         raise ValueError("--directions and --per-object must be >= 0, --batch-size and --scenes >= 1")
-    run_dir = pathlib.Path(args.run) if args.run else _newest_run()
+    run_dir = pathlib.Path(args.run) if args.run else newest_run()
     config_file = run_dir / "config.json"
     if not config_file.exists():
         raise FileNotFoundError(f"--run {run_dir}: no config.json (not a mjx-cdpr-train run directory)")
@@ -132,7 +106,7 @@ def run(args) -> int:
     records = read_metrics(run_dir) if (run_dir / "metrics.jsonl").exists() else []
     learned, label = None, None
     if args.policy == "learned":
-        flat, meta = _checkpoint(run_dir, str(args.checkpoint))
+        flat, meta = load_selected(run_dir, str(args.checkpoint))
         label = checkpoint_label(meta)  # what was loaded: best falls back to latest when nothing was validated
         for name in args.video or ():  # unknown instructions fail before the policy is built
             tasks.instruction_id(name)

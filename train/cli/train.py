@@ -15,45 +15,14 @@ from __future__ import annotations
 
 import argparse
 import pathlib
-import shutil
-import subprocess
 import sys
 
 import jax
 
 from train.cli.common import OneLineParser, enable_compile_cache
+from train.run.backend import check_backend, default_plan
 from train.run.config import ConfigError, load_config
 from train.run.sharding import check_divisible, make_mesh, maybe_initialize_distributed
-
-
-def nvidia_gpu_present() -> bool:
-    """True when an NVIDIA driver answers (`nvidia-smi -L` lists a GPU)."""
-    exe = shutil.which("nvidia-smi")
-    if exe is None:
-        return False
-    try:
-        out = subprocess.run([exe, "-L"], capture_output=True, text=True, timeout=20)
-    except (OSError, subprocess.SubprocessError):
-        return False
-    return out.returncode == 0 and "GPU" in out.stdout
-
-
-def check_backend(allow_cpu: bool) -> str:
-    """The backend JAX runs on; a GPU that JAX cannot use is an error, not a silent CPU run."""
-    backend = jax.default_backend()
-    if backend == "cpu" and not allow_cpu and nvidia_gpu_present():
-        raise ConfigError(
-            "this machine has an NVIDIA GPU but JAX sees only the CPU: install the CUDA build "
-            "(`make install` does it when nvidia-smi works, or `pip install -e '.[cuda]'`), "
-            "or pass --cpu to train on the CPU anyway"
-        )
-    return backend
-
-
-def default_plan():
-    """(config name, stage list) for a bare `mjx-cdpr-train`: GPU recipe or the CPU demo."""
-    on_gpu = any(d.platform == "gpu" for d in jax.devices())
-    return ["gpu", "gpu_grpo"] if on_gpu else ["cpu"]
 
 
 def parse_args(argv):

@@ -306,3 +306,23 @@ def saved_steps(run_dir) -> list[str]:
     """The step folders under a run's checkpoints/latest and best (finished saves only)."""
     steps = {p.name for kind in ("latest", "best") for p in (pathlib.Path(run_dir) / "checkpoints" / kind).glob("*")}
     return sorted((s for s in steps if s.isdigit()), key=int)
+
+
+def load_selected(run_dir, checkpoint: str):
+    """(flat params, meta) of the save `checkpoint` names in a run (best, latest or a step), with one-line
+    errors that name the saved steps; `run_dir` is a mjx-cdpr-train run folder."""
+    run_dir = pathlib.Path(run_dir)
+    if not (checkpoint in ("best", "latest") or checkpoint.isdigit()):
+        raise ValueError(f"--checkpoint {checkpoint!r} is invalid: must be best, latest or a step number")
+    if not (run_dir / "checkpoints").is_dir():
+        raise FileNotFoundError(
+            f"--run {run_dir}: no checkpoints/ (the run saved nothing yet): train it first, "
+            "or pass --policy oracle|random|stay to evaluate a scripted policy"
+        )
+    try:
+        return load_params(run_dir / "checkpoints", prefer=checkpoint)
+    except FileNotFoundError as err:
+        raise FileNotFoundError(
+            f"--run {run_dir} --checkpoint {checkpoint}: {err}; valid: best, latest or a saved step "
+            f"({', '.join(saved_steps(run_dir)) or 'none saved'})"
+        ) from None

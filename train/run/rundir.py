@@ -9,6 +9,7 @@ API:
                                                      <name>.old-<timestamp> (returned) and says so.
     cannot_write(path) -> str | None                 why a folder cannot be created or written into (None: it
                                                      can); the commands' output folders are checked with it too.
+    newest_run(root="runs") -> Path                  the run under root whose config.json was written last.
 Refused with one line (ConfigError): the filesystem root, the home folder, the working directory and
 its parents, a folder that holds the --init-from run, a file, a path under a file or in a folder that
 cannot be written, and a non-empty folder that is not a run. A run is a folder with the marker, or (made
@@ -133,3 +134,11 @@ def discard_run(run_dir, init_from=None) -> pathlib.Path | None:
         raise ConfigError(f"--no-resume: cannot move out_dir={os.fspath(run_dir)!r} aside: {err.strerror}") from None
     print(f"[mjx-cdpr-train] --no-resume: moved the previous run {path} to {target}", flush=True)
     return target
+
+
+def newest_run(root="runs") -> pathlib.Path:
+    """The run under `root` whose config.json was written last."""
+    runs = sorted(pathlib.Path(root).glob("*/config.json"), key=lambda p: p.stat().st_mtime)
+    if not runs:
+        raise FileNotFoundError(f"no runs found under {root}/: pass --run <run dir>")
+    return runs[-1].parent
