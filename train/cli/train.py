@@ -22,7 +22,7 @@ import jax
 from train.cli.common import OneLineParser, enable_compile_cache
 from train.run.backend import check_backend, default_plan
 from train.run.config import ConfigError, load_config
-from train.run.sharding import check_divisible, make_mesh, maybe_initialize_distributed
+from train.run.sharding import maybe_initialize_distributed
 
 
 def parse_args(argv):
@@ -60,7 +60,6 @@ def _test_line(report: dict) -> str:
 def run(args) -> int:
     from train.cli.common import path_option
     from train.run.loop import fit
-    from train.run.trainer import policy_config
 
     out = path_option("--out", args.out)
     names = [i for i in args.items if "=" not in i]
@@ -70,8 +69,6 @@ def run(args) -> int:
             f"give at most one config name, then dotted key=value overrides; got {names} "
             f"({names[1]!r} is neither: overrides look like {names[1]}=VALUE)"
         )
-    if args.init_from is not None and not pathlib.Path(args.init_from).exists():
-        raise ConfigError(f"--init-from {args.init_from}: no such directory")
     backend = check_backend(args.cpu)
     maybe_initialize_distributed()
     enable_compile_cache()
@@ -84,16 +81,18 @@ def run(args) -> int:
         if out is not None:
             extra.append(f"out_dir={out}" if len(plan) == 1 else f"out_dir={out / name}")
         cfg = load_config(name, extra)
-        check_divisible(cfg.num_worlds, make_mesh(cfg.mesh.devices))  # before the line that names the mesh
-        policy_config(cfg, cfg.env_config(), value_head=cfg.stage == "ppo")  # and the policy's sizes
-        device = jax.devices()[0]
-        print(
-            f"[mjx-cdpr-train] {name}: stage {cfg.stage}, {cfg.num_worlds} worlds, policy {cfg.policy.name}, "
-            f"{cfg.num_updates} updates on {cfg.mesh.devices or jax.device_count()} device(s) "
-            f"({backend}: {device.device_kind}) -> {cfg.out_dir}",
-            flush=True,
+
+        def announce(trainer, name=name, cfg=cfg):  # once fit has checked the inputs, the mesh and the policy
+            print(
+                f"[mjx-cdpr-train] {name}: stage {cfg.stage}, {cfg.num_worlds} worlds, policy {cfg.policy.name}, "
+                f"{cfg.num_updates} updates on {trainer.num_devices} device(s) "
+                f"({backend}: {jax.devices()[0].device_kind}) -> {cfg.out_dir}",
+                flush=True,
+            )
+
+        result = fit(
+            cfg, init_from=init_from, resume=not args.no_resume, final_eval=not args.no_eval, on_ready=announce
         )
-        result = fit(cfg, init_from=init_from, resume=not args.no_resume, final_eval=not args.no_eval)
         summary = _summary(name, result["records"])
         if summary:
             print(summary, flush=True)

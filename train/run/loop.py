@@ -2,7 +2,8 @@
 
 API:
     fit(cfg, *, init_from=None, resume=True, mesh=None, base_env_factory=None, on_update=None,
-        quiet=False, trainer=None, final_eval=True) -> {"run_dir", "records", "trainer", "start", "test"}
+        quiet=False, trainer=None, final_eval=True, on_ready=None) -> {"run_dir", "records", "trainer", "start",
+        "test"}
     init_from_checkpoint(trainer, run_or_checkpoint_dir) -> meta of the loaded checkpoint
     evaluation(trainer, cache) -> Validator for the run's policy (compiled once per run)
 
@@ -22,17 +23,14 @@ from train.run import checkpoint as ckpt
 from train.run.config import ConfigError
 from train.run.metrics import MetricsLog, read_metrics
 from train.run.rundir import check_run_dir, claim_run_dir, discard_run
-from train.run.sharding import check_divisible, make_mesh, replicate
+from train.run.sharding import replicate
 
 
 def init_from_checkpoint(trainer, init_from):
     """Loads LoRA / action head / log-std (everything the new model trains) from a previous stage."""
     import numpy as np
 
-    path = pathlib.Path(init_from)
-    if not path.exists():
-        raise FileNotFoundError(f"--init-from {init_from}: no such directory")
-    flat, meta = ckpt.load_params(path, prefer="best")
+    flat, meta = ckpt.load_params(pathlib.Path(init_from), prefer="best")
     # An auxiliary head the previous stage did not have starts fresh (it only shapes training).
     trainable = ckpt.unflat_params(trainer.trainable, flat, allow_missing=("aux_head",))
     want = meta.get("frozen_fingerprint")
@@ -65,9 +63,20 @@ def env_cfg_instructions(env_cfg):
     return instruction_set(env_cfg.instructions)
 
 
-def _per_object(cfg) -> int:
+def _per_object(trainer) -> int:
     """Validation covers what the run trains on (checkpoints are selected on it)."""
-    return cfg.eval.episodes_per_object if cfg.env_config().instructions == "all" else 0
+    return trainer.cfg.eval.episodes_per_object if trainer.env_cfg.instructions == "all" else 0
+
+
+def rate_scalars(prefix: str, table: dict, summary: dict) -> dict:
+    """<prefix>/<instruction>, <prefix>/direction_mean and <prefix>/move_to_object as fractions, from a
+    per-instruction table and its summary (validator.summarize, or a report holding both)."""
+    out = {f"{prefix}/{name}": row["rate"] / 100.0 for name, row in table.items()}
+    if summary.get("direction_mean") is not None:
+        out[f"{prefix}/direction_mean"] = summary["direction_mean"] / 100.0
+    if "move_to_object" in summary:
+        out[f"{prefix}/move_to_object"] = summary["move_to_object"]["rate"] / 100.0
+    return out
 
 
 def validate(trainer, cache: dict) -> dict:
@@ -80,18 +89,11 @@ def validate(trainer, cache: dict) -> dict:
         (trainer.trainable, trainer.frozen),
         "val",
         directions=cfg.eval.episodes_per_instruction,
-        per_object=_per_object(cfg),
+        per_object=_per_object(trainer),
         seed=cfg.eval.seed,
     )
     table = summarize_episodes(episodes, validator.instructions)
-    out = {"val_success": float(episodes.fields["success"].mean())}
-    out.update({f"val/{name}": row["rate"] / 100.0 for name, row in table.items()})
-    summary = summarize(table)
-    if summary.get("direction_mean") is not None:
-        out["val/direction_mean"] = summary["direction_mean"] / 100.0
-    if "move_to_object" in summary:
-        out["val/move_to_object"] = summary["move_to_object"]["rate"] / 100.0
-    return out
+    return {"val_success": float(episodes.fields["success"].mean()), **rate_scalars("val", table, summarize(table))}
 
 
 def test_table(trainer, cache: dict, checkpoint: str, log=None) -> dict:
@@ -125,12 +127,7 @@ def test_table(trainer, cache: dict, checkpoint: str, log=None) -> dict:
         records=read_metrics(cfg.out_dir),
     )
     if log is not None:
-        table = result["per_instruction"]
-        scalars = {f"test/{name}": row["rate"] / 100.0 for name, row in table.items()}
-        if result.get("direction_mean") is not None:
-            scalars["test/direction_mean"] = result["direction_mean"] / 100.0
-        if "move_to_object" in result:
-            scalars["test/move_to_object"] = result["move_to_object"]["rate"] / 100.0
+        scalars = rate_scalars("test", result["per_instruction"], result)
         log.scalars(scalars, step=trainer.env_steps_per_update * cfg.num_updates)
     return result
 
@@ -146,10 +143,13 @@ def fit(
     quiet: bool = False,
     trainer=None,
     final_eval: bool = True,
+    on_ready=None,
 ):
     """Runs cfg.num_updates updates (resuming when possible), then the test table of the selected
     checkpoint. `trainer`: an already built (and compiled) Trainer for the same config to reuse; its
-    parameters are re-initialised or restored exactly as a fresh one's would be."""
+    parameters are re-initialised or restored exactly as a fresh one's would be. `on_ready(trainer)`: called
+    once the inputs are checked and the model is built (the mesh and the policy's sizes checked by Trainer),
+    before anything in out_dir is moved or written."""
     from train.run.trainer import Trainer
 
     # Every check comes before anything in out_dir is moved, created or written (config.json included):
@@ -166,12 +166,12 @@ def fit(
     newest = _newest_meta(run_dir) if resume else None
     if newest is not None:  # the settings, before the model is built and before restore_latest moves anything
         _check_resumable(cfg, None, newest, run_dir)
-    if trainer is None:
-        mesh = make_mesh(cfg.mesh.devices) if mesh is None else mesh
-        check_divisible(cfg.num_worlds, mesh)
+    if trainer is None:  # Trainer checks that the mesh divides the worlds and that the policy fits the env
         trainer = Trainer(cfg, mesh=mesh, base_env_factory=base_env_factory)
     else:
         trainer.reinitialize()
+    if on_ready is not None:
+        on_ready(trainer)
     start = 0
     if newest is not None:  # the frozen base, before restore_latest moves anything
         _check_resumable(cfg, trainer, newest, run_dir)
@@ -228,7 +228,7 @@ def fit(
                 "env_steps": (update + 1) * trainer.env_steps_per_update,
                 **metrics,
                 "update_time": elapsed,
-                "sps": trainer.env_steps_per_update * cfg.env_config().chunk / elapsed,
+                "sps": trainer.env_steps_per_update * trainer.env_cfg.chunk / elapsed,
                 "wall_time": time.perf_counter() - began_run,
             }
             out_of_time = cfg.max_minutes > 0 and time.perf_counter() - began_run > 60 * cfg.max_minutes
