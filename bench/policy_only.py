@@ -28,6 +28,7 @@ import yaml
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from mjx_cdpr.instructions import INSTRUCTIONS  # noqa: E402
 from policies import OpenVLAOFT, distribution, get_config, prompts  # noqa: E402
 from policies.flops import forward_flops  # noqa: E402
 from policies.tokenizer import build_word_tokenizer  # noqa: E402
@@ -35,11 +36,6 @@ from train.algos import ppo as ppo_lib  # noqa: E402
 from train.algos.agent import build_agent  # noqa: E402
 from train.algos.update import accumulated_grads, make_optimizer  # noqa: E402
 from train.run.config import PPOSection  # noqa: E402
-
-INSTRUCTIONS = ("move left", "move right", "move forward", "move backward") + tuple(
-    f"move to {o}" for o in ("apple", "baseball", "bowl", "cup", "mug", "peach", "pear", "plate")
-)
-
 
 SMALL = False
 

@@ -8,7 +8,7 @@ API:
     EnvConfig.stream_of(split)  the scene seed stream of "train", "val" or "test" (disjoint).
     substeps(ctrl_dt, timestep)  physics steps per control tick; ValueError unless an integer ratio.
     PHYSICS_FIELDS            the EnvConfig fields robot.build_model reads; validate_physics(**them) checks them.
-    OBJECT_NAMES              the eight object categories, in model order.
+    OBJECT_NAMES              the object categories, in model order (defined in mjx_cdpr/instructions.py).
     ACTION_DIM                5 = (dx, dy, dz, dyaw, gripper) per sub-action.
     PROPRIO_DIM               5 = (x, y, z, yaw, gripper opening) of the end-effector.
     CAMERAS                   ("overview", "wrist"): the rendered cameras, in observation order.
@@ -26,7 +26,8 @@ from __future__ import annotations
 import dataclasses
 import math
 
-OBJECT_NAMES: tuple[str, ...] = ("apple", "baseball", "bowl", "cup", "mug", "peach", "pear", "plate")
+from mjx_cdpr.instructions import OBJECT_NAMES  # noqa: F401 (the task's facts are imported from here too)
+
 ACTION_DIM = 5
 PROPRIO_DIM = 5
 CAMERAS: tuple[str, ...] = ("overview", "wrist")

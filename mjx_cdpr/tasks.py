@@ -1,16 +1,18 @@
-"""Instructions, goals and success predicates (spec section 6). Pure JAX, jit/vmap friendly.
+"""Goals and success predicates of the instructions (spec section 6). Pure JAX, jit/vmap friendly. The
+instruction set itself (directions, objects, ids, prompts) is mjx_cdpr/instructions.py; its names are re-exported
+here.
 
 API:
     DIRECTIONS                   ("move left", "move right", "move forward", "move backward").
     MOVE_TO                      "move to ": the prefix of an object instruction ("move to apple").
-    INSTRUCTIONS                 the 4 directions then "move to <object>" for the 8 objects.
-    NUM_DIRECTIONS               4; ids [0, 4) are directions in every instruction set.
+    INSTRUCTIONS                 the directions then "move to <object>" for each object.
+    NUM_DIRECTIONS               ids [0, NUM_DIRECTIONS) are directions in every instruction set.
     instruction_set(name)        tuple of instructions for "directions" | "all".
     instruction_id(text, set)    index of `text` in the set; ValueError if unknown.
     prompt(text)                 the OpenVLA prompt of an instruction (stripped, lower-cased); the policy's
                                  tokenizer (policies.prompts) uses this one template.
     is_object_instruction(id)    bool array.
-    instruction_object(id)       object category index (0..7) of a "move to" id, -1 for directions.
+    instruction_object(id)       object category index (into OBJECT_NAMES) of a "move to" id, -1 for directions.
     target_position(id, start_pos, object_pos, goal_distance)   directional goal point or object centre.
     distance_to_target(id, ee_pos, target_pos)                  3-D for directions, XY for objects.
     success(id, ee_pos, start_pos, target_pos, config)          -> (success, success_tight) float32.
@@ -22,39 +24,19 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
-from mjx_cdpr.config import OBJECT_NAMES, EnvConfig
-
-DIRECTIONS: tuple[str, ...] = ("move left", "move right", "move forward", "move backward")
-NUM_DIRECTIONS = len(DIRECTIONS)
-# Unit XY axis of each direction: left -x, right +x, forward +y, backward -y.
-# numpy, so that importing the task's facts (policies does) starts no JAX backend
-DIRECTION_AXES = np.array([[-1.0, 0.0], [1.0, 0.0], [0.0, 1.0], [0.0, -1.0]], dtype=np.float32)
-MOVE_TO = "move to "
-INSTRUCTIONS: tuple[str, ...] = DIRECTIONS + tuple(MOVE_TO + name for name in OBJECT_NAMES)
-
-
-def instruction_set(name: str) -> tuple[str, ...]:
-    if name == "directions":
-        return DIRECTIONS
-    if name == "all":
-        return INSTRUCTIONS
-    raise ValueError(f"unknown instruction set {name!r}: must be 'directions' or 'all'")
-
-
-def instruction_id(text: str, instructions: tuple[str, ...] = INSTRUCTIONS) -> int:
-    if text not in instructions:
-        raise ValueError(f"unknown instruction {text!r}: must be one of {list(instructions)}")
-    return instructions.index(text)
-
-
-def prompt(text: str) -> str:
-    """OpenVLA's prompt: the instruction stripped and lower-cased, as OpenVLA builds it."""
-    text = text.strip()
-    if not text:
-        raise ValueError("empty instruction")
-    return f"In: What action should the robot take to {text.lower()}?\nOut:"
+from mjx_cdpr.config import EnvConfig
+from mjx_cdpr.instructions import (  # noqa: F401 (re-exported: the task's API)
+    DIRECTION_AXES,
+    DIRECTIONS,
+    INSTRUCTIONS,
+    MOVE_TO,
+    NUM_DIRECTIONS,
+    OBJECT_NAMES,
+    instruction_id,
+    instruction_set,
+    prompt,
+)
 
 
 def is_object_instruction(instruction: jax.Array) -> jax.Array:

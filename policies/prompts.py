@@ -1,6 +1,6 @@
 """OpenVLA prompts and their token table (spec §4).
 
-The prompt template is the task's (``mjx_cdpr.tasks.prompt``, re-exported here as ``build_prompt``);
+The prompt template is the task's (``mjx_cdpr.instructions.prompt``, re-exported here as ``build_prompt``);
 this module adds the tokenizer conventions (BOS first, the "▁" marker last) and the padded table.
 """
 
@@ -10,7 +10,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from mjx_cdpr.tasks import prompt as build_prompt
+from mjx_cdpr.instructions import prompt as build_prompt
 
 __all__ = ["MARKER_TOKEN", "build_prompt", "prompt_token_ids", "tokenize_instructions"]
 

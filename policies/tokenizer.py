@@ -11,8 +11,7 @@ import os
 import transformers
 from tokenizers import Tokenizer, models, normalizers, pre_tokenizers, processors
 
-from mjx_cdpr.config import OBJECT_NAMES
-from mjx_cdpr.tasks import DIRECTIONS, INSTRUCTIONS
+from mjx_cdpr.instructions import DIRECTIONS, INSTRUCTIONS, OBJECT_NAMES
 
 UNK, BOS, EOS, MARKER, PAD = "<unk>", "<s>", "</s>", "▁", "<pad>"
 SPECIAL_TOKENS = (UNK, BOS, EOS, MARKER, PAD)  # ids 0..4: bos 1, eos 2, "▁" 3, pad 4

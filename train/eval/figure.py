@@ -1,5 +1,5 @@
 """The paper's Figure 1: one held-out "move to <object>" rollout per object, the overview camera's last
-frame with the tool's path drawn on it, as one PNG grid of eight panels.
+frame with the tool's path drawn on it, as one PNG grid of a panel per object.
 
     object_figure(png_path, env_cfg, policy, seed, size=192, split="test") -> list of per-panel dicts
 
@@ -15,7 +15,7 @@ import jax
 import numpy as np
 
 from mjx_cdpr import tasks, video
-from mjx_cdpr.config import OBJECT_NAMES
+from mjx_cdpr.instructions import OBJECT_NAMES
 
 
 def object_figure(png_path, env_cfg, policy, seed: int, size: int = 192, split: str = "test") -> list[dict]:

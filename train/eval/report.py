@@ -20,7 +20,7 @@ from __future__ import annotations
 import json
 import pathlib
 
-from mjx_cdpr.tasks import DIRECTIONS, MOVE_TO
+from mjx_cdpr.instructions import DIRECTIONS, MOVE_TO
 
 OBJECT_ROW = f"{MOVE_TO}<object>"  # the pooled row of every move-to-<object> instruction
 PAPER_OBJECT_COUNTS = (39, 400)
@@ -328,7 +328,7 @@ def table1_markdown(table: dict) -> str:
             "|---|---|---|" + "---|" * len(baselines),
         ]
     for row in table["rows"]:
-        name = {"mean": "**Mean (4 directions)**", OBJECT_ROW: "**Move to <object>**"}.get(
+        name = {"mean": f"**Mean ({len(DIRECTIONS)} directions)**", OBJECT_ROW: "**Move to <object>**"}.get(
             row["instruction"], row["instruction"].capitalize()
         )
         rates = row.get("baselines", {})

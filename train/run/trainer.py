@@ -78,7 +78,7 @@ def policy_tokenizer(cfg, pcfg):
 
 def build_policy(cfg, env_cfg, value_head: bool = True, make_model=None, tokenizer=None):
     """(agent, trainable, frozen, policy config) for the run's policy. Its token table covers every
-    instruction (mjx_cdpr.tasks.INSTRUCTIONS; the directions come first in every instruction set, so
+    instruction (mjx_cdpr.instructions.INSTRUCTIONS; the directions come first in every instruction set, so
     the ids of a directions-only env index it too).
 
     The model is policy.pretrained's snapshot (parts it lacks, e.g. the value head, freshly initialised) or a
