@@ -28,8 +28,9 @@ from train.eval.validator import (
     BASELINES,
     SCRIPTED,
     Validator,
+    baseline_reports,
+    evaluation_summary,
     learned_policy,
-    policy_report,
     protocol_instructions,
     scripted_policy,
 )
@@ -52,24 +53,26 @@ def write_evaluation(
     records=None,
     extra: dict | None = None,
 ) -> dict:
-    """The report of one policy on `split` (validator.policy_report: its table, `meta`, the stay-put and random
-    baselines on the same scenes), the learning curve of `records` (a run's metrics, when given) and `extra`
-    (figure, videos) -> <out_dir>/<split>.json and .md; returns the report."""
+    """The report of one policy on `split` (report.run_report): its episodes' summary, `meta`, unless
+    baselines=False the stay-put and random policies on the same scenes, the learning curve of `records` (a run's
+    metrics, when given) and `extra` (figure, videos) -> <out_dir>/<split>.json and .md; returns the report.
+    `scripted`: `validator` runs scripted_policy, so the baselines reuse its compiled runner."""
     out_dir = pathlib.Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    report = policy_report(
-        validator,
-        params,
-        split,
-        meta,
-        directions=directions,
-        per_object=per_object,
-        seed=seed,
-        baselines=baselines,
-        base_env_factory=base_env_factory,
-        progress=progress,
-        scripted=scripted,
-    )
+    protocol = dict(directions=directions, per_object=per_object, seed=seed)
+    episodes = validator.run(params, split, progress=progress, **protocol)
+    base = None
+    if baselines:
+        base = baseline_reports(
+            validator.env.config,
+            split,
+            batch_size=validator.batch_size,
+            base_env_factory=base_env_factory,
+            progress=progress,
+            scripted=validator if scripted else None,
+            **protocol,
+        )
+    report = report_lib.run_report(evaluation_summary(episodes, validator.instructions), meta, base)
     if records is not None:
         png = out_dir / "learning_curve.png"
         report["learning_curve"] = str(png) if report_lib.plot_learning_curve(records, png) else None
