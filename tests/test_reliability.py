@@ -287,6 +287,37 @@ def test_a_checkpoint_of_another_frozen_base_is_refused(trainer, tmp_path):
     assert _tree(run) == before
 
 
+def test_a_checkpoint_of_another_instruction_set_is_refused_by_name(trainer, tmp_path):
+    """Issue 22, item 5: a save records the instruction list its ids index; one of another list (an instruction
+    added, dropped or moved since) is refused in one line naming the difference, by every reader (resume before
+    anything is moved, --init-from, eval and export through load_params), not read renumbered. A save from before
+    the list was recorded holds the twelve of that time."""
+    from mjx_cdpr.instructions import INSTRUCTIONS
+
+    run = tmp_path / "run"
+    _fit(trainer, run, num_updates=1)
+    meta_file = run / "checkpoints" / "latest" / "0" / "meta" / "metadata"
+    meta = json.loads(meta_file.read_text())
+    assert meta["instruction_list"] == list(INSTRUCTIONS)
+    moved = [INSTRUCTIONS[5], INSTRUCTIONS[4], *INSTRUCTIONS[6:]]
+    cases = {
+        "id 4 is 'move to baseball' in the checkpoint, 'move to apple' here": [*INSTRUCTIONS[:4], *moved],
+        "gone here: 'move to kiwi'": [*INSTRUCTIONS, "move to kiwi"],
+        "new here: 'move to plate'": list(INSTRUCTIONS[:-1]),
+    }
+    for named, listed in cases.items():
+        meta_file.write_text(json.dumps(dict(meta, instruction_list=listed)))
+        before = _tree(run)
+        with pytest.raises(ConfigError, match=re.escape(named)) as err:
+            _fit(trainer, run, num_updates=2)
+        assert "another instruction set" in str(err.value) and "\n" not in str(err.value)
+        with pytest.raises(ConfigError, match=re.escape(named)):
+            ckpt.load_params(run, prefer="latest")
+        assert _tree(run) == before
+    meta_file.write_text(json.dumps({k: v for k, v in meta.items() if k != "instruction_list"}))
+    assert ckpt.load_params(run, prefer="latest")[1]["update"] == 0  # recorded before the list was: the twelve
+
+
 def test_a_best_save_orbax_drops_is_an_error(tmp_path):
     """Issue 21, item 3: orbax refuses a best/ save at or below the step it holds without raising: the Checkpointer
     must, as for latest/. A save that ranks below the kept best is written and then dropped: no error."""

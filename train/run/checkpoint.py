@@ -286,11 +286,53 @@ def load_params(directory, *, prefer: str = "latest"):
                         stacklevel=2,
                     )
                     continue
-                return dict(restored["params"]), dict(restored["meta"], update=step, selected=root.name)
+                meta = dict(restored["meta"], update=step, selected=root.name)
+                check_instructions(meta, root / str(step))
+                return dict(restored["params"]), meta
         finally:
             manager.close()
     what = f"step {prefer}" if steps is not None else f"{prefer} checkpoint"
     raise FileNotFoundError(f"{directory}: no loadable {what} (looked in {checkpoints})")
+
+
+# Saves made before checkpoints recorded their instruction set were all made with these twelve.
+UNRECORDED_INSTRUCTIONS = (
+    "move left",
+    "move right",
+    "move forward",
+    "move backward",
+    "move to apple",
+    "move to baseball",
+    "move to bowl",
+    "move to cup",
+    "move to mug",
+    "move to peach",
+    "move to pear",
+    "move to plate",
+)
+
+
+def check_instructions(meta: dict, where) -> None:
+    """Refuses (ConfigError, one line) a save whose recorded instruction set (meta["instruction_list"]) is not
+    this code's mjx_cdpr.instructions.INSTRUCTIONS: its instruction ids, prompts and word tokens would be read
+    renumbered. `where`: the save or run, for the message."""
+    from mjx_cdpr.instructions import INSTRUCTIONS
+
+    saved = tuple(meta.get("instruction_list") or UNRECORDED_INSTRUCTIONS)
+    if saved == INSTRUCTIONS:
+        return
+    what = []
+    if [t for t in INSTRUCTIONS if t not in saved]:
+        what.append("new here: " + ", ".join(repr(t) for t in INSTRUCTIONS if t not in saved))
+    if [t for t in saved if t not in INSTRUCTIONS]:
+        what.append("gone here: " + ", ".join(repr(t) for t in saved if t not in INSTRUCTIONS))
+    if not what:
+        k = next(i for i, (a, b) in enumerate(zip(saved, INSTRUCTIONS)) if a != b)
+        what.append(f"id {k} is {saved[k]!r} in the checkpoint, {INSTRUCTIONS[k]!r} here")
+    raise ConfigError(
+        f"{where}: saved with another instruction set ({len(saved)} instructions; {'; '.join(what)}): its "
+        "instruction ids would be read renumbered; use it with the code it was trained with, or train anew"
+    )
 
 
 def checkpoint_label(meta: dict) -> str:

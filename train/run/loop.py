@@ -19,6 +19,7 @@ import json
 import pathlib
 import time
 
+from mjx_cdpr.instructions import INSTRUCTIONS
 from train.run import checkpoint as ckpt
 from train.run.config import ConfigError
 from train.run.metrics import MetricsLog, read_metrics
@@ -203,6 +204,7 @@ def fit(
     saver = ckpt.Checkpointer(run_dir / "checkpoints", keep=cfg.checkpoint.keep)
     meta = {
         **_run_settings(cfg),
+        "instruction_list": list(INSTRUCTIONS),  # what the saved instruction ids index (checkpoint.check_instructions)
         "frozen_fingerprint": ckpt.fingerprint(trainer.frozen),
         "reference_from": str(pathlib.Path(init_from).absolute()) if init_from else None,
         "init_from_checkpoint": trainer.init_from,
@@ -359,9 +361,11 @@ def _run_settings(cfg) -> dict:
 
 
 def _check_resumable(cfg, trainer, meta: dict, run_dir) -> None:
-    """Refuses a checkpoint of other RUN_SETTINGS or (given the trainer) of another frozen base, naming them."""
+    """Refuses a checkpoint of another instruction set, of other RUN_SETTINGS or (given the trainer) of another
+    frozen base, naming them."""
     import numpy as np
 
+    ckpt.check_instructions(meta, run_dir)
     want = _run_settings(cfg)
     differ = [
         f"{RUN_SETTINGS[k]}: checkpoint {meta[k]!r}, config {v!r}"
