@@ -20,6 +20,8 @@ mkdir -p "$out"
 setup() {
   if [ ! -d /tmp/site ]; then
     cat /tmp/stage/site.part.aa .gpu/site.part.ab | xz -d -T0 | tar x -C /tmp || exit 3
+    # The image's own flax is built for its newer jax (0.11 renamed the hijax API flax 0.12.8 uses).
+    if python3 -c "import flax" 2>/dev/null; then rm -rf /tmp/site/flax /tmp/site/flax-*.dist-info; fi
   fi
   for f in .gl/*.deb; do dpkg -x "$f" /; done
   ldconfig
