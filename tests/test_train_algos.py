@@ -261,6 +261,22 @@ def _gpu_plan():
         return cli.default_plan()
 
 
+def test_bare_train_command_on_a_cpu_trains_from_pixels():
+    """`make train` on a CPU once ran the blank-image proprio demo: the default CPU plan must give the policy
+    the paper's observation (rendered cameras and the instruction, no proprio)."""
+    from unittest import mock
+
+    from train import cli
+    from train.trainer import policy_config
+
+    with mock.patch.object(cli.jax, "devices", lambda: [mock.Mock(platform="cpu")]):
+        plan = cli.default_plan()
+    for name in plan:
+        cfg = load_config(name, [])
+        assert cfg.env_config().render, name
+        assert policy_config(cfg, cfg.env_config(), value_head=True).proprio_dim == 0, name
+
+
 # (PPO config, the GRPO config that continues it): the GPU default plan, the 7B pair, and the CPU pair when shipped
 STAGE_PAIRS = [tuple(_gpu_plan()), ("gpu_7b", "gpu_7b_grpo")] + [("cpu", "cpu_grpo")] * ("cpu_grpo" in SHIPPED)
 

@@ -60,9 +60,10 @@ def check_backend(allow_cpu: bool) -> str:
 
 
 def default_plan():
-    """(config name, stage list) for a bare `mjx-cdpr-train`: GPU recipe or the CPU demo."""
+    """The configs a bare `mjx-cdpr-train` runs: the GPU recipe, or on a CPU its pixel counterpart (the paper's
+    observation: two cameras and the instruction)."""
     on_gpu = any(d.platform == "gpu" for d in jax.devices())
-    return ["gpu", "gpu_grpo"] if on_gpu else ["cpu"]
+    return ["gpu", "gpu_grpo"] if on_gpu else ["cpu_pixels"]
 
 
 class OneLineParser(argparse.ArgumentParser):
