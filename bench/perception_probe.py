@@ -24,8 +24,8 @@ import numpy as np
 import optax
 
 from mjx_cdpr.batched import BatchedEnv
-from train.run.config import ConfigError, load_config
 from train.algos.ppo import aux_target_loss
+from train.run.config import ConfigError, load_config
 from train.run.trainer import build_policy
 
 RESET_BATCH = 256  # worlds reset (and rendered) at once while collecting scenes
