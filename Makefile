@@ -28,7 +28,7 @@ lint: install
 	$(VENV)/bin/ruff format --check .
 
 test: install lint
-	XLA_FLAGS="$${XLA_FLAGS:---xla_force_host_platform_device_count=4}" $(PY) -m pytest -q $(PYTEST_ARGS)
+	XLA_FLAGS="$${XLA_FLAGS:---xla_force_host_platform_device_count=4}" $(PY) -m pytest -q --durations=15 $(PYTEST_ARGS)
 
 train: install
 	$(VENV)/bin/mjx-cdpr-train $(TRAIN_ARGS)
