@@ -57,8 +57,15 @@ def device_put_replicated(x, devices):
 
 @pytest.fixture(scope="module")
 def env():
+    # two sub-actions a decision instead of eight: brax's wiring is under test, not the physics (a quarter of
+    # the Warp CPU steps in brax's PPO, unrolls and evaluator)
     cfg = EnvConfig(
-        impl="warp", render=False, instructions="directions", domain_randomization=False, episode_decisions=EPISODE
+        impl="warp",
+        render=False,
+        instructions="directions",
+        domain_randomization=False,
+        episode_decisions=EPISODE,
+        chunk=2,
     )
     return CDPREnv(cfg, num_worlds=WORLDS)
 

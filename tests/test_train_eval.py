@@ -62,6 +62,7 @@ def test_validator_cli_writes_its_outputs(ppo_run, tmp_path):
             "0",
             "--batch-size",
             "12",
+            "--no-baselines",  # the baselines' outputs: test_validator_counts_oracle_and_random
             "--out",
             str(out),
         ]
