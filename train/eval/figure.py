@@ -19,12 +19,14 @@ from mjx_cdpr.instructions import OBJECT_NAMES
 
 
 def object_figure(png_path, env_cfg, policy, seed: int, size: int = 192, split: str = "test") -> list[dict]:
-    """`policy(obs, key) -> (chunk, 5)` for one world, as mjx_cdpr.video takes it."""
+    """`policy(obs, key) -> (chunk, 5)` for one world, as mjx_cdpr.video takes it. A policy that reads the
+    cameras (env_cfg.render) is rolled out at its own image size, so the panels show what it saw."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    size = env_cfg.image_size if env_cfg.render else size
     cfg = env_cfg.replace(instructions="all", image_size=size)
     fig, axes = plt.subplots(2, 4, figsize=(16, 8.6))
     panels = []
