@@ -31,15 +31,19 @@ from train.run.trainer import build_policy
 RESET_BATCH = 256  # worlds reset (and rendered) at once while collecting scenes
 
 
-def collect(env, count: int, seed: int) -> dict:
-    """Observations and privileged state of `count` freshly reset scenes."""
-    reset = jax.jit(env.reset)
+def collect(reset, count: int, seed: int) -> dict:
+    """Observations and privileged state of `count` freshly reset scenes; `reset` is the jitted batch reset."""
     parts = []
     for i in range(-(-count // RESET_BATCH)):
         state = reset(jax.random.split(jax.random.PRNGKey(seed * 100_003 + i), RESET_BATCH))
         obs = {k: v for k, v in state.obs.items() if k != "state"}
         parts.append(dict(obs, privileged=state.info["privileged"]))
     return jax.tree.map(lambda *x: jnp.concatenate(x)[:count], *parts)
+
+
+def policy_inputs(data: dict) -> dict:
+    """What the policy and the loss read: everything but the privileged state the references use."""
+    return {k: v for k, v in data.items() if k != "privileged"}
 
 
 def planar_rms(error) -> float:
@@ -60,16 +64,15 @@ def references(train: dict, test: dict) -> dict:
 def probe(cfg, steps: int, batch: int, pool: int, lr: float, log=print) -> dict:
     env_cfg = cfg.env_config()
     agent, trainable, frozen, _ = build_policy(cfg, env_cfg)
-    env = BatchedEnv(env_cfg, RESET_BATCH)
+    reset = jax.jit(BatchedEnv(env_cfg, RESET_BATCH).reset)  # one compile for both pools
     start = time.time()
-    train, test = collect(env, pool, seed=1), collect(env, 512, seed=2)
+    train, test = collect(reset, pool, seed=1), collect(reset, 512, seed=2)
     refs = references(train, test)
     log(
         f"[probe] {pool} + 512 scenes in {time.time() - start:.0f} s; references on the test scenes: "
         f"constant {refs['constant']:.3f} m, objects (not which) {refs['objects']:.3f} m"
     )
-    inputs = lambda data: {k: v for k, v in data.items() if k != "privileged"}  # noqa: E731
-    train, test = inputs(train), inputs(test)
+    train, test = policy_inputs(train), policy_inputs(test)
 
     def loss_fn(params, data):
         return aux_target_loss(agent.forward((params, frozen), data).aux, data)
