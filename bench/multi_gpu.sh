@@ -17,7 +17,7 @@ echo "[multi_gpu] $total device(s); scaling over $devices; results to $out"
 
 # Weak scaling: WORLDS_PER_GPU worlds per device of the training config's iteration.
 $py -m train.cli.bench --parts matmul,iteration --devices "$devices" --iteration-configs "$config" \
-    "env.num_worlds=$per_gpu" --out "$out" --tag "scaling"
+    "num_worlds=$per_gpu" --out "$out" --tag "scaling"
 
 # Strong scaling of one run: the global batch of the largest device count, on every device count.
 largest=${devices##*,}
@@ -25,7 +25,7 @@ worlds=$((per_gpu * largest))
 runs=()
 for d in ${devices//,/ }; do
     run=runs/scaling/${d}gpu
-    $py -m train.cli.train "$config" num_updates="$updates" env.num_worlds="$worlds" mesh.devices="$d" \
+    $py -m train.cli.train "$config" num_updates="$updates" num_worlds="$worlds" mesh.devices="$d" \
         checkpoint.every="$updates" log.progress=false --out "$run" --no-resume --no-eval
     runs+=("$run")
     mkdir -p "$out/scaling-curves"

@@ -62,7 +62,7 @@ def references(train: dict, test: dict) -> dict:
 
 
 def probe(cfg, steps: int, batch: int, pool: int, lr: float, log=print) -> dict:
-    env_cfg = cfg.env_config()
+    env_cfg = cfg.env
     agent, trainable, frozen, _ = build_policy(cfg, env_cfg)
     reset = jax.jit(BatchedEnv(env_cfg, RESET_BATCH).reset)  # one compile for both pools
     start = time.time()
@@ -126,7 +126,7 @@ def main(argv=None):
     overrides += ["env.instructions=all", "env.object_share=1.0", "ppo.aux_coef=1.0"]
     try:
         cfg = load_config(name, overrides)
-        if not cfg.env_config().render:
+        if not cfg.env.render:
             raise ConfigError(f"config {name}: the probe reads pixels; set env.render=true")
         result = probe(cfg, args.steps, args.batch, args.pool, args.lr)
     except ConfigError as err:

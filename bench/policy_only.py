@@ -85,7 +85,7 @@ def measure(config_path: pathlib.Path, matmul: float) -> dict:
         pcfg.input_size,
     )
     ppo = tree["ppo"]
-    worlds, decisions = tree["env"]["num_worlds"], tree["decisions_per_update"]
+    worlds, decisions = tree["num_worlds"], tree["decisions_per_update"]
     epochs, minibatches, accum = ppo["epochs"], ppo["minibatches"], ppo.get("grad_accum", 1)
     if SMALL:  # a quick check of the script on the CPU
         worlds, decisions, epochs, minibatches, accum = 4, 2, 1, 1, 1

@@ -93,10 +93,10 @@ def train_test_config(out_dir, **sections):
         "stage": "ppo",
         "seed": 0,
         "num_updates": 4,
+        "num_worlds": 8,
         "decisions_per_update": 4,
         "out_dir": str(out_dir),
         "env": {
-            "num_worlds": 8,
             "impl": "jax",
             "render": False,
             "instructions": "directions",

@@ -35,7 +35,7 @@ def soak_config(run_dir):
     return train_test_config(
         run_dir,
         num_updates=NUM_UPDATES,
-        env={"num_worlds": 8},
+        num_worlds=8,
         ppo={"lr": 1e-3},
         checkpoint={"every": 1, "keep": 2},
     )

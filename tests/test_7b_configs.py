@@ -24,7 +24,7 @@ PAPER_TRAINABLE = 309e6  # LoRA + action head + value head + log-std (openvla-of
 
 def resolved(name, *overrides):
     cfg = load_config(name, list(overrides))
-    env_cfg = cfg.env_config()
+    env_cfg = cfg.env
     return cfg, env_cfg, policy_config(cfg, env_cfg, value_head=cfg.stage == "ppo")
 
 
@@ -145,13 +145,13 @@ def test_random_weights_run_uses_the_fast_init_and_says_so(tmp_path, capsys, mon
 
     monkeypatch.setattr(policies, "random_init", spy)
     cfg = train_test_config(tmp_path, policy={"random_weights": True, "seed": 3})
-    agent, trainable, frozen, pcfg = build_policy(cfg, cfg.env_config())
+    agent, trainable, frozen, pcfg = build_policy(cfg, cfg.env)
     assert calls == [("tiny", 3)]
     lines = [line for line in capsys.readouterr().out.splitlines() if "RANDOM weights" in line]
     assert len(lines) == 1 and "WARNING" in lines[0] and "measurement only" in lines[0], lines
     assert "policy.pretrained=" in lines[0] and "word-level tokenizer" in lines[0]
     # without the flag: the model's own constructor, no warning
-    build_policy(train_test_config(tmp_path), cfg.env_config())
+    build_policy(train_test_config(tmp_path), cfg.env)
     assert len(calls) == 1 and "RANDOM" not in capsys.readouterr().out
 
 

@@ -17,7 +17,7 @@ from train.run.config import load_config
 from train.run.rundir import MARKER
 
 # Fast to refuse: the pure-JAX physics and eight worlds.
-SMALL = ["env.impl=jax", "env.num_worlds=8", "decisions_per_update=4", "ppo.minibatches=2"]
+SMALL = ["env.impl=jax", "num_worlds=8", "decisions_per_update=4", "ppo.minibatches=2"]
 
 
 def _tree(folder: pathlib.Path) -> dict:

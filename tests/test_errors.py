@@ -19,7 +19,7 @@ from train.run import checkpoint as ckpt
 from train.run.config import load_config
 
 TINY = "policy.overrides={llm: {layers: 1}, dino: {depth: 2}, siglip: {depth: 2}}"
-SMALL_RUN = ["env.impl=jax", "env.num_worlds=8", "decisions_per_update=4", "ppo.minibatches=2", TINY]
+SMALL_RUN = ["env.impl=jax", "num_worlds=8", "decisions_per_update=4", "ppo.minibatches=2", TINY]
 
 
 def _one_line(main, argv, *needles, code=None) -> str:
@@ -59,7 +59,8 @@ def _argparse_line(main, argv, capsys, *needles):
         ("env.render=3", ["env", "render=3", "must be a bool"]),
         ("env.impl=cuda", ["env", "impl", "cuda"]),
         ("env.nope=1", ["env", "nope"]),
-        ("env.num_worlds=0", ["env.num_worlds=0", "an int >= 1"]),
+        ("num_worlds=0", ["num_worlds=0", "an int >= 1"]),
+        ("env.num_worlds=64", ["config env.num_worlds was renamed num_worlds: set num_worlds=64 instead"]),
         ("env=5", ["env=5", "a mapping"]),
         ("ppo.lr=-1", ["ppo.lr=-1", "a finite number in (0, 1]"]),
         ("ppo.nope=1", ["unknown config key", "ppo.nope", "known:"]),
@@ -80,8 +81,8 @@ def test_train_worlds_the_device_count_does_not_divide(tmp_path):
     """The test session sees 4 (forced host) devices."""
     _one_line(
         train_main,
-        ["cpu", "env.num_worlds=6", f"out_dir={tmp_path / 'run'}"],
-        "env.num_worlds=6 is invalid: must be a multiple of the number of devices (4), e.g. 4 or 8",
+        ["cpu", "num_worlds=6", f"out_dir={tmp_path / 'run'}"],
+        "num_worlds=6 is invalid: must be a multiple of the number of devices (4), e.g. 4 or 8",
         "mesh.devices",
     )
     assert not (tmp_path / "run").exists()
@@ -142,7 +143,7 @@ def snapshot(tmp_path_factory):
     from train.run.trainer import policy_config
 
     cfg = load_config("cpu", SMALL_RUN)
-    pcfg = policy_config(cfg, cfg.env_config(), value_head=True)
+    pcfg = policy_config(cfg, cfg.env, value_head=True)
     folder = tmp_path_factory.mktemp("snapshot")
     write_snapshot(str(folder), OpenVLAOFT(pcfg, rngs=nnx.Rngs(3)), pcfg)
     return folder
@@ -211,7 +212,7 @@ def test_train_errors_are_one_line_in_a_fresh_process_and_debug_shows_the_traceb
         return _fresh_process(tmp_path, "train.cli.train", *args)
 
     rc, lines, err = cli("cpu", "out_dir=r", "env.render=3")
-    assert rc == 1 and lines == ["error: config env: EnvConfig.render=3 is invalid: must be a bool"], err
+    assert rc == 1 and lines == ["error: config env.render=3 is invalid: must be a bool"], err
     rc, lines, err = cli("cpu", "out_dir=r", "--bogus")
     assert rc == 2 and len(lines) == 1 and "unrecognized arguments: --bogus" in lines[0], err
     rc, lines, err = cli("cpu", "out_dir=r", "env.render=3", "--debug")

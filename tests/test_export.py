@@ -60,7 +60,7 @@ def trained(run):
     """(model, agent, params, policy config) of the run's checkpoint, as mjx-cdpr-eval builds them."""
     from train.run.checkpoint import load_params, unflat_params
 
-    agent, trainable, frozen, pcfg = build_policy(run, run.env_config(), value_head=True)
+    agent, trainable, frozen, pcfg = build_policy(run, run.env, value_head=True)
     flat, _ = load_params(os.path.join(run.out_dir, "checkpoints"), prefer="latest")
     params = (unflat_params(trainable, flat), frozen)
     return agent.model(params), agent, params, pcfg
@@ -147,7 +147,7 @@ def test_policy_pretrained_loads_the_export_to_the_same_actions(run, exported, t
     tree = run.to_dict()
     tree["policy"] = dict(tree["policy"], pretrained=str(exported))
     cfg = TrainConfig.from_dict(tree)
-    agent2, trainable2, frozen2, _ = build_policy(cfg, cfg.env_config(), value_head=True)
+    agent2, trainable2, frozen2, _ = build_policy(cfg, cfg.env, value_head=True)
     ours = jax.jit(agent.act_deterministic)(params, obs)
     back = jax.jit(agent2.act_deterministic)((trainable2, frozen2), obs)
     assert rel_err(back, ours) < TOL

@@ -30,7 +30,7 @@ from train.run.rundir import MARKER, check_run_dir, discard_run
 
 OVERRIDES = [
     "env.impl=jax",
-    "env.num_worlds=8",
+    "num_worlds=8",
     "decisions_per_update=4",
     "ppo.epochs=1",
     "ppo.minibatches=2",
@@ -373,7 +373,7 @@ def test_a_ppo_checkpoint_is_not_resumed_or_set_aside_by_a_grpo_run(trainer, tmp
     "extra,error,match,resumes",
     [
         (["mesh.devices=99"], ValueError, "mesh.devices=99 is invalid: must be an int from 0", (True, False)),
-        (["env.num_worlds=6"], ValueError, "env.num_worlds=6 is invalid: must be a multiple of", (True, False)),
+        (["num_worlds=6"], ValueError, "num_worlds=6 is invalid: must be a multiple of", (True, False)),
         (["policy.seed=3"], ConfigError, "policy.seed: checkpoint 0, config 3", (True,)),
     ],
 )

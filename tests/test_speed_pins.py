@@ -18,7 +18,7 @@ from train.run.trainer import build_policy, policy_config
 
 def test_small_policy_is_bf16_and_about_a_gigaflop_per_decision():
     cfg = load_config("gpu")
-    pcfg = policy_config(cfg, cfg.env_config(), value_head=True)
+    pcfg = policy_config(cfg, cfg.env, value_head=True)
     assert pcfg.name == "small" and pcfg.dtype == "bfloat16" and pcfg.param_dtype == "float32"
     assert pcfg.proprio_dim == 0 and pcfg.input_size == pcfg.image_size == 64 and pcfg.patch_size == 8
     prompt = 17  # BOS + "in : what action should the robot take to move to baseball ? out :" + marker
@@ -30,7 +30,7 @@ def test_small_policy_is_bf16_and_about_a_gigaflop_per_decision():
 
 def test_prompt_table_is_cut_to_the_longest_prompt():
     cfg = train_test_config("unused")
-    agent, *_ = build_policy(cfg, cfg.env_config(), value_head=True)
+    agent, *_ = build_policy(cfg, cfg.env, value_head=True)
     widths = agent.mask_table.sum(axis=1)
     assert agent.token_table.shape == (12, int(widths.max())) < (12, cfg.policy.max_prompt_len)
 
@@ -56,8 +56,8 @@ class Counting:
 
 
 def _parts(cfg):
-    env = BatchedEnv(cfg.env_config(), 4, base_env_factory=PointMassEnv)
-    agent, trainable, frozen, _ = build_policy(cfg, cfg.env_config(), value_head=True)
+    env = BatchedEnv(cfg.env, 4, base_env_factory=PointMassEnv)
+    agent, trainable, frozen, _ = build_policy(cfg, cfg.env, value_head=True)
     keys = world_keys(jax.random.PRNGKey(0), 3, 4)
     state = env.reset(jax.random.split(jax.random.PRNGKey(1), 4))
     return env, agent, (trainable, frozen), state, keys

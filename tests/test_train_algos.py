@@ -124,9 +124,9 @@ def test_bad_config_values_fail_fast():
         load_config("cpu", ["ppo.lr=0"])
     with pytest.raises(ConfigError, match="unknown config key"):
         load_config("cpu", ["ppo.learning_rate=1e-3"])
-    with pytest.raises(ConfigError, match="env.num_worlds"):
-        load_config("cpu", ["env.num_worlds=0"])
-    with pytest.raises(ConfigError, match="EnvConfig.impl"):
+    with pytest.raises(ConfigError, match="num_worlds"):
+        load_config("cpu", ["num_worlds=0"])
+    with pytest.raises(ConfigError, match="env.impl"):
         load_config("cpu", ["env.impl=cuda"])
     with pytest.raises(ConfigError, match="grpo.group_size"):
         load_config("gpu_grpo", ["grpo.group_size=1"])
@@ -138,7 +138,7 @@ def test_bad_config_values_fail_fast():
         load_config("no_such_config")
     with pytest.raises(ConfigError, match="dotted.key=value"):
         apply_overrides({}, ["ppo.lr"])
-    cfg = load_config("cpu", ["ppo.lr=3e-4", "env.num_worlds=64"])
+    cfg = load_config("cpu", ["ppo.lr=3e-4", "num_worlds=64"])
     assert cfg.ppo.lr == 3e-4 and cfg.num_worlds == 64 and isinstance(cfg, TrainConfig)
 
 
@@ -228,7 +228,7 @@ def _decisions_per_update(cfg) -> int:
 
     from train.run.trainer import Trainer
 
-    view = SimpleNamespace(cfg=cfg, env_cfg=cfg.env_config(), is_grpo=cfg.stage == "grpo")
+    view = SimpleNamespace(cfg=cfg, env_cfg=cfg.env, is_grpo=cfg.stage == "grpo")
     return cfg.num_worlds * Trainer.decisions_per_update.fget(view)
 
 
@@ -245,7 +245,7 @@ def test_shipped_gpu_config_batches_are_as_documented_and_split_over_devices(nam
     micro = minibatch // section.grad_accum
     assert (decisions, minibatch, micro) == GPU_BATCHES[name]
     for devices in GPU_DEVICE_COUNTS:
-        assert cfg.num_worlds % devices == 0, f"{name}: env.num_worlds not divisible over {devices} devices"
+        assert cfg.num_worlds % devices == 0, f"{name}: num_worlds not divisible over {devices} devices"
         assert micro % devices == 0, f"{name}: a micro-batch of {micro} does not split over {devices} devices"
         if cfg.stage == "grpo" and cfg.grpo.mode == "episode":
             assert (cfg.num_worlds // cfg.grpo.group_size) % devices == 0
@@ -273,8 +273,8 @@ def test_bare_train_command_on_a_cpu_trains_from_pixels():
         plan = backend.default_plan()
     for name in plan:
         cfg = load_config(name, [])
-        assert cfg.env_config().render, name
-        assert policy_config(cfg, cfg.env_config(), value_head=True).proprio_dim == 0, name
+        assert cfg.env.render, name
+        assert policy_config(cfg, cfg.env, value_head=True).proprio_dim == 0, name
 
 
 # (PPO config, the GRPO config that continues it): the GPU default plan, the 7B pair, and the CPU pair when shipped
@@ -295,7 +295,7 @@ def test_shipped_grpo_configs_continue_from_their_ppo_config(ppo_name, grpo_name
     settings = lambda cfg: {k: v for k, v in _run_settings(cfg).items() if k not in ("stage", "instructions")}
     assert settings(grpo_cfg) == settings(ppo_cfg)
     assert grpo_cfg.policy.random_weights == ppo_cfg.policy.random_weights
-    shapes = lambda cfg, value_head: expected_shapes(policy_config(cfg, cfg.env_config(), value_head=value_head))
+    shapes = lambda cfg, value_head: expected_shapes(policy_config(cfg, cfg.env, value_head=value_head))
     ppo_shapes, grpo_shapes = shapes(ppo_cfg, True), shapes(grpo_cfg, False)
     assert grpo_shapes.items() <= ppo_shapes.items(), sorted(set(grpo_shapes.items()) - set(ppo_shapes.items()))[:5]
 
@@ -308,7 +308,7 @@ def test_shipped_config_eval_and_checkpoint_schedule(name):
         # the best checkpoint is chosen among validated updates: each of them must also be a saved update
         assert cfg.eval.every % cfg.checkpoint.every == 0, (cfg.eval.every, cfg.checkpoint.every)
         assert cfg.eval.every <= cfg.num_updates
-        if cfg.env_config().instructions == "all":  # validation covers what the run trains on
+        if cfg.env.instructions == "all":  # validation covers what the run trains on
             assert cfg.eval.episodes_per_object > 0
     # the validator forwards at most as many worlds at once as the rollout does (the size known to fit)
     assert cfg.eval.batch_size <= cfg.num_worlds
@@ -362,15 +362,15 @@ def test_training_options_size_the_policy_and_the_camera_reaches_the_towers():
     from train.run.trainer import policy_config
 
     cfg = load_config("cpu_pixels_objects")
-    pcfg = policy_config(cfg, cfg.env_config(), value_head=True)
+    pcfg = policy_config(cfg, cfg.env, value_head=True)
     assert (pcfg.critic_dim, pcfg.aux_dim) == (CRITIC_OBS_DIM, TARGET_OFFSET_DIM)
-    assert pcfg.image_size == pcfg.input_size == cfg.env_config().image_size
+    assert pcfg.image_size == pcfg.input_size == cfg.env.image_size
     wide = load_config("cpu_pixels", ["env.image_size=48"])
-    assert policy_config(wide, wide.env_config(), value_head=True).image_size == 48
-    plain = policy_config(load_config("cpu_pixels"), load_config("cpu_pixels").env_config(), value_head=True)
+    assert policy_config(wide, wide.env, value_head=True).image_size == 48
+    plain = policy_config(load_config("cpu_pixels"), load_config("cpu_pixels").env, value_head=True)
     assert (plain.critic_dim, plain.aux_dim) == (0, 0)
     bad = load_config("cpu_pixels", ["env.image_size=48", "policy.overrides.image_size=32"])
     with pytest.raises(ConfigError, match=r"policy.overrides.image_size=32 differs from env.image_size=48"):
-        policy_config(bad, bad.env_config(), value_head=True)
+        policy_config(bad, bad.env, value_head=True)
     with pytest.raises(ConfigError, match="ppo.critic"):
         load_config("cpu", ["ppo.critic=oracle"])

@@ -33,7 +33,7 @@ def _returns(tmp_path, seed: int, lr: float) -> list[float]:
         tmp_path / f"seed{seed}-lr{lr:g}",
         seed=seed,
         num_updates=6,
-        env={"num_worlds": 16},
+        num_worlds=16,
         policy={"seed": seed, "overrides": {"log_std_init": -0.5}},
         ppo={"lr": lr, "epochs": 2, "minibatches": 2, "ent_coef": 0.0},
         checkpoint={"every": 100, "keep": 1},
@@ -69,8 +69,8 @@ def test_ppo_run_improves_mean_return(ppo_run, tmp_path):
 def test_warp_rendering_trainer_smoke(tmp_path):
     """What every shipped GPU config runs: impl="warp" with both cameras rendered. One PPO update, then one
     GRPO step-group update from its checkpoint, at tiny sizes (16 px, 4 worlds, the tiny policy)."""
-    env = {"num_worlds": 4, "impl": "warp", "render": True, "image_size": 16}
-    ppo_cfg = train_test_config(tmp_path / "ppo", num_updates=1, env=env, log={"tensorboard": False})
+    env = {"impl": "warp", "render": True, "image_size": 16}
+    ppo_cfg = train_test_config(tmp_path / "ppo", num_updates=1, num_worlds=4, env=env, log={"tensorboard": False})
     (record,) = fit(ppo_cfg, resume=False, quiet=True, final_eval=False)["records"]
     assert np.isfinite(record["loss"]) and record["nan_actions"] == 0, record
     ppo_flat, meta = ckpt.load_params(tmp_path / "ppo")
@@ -80,6 +80,7 @@ def test_warp_rendering_trainer_smoke(tmp_path):
         tmp_path / "grpo",
         stage="grpo",
         num_updates=1,
+        num_worlds=4,
         env=dict(env, instructions="all"),
         grpo={"mode": "step", "group_size": 2, "epochs": 1, "minibatches": 2},
         log={"tensorboard": False},
@@ -204,7 +205,7 @@ def test_trainer_trains_the_pretrained_snapshot(tmp_path):
     from train.run.trainer import Trainer, policy_config
 
     plain = train_test_config(tmp_path / "run", num_updates=1)
-    pcfg = policy_config(plain, plain.env_config(), value_head=True)
+    pcfg = policy_config(plain, plain.env, value_head=True)
     source = OpenVLAOFT(pcfg, rngs=nnx.Rngs(11))
     write_snapshot(str(tmp_path / "snapshot"), source, pcfg)
     cfg = train_test_config(tmp_path / "run", num_updates=1, policy={"pretrained": str(tmp_path / "snapshot")})
@@ -303,4 +304,4 @@ def test_cli_fails_fast_on_bad_input(tmp_path, capsys):
     with pytest.raises(SystemExit, match="unknown config key"):
         main(["cpu", "ppo.nope=1", f"out_dir={tmp_path / 'x'}"])
     with pytest.raises(SystemExit, match="--init-from"):
-        main(["gpu_grpo", "env.impl=jax", "env.render=false", "env.num_worlds=8", f"out_dir={tmp_path / 'g'}"])
+        main(["gpu_grpo", "env.impl=jax", "env.render=false", "num_worlds=8", f"out_dir={tmp_path / 'g'}"])

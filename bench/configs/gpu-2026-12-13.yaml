@@ -5,10 +5,10 @@
 stage: ppo
 seed: 0
 num_updates: 200
+num_worlds: 1024
 decisions_per_update: 16
 out_dir: runs/gpu_ppo_2026-12-13
 env:
-  num_worlds: 1024
   impl: warp
   render: true
   image_size: 64

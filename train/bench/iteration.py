@@ -30,7 +30,7 @@ BEFORE_CONFIG = Path(__file__).resolve().parents[2] / "bench" / "configs" / "gpu
 GPU_CONFIGS = ("gpu", "gpu_grpo", str(BEFORE_CONFIG))
 # Small enough for a 2-core CPU: the same code path at toy sizes.
 CPU_OVERRIDES = (
-    "env.num_worlds=4",
+    "num_worlds=4",
     "env.image_size=32",
     "decisions_per_update=2",
     "policy.name=tiny",
@@ -140,7 +140,7 @@ def bench_iteration(res: Results, sizes: Sizes, matmul_rate: float | None, confi
         for devices in sizes.device_counts:
             cfg = load_config(name, overrides)
             if devices > 1:  # weak scaling: the config's worlds on every device
-                cfg = load_config(name, (*overrides, f"env.num_worlds={cfg.num_worlds * devices}"))
+                cfg = load_config(name, (*overrides, f"num_worlds={cfg.num_worlds * devices}"))
             t0 = time.perf_counter()
             trainer = Trainer(cfg, mesh=make_mesh(devices))
             build_s = time.perf_counter() - t0
@@ -155,7 +155,7 @@ def bench_iteration(res: Results, sizes: Sizes, matmul_rate: float | None, confi
                 if times[-1] > 5.0:
                     break
             seconds = sum(times) / len(times)
-            env_cfg = cfg.env_config()
+            env_cfg = cfg.env
             control = trainer.env_steps_per_update * env_cfg.chunk / seconds
             pcfg = trainer.policy_cfg
             samples = trainer.cfg.num_worlds * trainer.decisions_per_update

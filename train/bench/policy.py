@@ -60,7 +60,7 @@ def _train_config(policy: str, num_worlds: int, image_size: int, stage: str = "p
     from train.run.config import load_config
 
     overrides = [
-        f"env.num_worlds={num_worlds}",
+        f"num_worlds={num_worlds}",
         f"policy.name={policy}",
         f"stage={stage}",
         "env.impl=warp",
@@ -113,7 +113,7 @@ def bench_update(res: Results, sizes: Sizes, matmul_rate: float | None) -> None:
         size = 224 if name == "openvla-7b" else 64  # the cameras each policy's recipe uses
         for stage in ("ppo", "grpo"):
             cfg = _train_config(name, 8, size if sizes.matmul_n > 2048 else sizes.image_sizes[0], stage)
-            env_cfg = cfg.env_config()
+            env_cfg = cfg.env
             try:
                 # Random weights: the built-in word tokenizer's ids are in every config's vocabulary.
                 agent, trainable, frozen, pcfg = build_policy(

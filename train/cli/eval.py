@@ -79,7 +79,7 @@ def run(args) -> int:
     from policies.weights import read_json
     from train.eval.evaluate import evaluate_run, write_table1, write_videos
     from train.run.checkpoint import checkpoint_label, load_selected
-    from train.run.config import TrainConfig, apply_overrides
+    from train.run.config import TrainConfig, apply_overrides, saved_config_tree
     from train.run.metrics import read_metrics
     from train.run.rundir import newest_run
     from train.run.trainer import restore_policy
@@ -100,7 +100,7 @@ def run(args) -> int:
     config_file = run_dir / "config.json"
     if not config_file.exists():
         raise FileNotFoundError(f"--run {run_dir}: no config.json (not a mjx-cdpr-train run directory)")
-    cfg = TrainConfig.from_dict(apply_overrides(read_json(config_file), args.overrides))
+    cfg = TrainConfig.from_dict(apply_overrides(saved_config_tree(read_json(config_file)), args.overrides))
     out = _output_folder(out or run_dir / "eval")
     # a line that is not a record fails here, not after the evaluation
     records = read_metrics(run_dir) if (run_dir / "metrics.jsonl").exists() else []
@@ -115,7 +115,7 @@ def run(args) -> int:
         if args.policy != "learned":
             raise ValueError("--video shows the learned policy (drop --policy)")
         agent, params, _ = learned
-        env_cfg = cfg.env_config().replace(instructions="all")
+        env_cfg = cfg.env.replace(instructions="all")
         written = write_videos(out / "videos", env_cfg, args.video, agent, params, args.scenes, cfg.eval.seed)
         print("\n".join(f"video: {p}" for p in written))
         return 0

@@ -2,7 +2,7 @@
 
     mjx-cdpr-train                           # CPU: configs/cpu.yaml (tiny policy, PPO on directions)
                                              # GPU: configs/gpu.yaml PPO, then gpu_grpo.yaml from it
-    mjx-cdpr-train cpu ppo.lr=1e-4 env.num_worlds=64
+    mjx-cdpr-train cpu ppo.lr=1e-4 num_worlds=64
     mjx-cdpr-train gpu_grpo --init-from runs/gpu_ppo
     mjx-cdpr-train cpu --no-resume           # start over: the old run is moved to <out_dir>.old-<time>
 

@@ -4,10 +4,10 @@
 stage: ppo
 seed: 0
 num_updates: 36
+num_worlds: 64
 decisions_per_update: 4      # one 4-decision episode per world per update
 out_dir: runs/cpu
 env:
-  num_worlds: 64
   impl: warp
   render: false
   instructions: directions

@@ -5,10 +5,10 @@
 stage: ppo
 seed: 0
 num_updates: 30
+num_worlds: 4096
 decisions_per_update: 8       # two 4-decision episodes per world per update
 out_dir: runs/gpu_ppo
 env:
-  num_worlds: 4096
   impl: warp
   render: true
   image_size: 64

@@ -21,10 +21,10 @@
 stage: ppo
 seed: 0
 num_updates: 60               # the paper's stage 1 ran 60-320 updates (175 h on two A40s)
+num_worlds: 64
 decisions_per_update: 64      # 16 four-decision episodes per world per update
 out_dir: runs/gpu_7b
 env:
-  num_worlds: 64
   impl: warp
   render: true
   image_size: 224             # the towers' native resolution: no in-graph resize

@@ -136,7 +136,7 @@ def evaluate_run(
     """A run's policy on its held-out scenes of all twelve instructions: `learned` = (agent, params, policy config)
     of its checkpoint (trainer.restore_policy) for policy_kind "learned", else a scripted policy (SCRIPTED);
     `records`: the run's metrics, for the learning curve. Returns the report write_evaluation writes."""
-    env_cfg = cfg.env_config().replace(instructions="all")
+    env_cfg = cfg.env.replace(instructions="all")
     episodes = protocol_instructions(tasks.instruction_set(env_cfg.instructions), directions, per_object).size
     batch_size = max(1, min(batch_size, episodes))
     agent = pcfg = None

@@ -54,7 +54,7 @@ def training_help(cfg) -> str:
     """What the run used in training only (never a policy input): the critic's inputs, the auxiliary target,
     the training stream's instruction mix."""
     section = cfg.grpo if cfg.stage == "grpo" else cfg.ppo
-    env = cfg.env_config()
+    env = cfg.env
     parts = []
     if cfg.stage == "ppo":
         parts.append(

@@ -2,9 +2,12 @@
 
 API:
     load_config(name_or_path, overrides=()) -> TrainConfig   (validated)
-    apply_overrides(tree, ["ppo.lr=3e-4", "env.num_worlds=64"]) -> dict
-    TrainConfig.from_dict(d), .to_dict(), .env_config() -> mjx_cdpr EnvConfig
+    apply_overrides(tree, ["ppo.lr=3e-4", "num_worlds=64"]) -> dict
+    TrainConfig.from_dict(d), .to_dict()   d's env section becomes TrainConfig.env, an mjx_cdpr EnvConfig
+    saved_config_tree(tree) -> dict   a run's config.json written by an older version, in today's key names
     is_config_tree(tree) -> bool   a mapping of this trainer's keys and kinds (a run's config.json)
+    RENAMED                        old dotted key -> its name now; a YAML file or override that uses an old
+                                   name is refused in one line naming the new one
 Every bad value raises ConfigError naming the dotted key and what is allowed. out_dir's ~ is expanded.
 """
 
@@ -18,11 +21,17 @@ from typing import Any
 
 import yaml
 
+from mjx_cdpr.config import EnvConfig
+
 CONFIG_DIR = pathlib.Path(__file__).parents[1] / "configs"  # train/configs/
 STAGES = ("ppo", "grpo")
 CRITICS = ("features", "privileged")
 GRPO_MODES = ("step", "episode")
 CONTINUE_WITH = ("sample", "best")
+# Keys older versions read under another name (a run folder's config.json may still hold them): old -> new.
+RENAMED = {
+    "env.num_worlds": "num_worlds",
+}
 
 
 class ConfigError(ValueError):
@@ -147,9 +156,10 @@ class TrainConfig:
     seed: int = 0
     num_updates: int = 10
     max_minutes: float = 0.0  # > 0: stop after the update that passes this wall time (then validate and test)
+    num_worlds: int = 16  # parallel worlds over all devices (a multiple of the device count)
     decisions_per_update: int = 16  # rollout length per world (PPO; GRPO episode mode uses episode length)
     out_dir: str = "runs/default"
-    env: dict = dataclasses.field(default_factory=lambda: {"num_worlds": 16, "impl": "jax", "render": False})
+    env: EnvConfig = EnvConfig(impl="jax", render=False)  # a YAML env section: the fields it sets over these
     policy: PolicySection = PolicySection()
     ppo: PPOSection = PPOSection()
     grpo: GRPOSection = GRPOSection()
@@ -162,29 +172,12 @@ class TrainConfig:
         if isinstance(self.out_dir, str):  # once, so the checks and every writer see the same folder
             object.__setattr__(self, "out_dir", os.path.expanduser(self.out_dir))
 
-    @property
-    def num_worlds(self) -> int:
-        return int(self.env["num_worlds"])
-
-    def env_config(self):
-        from mjx_cdpr.config import EnvConfig
-
-        kwargs = {k: v for k, v in self.env.items() if k != "num_worlds"}
-        if isinstance(kwargs.get("light_intensity_range"), list):
-            kwargs["light_intensity_range"] = tuple(kwargs["light_intensity_range"])
-        try:
-            return EnvConfig(**kwargs)
-        except TypeError as err:
-            raise ConfigError(f"config env: {err}") from None
-        except ValueError as err:
-            raise ConfigError(f"config env: {err}") from None
-
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
 
     @classmethod
     def from_dict(cls, tree: dict) -> TrainConfig:
-        return _build(cls, tree, "").validate()
+        return _build(cls(), tree, "").validate()
 
     def replace(self, **changes) -> TrainConfig:
         return dataclasses.replace(self, **changes).validate()
@@ -194,11 +187,10 @@ class TrainConfig:
         _non_negative_int("seed", self.seed)
         _positive_int("num_updates", self.num_updates)
         _number("max_minutes", self.max_minutes, 0)
+        _positive_int("num_worlds", self.num_worlds)
         _positive_int("decisions_per_update", self.decisions_per_update)
         _check(isinstance(self.out_dir, str) and self.out_dir, "out_dir", self.out_dir, "a non-empty path")
-        _check(isinstance(self.env, dict), "env", self.env, "a mapping of EnvConfig fields plus num_worlds")
-        _positive_int("env.num_worlds", self.env.get("num_worlds"))
-        self.env_config()
+        _check(isinstance(self.env, EnvConfig), "env", self.env, "an EnvConfig (a mapping of its fields in YAML)")
         _check(isinstance(self.policy.name, str), "policy.name", self.policy.name, "a policy config name")
         _non_negative_int("policy.seed", self.policy.seed)
         _positive_int("policy.max_prompt_len", self.policy.max_prompt_len)
@@ -277,21 +269,21 @@ class TrainConfig:
     def _check_batch_divisibility(self):
         n = self.num_worlds
         if self.stage == "ppo":
-            section, samples, what = self.ppo, n * self.decisions_per_update, "env.num_worlds * decisions_per_update"
+            section, samples, what = self.ppo, n * self.decisions_per_update, "num_worlds * decisions_per_update"
         else:
             section = self.grpo
             if self.grpo.mode == "episode":
                 _check(
                     n % self.grpo.group_size == 0,
-                    "env.num_worlds",
+                    "num_worlds",
                     n,
                     f"a multiple of grpo.group_size={self.grpo.group_size} (episode groups)",
                 )
-                samples = n * self.env_config().episode_decisions
-                what = "env.num_worlds * env.episode_decisions"
+                samples = n * self.env.episode_decisions
+                what = "num_worlds * env.episode_decisions"
             else:
                 samples = n * self.decisions_per_update
-                what = "env.num_worlds * decisions_per_update"
+                what = "num_worlds * decisions_per_update"
         chunk = section.minibatches * section.grad_accum
         _check(
             samples % chunk == 0,
@@ -301,35 +293,80 @@ class TrainConfig:
         )
 
 
-def _build(cls, tree: Any, prefix: str):
+# Sections that check their own values (range and kind, naming the field): given as they are, not coerced.
+_SELF_CHECKING = (EnvConfig,)
+
+
+def _build(defaults, tree: Any, prefix: str):
+    """A copy of the dataclass `defaults` with the fields `tree` gives (nested sections likewise), each checked."""
     if not isinstance(tree, dict):
-        raise ConfigError(f"config {prefix.rstrip('.') or '<root>'} must be a mapping, got {tree!r}")
-    fields = {f.name: f for f in dataclasses.fields(cls)}
+        raise ConfigError(f"config {prefix.rstrip('.') or '<root>'}={tree!r} is invalid: must be a mapping")
+    fields = {f.name: f for f in dataclasses.fields(defaults)}
+    for name, value in tree.items():
+        if name not in fields and prefix + name in RENAMED:
+            new = RENAMED[prefix + name]
+            raise ConfigError(f"config {prefix}{name} was renamed {new}: set {new}={value!r} instead")
     unknown = sorted(set(tree) - set(fields))
     if unknown:
         raise ConfigError(
             f"unknown config key(s) {[prefix + k for k in unknown]}; known: {[prefix + k for k in fields]}"
         )
     kwargs = {}
-    defaults = cls()
+    self_checking = isinstance(defaults, _SELF_CHECKING)
     for name, value in tree.items():
         default = getattr(defaults, name)
         key = prefix + name
         if dataclasses.is_dataclass(default):
-            kwargs[name] = _build(type(default), value, key + ".")
+            kwargs[name] = _build(default, value, key + ".")
         elif isinstance(default, dict):
             _check(isinstance(value, dict), key, value, "a mapping")
-            kwargs[name] = {**default, **value} if name == "env" else dict(value)
+            kwargs[name] = dict(value)
+        elif self_checking:  # JSON and YAML give a pair as a list
+            kwargs[name] = tuple(value) if isinstance(default, tuple) and isinstance(value, list) else value
         else:
             kwargs[name] = _coerce(key, value, default)
-    return cls(**kwargs)
+    if not self_checking:
+        return dataclasses.replace(defaults, **kwargs)
+    try:
+        return dataclasses.replace(defaults, **kwargs)
+    except (TypeError, ValueError) as err:  # "EnvConfig.<field>=<value> is invalid: must be ..."
+        owner, text = type(defaults).__name__ + ".", str(err)
+        where = prefix + text.removeprefix(owner) if text.startswith(owner) else f"{prefix.rstrip('.')}: {text}"
+        raise ConfigError(f"config {where}") from None
+
+
+def saved_config_tree(tree: Any) -> Any:
+    """A run folder's config.json as an older version wrote it, in today's key names: each RENAMED key it holds
+    moves to its new place (the value as it is), so that old runs resume, evaluate and export. What else it
+    holds is left to from_dict to judge."""
+    import copy
+
+    if not isinstance(tree, dict):
+        return tree
+    tree = copy.deepcopy(tree)
+    for old, new in RENAMED.items():
+        *path, name = old.split(".")
+        node = tree
+        for part in path:
+            node = node.get(part) if isinstance(node, dict) else None
+        if not isinstance(node, dict) or name not in node:
+            continue
+        value = node.pop(name)
+        *path, name = new.split(".")
+        node = tree
+        for part in path:
+            node = node.setdefault(part, {}) if isinstance(node, dict) else None
+        if isinstance(node, dict):
+            node.setdefault(name, value)
+    return tree
 
 
 def is_config_tree(tree: Any) -> bool:
-    """Whether `tree` (e.g. a run's config.json) has this trainer's layout: a mapping with a stage, of known keys
-    and values of the right kinds (their ranges unchecked)."""
+    """Whether `tree` (e.g. a run's config.json, of this version or an older one: saved_config_tree) has this
+    trainer's layout: a mapping with a stage, of known keys and values of the right kinds (their ranges unchecked,
+    but for the env section's: an EnvConfig checks its own)."""
     try:
-        _build(TrainConfig, tree, "")
+        _build(TrainConfig(), saved_config_tree(tree), "")
     except ConfigError:
         return False
     return "stage" in tree

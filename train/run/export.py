@@ -353,7 +353,7 @@ def load_run_model(run_dir, checkpoint: str = "best"):
     """(model with the checkpoint's trainable params, TrainConfig, meta, tokenizer) of a mjx-cdpr-train run."""
     from policies.weights import read_json
     from train.run.checkpoint import fingerprint, load_params
-    from train.run.config import TrainConfig
+    from train.run.config import TrainConfig, saved_config_tree
     from train.run.trainer import policy_tokenizer, restore_policy
 
     run_dir = pathlib.Path(run_dir)
@@ -364,7 +364,7 @@ def load_run_model(run_dir, checkpoint: str = "best"):
         raise ExportError(f"--run {run_dir}: no config.json (not a mjx-cdpr-train run directory)")
     if not (run_dir / "checkpoints").is_dir():
         raise ExportError(f"--run {run_dir}: no checkpoints/ folder (the run has saved no checkpoint)")
-    cfg = TrainConfig.from_dict(read_json(config_file))
+    cfg = TrainConfig.from_dict(saved_config_tree(read_json(config_file)))
     try:
         flat, meta = load_params(run_dir / "checkpoints", prefer=checkpoint)
     except (FileNotFoundError, ValueError) as err:

@@ -328,8 +328,9 @@ def _stop_if_not_finite(update: int, metrics: dict, trainable) -> None:
 
 # What a checkpoint must share with the config that resumes it: every setting that changes a parameter's shape
 # or what the weights mean (the frozen base; what the policy sees: pixels, proprio, the prompts' tokens; what it
-# outputs; the task it is validated and selected on). Checkpoint meta key -> the config key it holds (env.*: of
-# cfg.env_config()); a key an older checkpoint lacks is not compared (restore_latest still refuses other shapes).
+# outputs; the task it is validated and selected on). Checkpoint meta key -> the config key it holds (a dotted
+# path into the TrainConfig); a key an older checkpoint lacks is not compared (restore_latest still refuses other
+# shapes).
 RUN_SETTINGS = {
     "stage": "stage",  # PPO has a value head, GRPO none
     "policy": "policy.name",
@@ -350,12 +351,11 @@ RUN_SETTINGS = {
 
 
 def _run_settings(cfg) -> dict:
-    env = cfg.env_config()
-
     def value(key):
-        section, _, name = key.rpartition(".")
-        owner = env if section == "env" else getattr(cfg, section) if section else cfg
-        return getattr(owner, name)
+        owner = cfg
+        for name in key.split("."):
+            owner = getattr(owner, name)
+        return owner
 
     return {meta_key: json.loads(json.dumps(value(key))) for meta_key, key in RUN_SETTINGS.items()}
 

@@ -51,7 +51,7 @@ def check_divisible(num_worlds: int, mesh: Mesh):
         below, above = num_worlds // n * n, (num_worlds // n + 1) * n
         nearest = f"{below} or {above}" if below else f"{above}"
         raise ValueError(
-            f"env.num_worlds={num_worlds} is invalid: must be a multiple of the number of devices ({n}), "
+            f"num_worlds={num_worlds} is invalid: must be a multiple of the number of devices ({n}), "
             f"e.g. {nearest}; or set mesh.devices to a count that divides it"
         )
 

@@ -122,14 +122,14 @@ def build_policy(cfg, env_cfg, value_head: bool = True, make_model=None, tokeniz
 def restore_policy(cfg, flat: dict):
     """(agent, params, policy config) of the run's policy with a checkpoint's trainable params (`flat`, as
     checkpoint.load_params reads them) over the frozen base rebuilt from the config."""
-    agent, trainable, frozen, pcfg = build_policy(cfg, cfg.env_config(), value_head=cfg.stage == "ppo")
+    agent, trainable, frozen, pcfg = build_policy(cfg, cfg.env, value_head=cfg.stage == "ppo")
     return agent, (unflat_params(trainable, flat), frozen), pcfg
 
 
 class Trainer:
     def __init__(self, cfg, *, mesh=None, base_env_factory=None):
         self.cfg = cfg
-        self.env_cfg = cfg.env_config()
+        self.env_cfg = cfg.env
         self.mesh = mesh if mesh is not None else sharding.make_mesh(cfg.mesh.devices)
         self.num_devices = self.mesh.devices.size
         sharding.check_divisible(cfg.num_worlds, self.mesh)
@@ -141,7 +141,7 @@ class Trainer:
             groups = cfg.num_worlds // cfg.grpo.group_size
             if groups % self.num_devices:
                 raise ValueError(
-                    f"grpo episode mode: env.num_worlds / grpo.group_size = {groups} groups must be a "
+                    f"grpo episode mode: num_worlds / grpo.group_size = {groups} groups must be a "
                     f"multiple of the device count ({self.num_devices})"
                 )
         self.agent, trainable, frozen, self.policy_cfg = build_policy(cfg, self.env_cfg, value_head=not self.is_grpo)
