@@ -27,6 +27,7 @@ import dataclasses
 import math
 
 from mjx_cdpr.instructions import OBJECT_NAMES  # noqa: F401 (the task's facts are imported from here too)
+from mjx_cdpr.rewards import RewardConfig
 
 ACTION_DIM = 5
 PROPRIO_DIM = 5
@@ -143,13 +144,8 @@ class EnvConfig:
     direction_success_distance: float = 0.20
     object_success_radius: float = 0.05
     object_success_radius_tight: float = 0.02
-    # Reward r_t = w_p (d_{t-1} - d_t) + b_s 1[success] - w_a P(a) + w_prox / (1 + (d/s)^2).
-    progress_weight: float = 10.0
-    success_bonus: float = 1.0
-    saturation_weight: float = 0.1
-    saturation_threshold: float = 0.95
-    proximity_weight: float = 0.0
-    proximity_scale: float = 0.05
+    # Reward r_t = w_p (d_{t-1} - d_t) + b_s 1[success] - w_a P(a) + w_prox / (1 + (d/s)^2): its weights.
+    reward: RewardConfig = RewardConfig()
     # Domain randomisation, per world, resampled every episode.
     domain_randomization: bool = True
     color_jitter: float = 0.08
@@ -273,12 +269,7 @@ class EnvConfig:
             0 < self.object_success_radius_tight <= self.object_success_radius,
             f"in (0, object_success_radius={self.object_success_radius}]",
         )
-        non_negative("progress_weight")
-        non_negative("success_bonus")
-        non_negative("saturation_weight")
-        check("saturation_threshold", 0 <= self.saturation_threshold < 1, "in [0, 1)")
-        non_negative("proximity_weight")
-        positive("proximity_scale")
+        check("reward", isinstance(self.reward, RewardConfig), "a RewardConfig (mjx_cdpr.rewards)")
         check("domain_randomization", isinstance(self.domain_randomization, bool), "a bool")
         check("color_jitter", 0 <= self.color_jitter <= 0.5, "in [0, 0.5]")
         lo, hi = self.light_intensity_range

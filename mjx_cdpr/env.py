@@ -157,7 +157,7 @@ class CDPREnv(Env):
             ps = ps.replace(data=data, controller=ctrl, target=target)
             distance, ok, tight = self._measure(ps)
             live = 1.0 - succeeded  # no reward after success: the episode is over
-            terms = rewards.reward_terms(ps.distance, distance, ok, sub, self.config)
+            terms = rewards.reward_terms(ps.distance, distance, ok, sub, self.config.reward)
             terms = {name: value * live for name, value in terms.items()}
             ps = ps.replace(distance=distance)
             return (ps, jnp.maximum(succeeded, ok), jnp.minimum(closest, distance)), (terms, tight)

@@ -48,7 +48,7 @@ def test_config_defaults_match_spec():
     assert (cfg.impl, cfg.chunk, cfg.ctrl_dt, cfg.episode_decisions) == ("warp", 8, 0.05, 4)
     assert (cfg.min_objects, cfg.max_objects, cfg.min_object_gap, cfg.min_ee_distance) == (2, 3, 0.03, 0.12)
     assert (cfg.object_xy_bound, cfg.ee_start_xy_bound, cfg.ee_start_z) == (0.30, 0.18, 0.40)
-    assert (cfg.direction_success_distance, cfg.object_success_radius, cfg.proximity_weight) == (0.20, 0.05, 0.0)
+    assert (cfg.direction_success_distance, cfg.object_success_radius, cfg.reward.proximity_weight) == (0.20, 0.05, 0.0)
     assert cfg.action_size == 40
 
 

@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 
 from mjx_cdpr import rewards
-from mjx_cdpr.config import EnvConfig
+from mjx_cdpr.rewards import RewardConfig
 
-CFG = EnvConfig(impl="jax", render=False, progress_weight=2.0, success_bonus=5.0, saturation_weight=0.5)
+CFG = RewardConfig(progress_weight=2.0, success_bonus=5.0, saturation_weight=0.5)
 
 
 def test_saturation_penalty_edges_and_gripper_ignored():

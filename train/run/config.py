@@ -22,6 +22,7 @@ from typing import Any
 import yaml
 
 from mjx_cdpr.config import EnvConfig
+from mjx_cdpr.rewards import RewardConfig
 
 CONFIG_DIR = pathlib.Path(__file__).parents[1] / "configs"  # train/configs/
 STAGES = ("ppo", "grpo")
@@ -31,6 +32,7 @@ CONTINUE_WITH = ("sample", "best")
 # Keys older versions read under another name (a run folder's config.json may still hold them): old -> new.
 RENAMED = {
     "env.num_worlds": "num_worlds",
+    **{f"env.{f.name}": f"env.reward.{f.name}" for f in dataclasses.fields(RewardConfig)},
 }
 
 
@@ -294,7 +296,7 @@ class TrainConfig:
 
 
 # Sections that check their own values (range and kind, naming the field): given as they are, not coerced.
-_SELF_CHECKING = (EnvConfig,)
+_SELF_CHECKING = (EnvConfig, RewardConfig)
 
 
 def _build(defaults, tree: Any, prefix: str):
