@@ -70,8 +70,8 @@ def measure(config_path: pathlib.Path, matmul: float) -> dict:
         parent.update({k: v for k, v in tree.items() if k != "base"})
         tree = parent
     overrides = dict(tree["policy"].get("overrides", {}))
-    size = tree["env"]["image_size"]
-    overrides.update(input_size=size, chunk=8)
+    size = tree["env"]["camera_size"]
+    overrides.update(camera_size=size, chunk=8)
     pcfg = get_config(tree["policy"]["name"], **overrides)
     model = OpenVLAOFT(pcfg, rngs=__import__("flax").nnx.Rngs(0))
     tok = build_word_tokenizer()
@@ -82,7 +82,7 @@ def measure(config_path: pathlib.Path, matmul: float) -> dict:
         lambda ins: prompts.tokenize_instructions(tok, ins, max_len),
         distribution,
         pcfg.num_images,
-        pcfg.input_size,
+        pcfg.camera_size,
     )
     ppo = tree["ppo"]
     worlds, decisions = tree["num_worlds"], tree["decisions_per_update"]

@@ -111,7 +111,7 @@ class EnvConfig:
     # Simulation backend. The batch renderer needs Warp data, so render=True requires impl="warp".
     impl: str = "warp"
     render: bool = True
-    image_size: int = 224  # camera resolution (px, square); the policy's towers take it as it is
+    camera_size: int = 224  # camera resolution (px, square); the policy's towers take it as it is
     views: str = "paper"  # camera layout, a key of VIEWS
     # MJX-Warp preallocates contact/constraint buffers (measured here: 13-41 constraint rows per world).
     warp_contacts_per_world: int = 48
@@ -206,7 +206,7 @@ class EnvConfig:
             not (self.render and self.impl != "warp"),
             "False when impl='jax' (the MJX batch renderer needs Warp data: use impl='warp' to render)",
         )
-        check("image_size", isinstance(self.image_size, int) and 8 <= self.image_size <= 1024, "an int in [8, 1024]")
+        check("camera_size", isinstance(self.camera_size, int) and 8 <= self.camera_size <= 1024, "an int in [8, 1024]")
         check("views", self.views in VIEWS, f"one of {tuple(VIEWS)}")
         check(
             "warp_contacts_per_world",

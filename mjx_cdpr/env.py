@@ -73,7 +73,7 @@ class CDPREnv(Env):
         self.bounds = cdpr_actions.workspace_bounds(self.index)
         self.layout = scenes.layout_from_model(self.mj_model, self.index)
         self.renderer = (
-            BatchRenderer(self.mj_model, num_worlds, config.image_size, CAMERAS, render_devices)
+            BatchRenderer(self.mj_model, num_worlds, config.camera_size, CAMERAS, render_devices)
             if config.render and build_renderer
             else None
         )
@@ -92,7 +92,7 @@ class CDPREnv(Env):
             "critic": (CRITIC_OBS_DIM,),
         }
         if self.config.render:
-            size = self.config.image_size
+            size = self.config.camera_size
             sizes.update({f"pixels/{name}": (size, size, 3) for name in CAMERAS})
         return sizes
 
@@ -255,7 +255,7 @@ class CDPREnv(Env):
         ps = ps.replace(distance=self._measure(ps)[0])
         obs = self._state_obs(ps)
         if self.config.render:
-            size = self.config.image_size
+            size = self.config.camera_size
             obs.update({f"pixels/{name}": jnp.zeros((size, size, 3), jnp.uint8) for name in CAMERAS})
         zero = jnp.zeros(())
         metrics = {name: zero for name in rewards.TERM_NAMES}

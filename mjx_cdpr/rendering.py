@@ -2,7 +2,7 @@
 
 API:
     CAMERAS                            ("overview", "wrist"), config.CAMERAS: the cameras the env renders.
-    BatchRenderer(mj_model, num_worlds, image_size, camera_names, devices=None)
+    BatchRenderer(mj_model, num_worlds, camera_size, camera_names, devices=None)
         .render(mx, data) -> (dict name -> uint8 (H, W, 3), data)
             Call on one world's (mx, data) inside `jax.vmap` over exactly `num_worlds` worlds
             (or directly on data with a leading world axis of that size). The returned data
@@ -78,7 +78,7 @@ class BatchRenderer:
         self,
         mj_model: mujoco.MjModel,
         num_worlds: int,
-        image_size: int,
+        camera_size: int,
         camera_names: Sequence[str],
         devices: Sequence[str] | None = None,
     ):
@@ -93,13 +93,13 @@ class BatchRenderer:
             ids.append(cam_id)
         self.camera_ids = dict(zip(camera_names, ids))
         self.num_worlds = num_worlds
-        self.image_size = image_size
+        self.camera_size = camera_size
         wanted = [i in ids for i in range(mj_model.ncam)]
         self.context = mjx.create_render_context(
             mjm=mj_model,
             nworld=num_worlds,
             devices=list(devices) if devices else None,
-            cam_res=(image_size, image_size),
+            cam_res=(camera_size, camera_size),
             use_textures=False,
             use_shadows=False,
             render_rgb=wanted,

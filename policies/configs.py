@@ -15,11 +15,11 @@ SIGLIP_STD = (0.5, 0.5, 0.5)
 
 _DTYPES = {"float32": jnp.float32, "bfloat16": jnp.bfloat16, "float16": jnp.float16}
 # The smallest value of each size field of the model's layers (every one an int); 0 turns a part off where it is
-# allowed. (num_images, action_dim, chunk and input_size: checked at the end of PolicyConfig.__post_init__.)
+# allowed. (num_images, action_dim, chunk and camera_size: checked at the end of PolicyConfig.__post_init__.)
 _VIT_SIZES = {"width": 1, "depth": 2, "heads": 1, "mlp_dim": 1, "num_registers": 0}
 _LLM_SIZES = {"vocab_size": 1, "hidden": 1, "layers": 1, "heads": 1, "mlp_dim": 1}
 _SIZES = {
-    "image_size": 1,
+    "tower_size": 1,
     "patch_size": 1,
     "projector_dim": 1,
     "proprio_dim": 0,
@@ -83,9 +83,9 @@ class PolicyConfig:
     dino: ViTConfig
     siglip: ViTConfig
     llm: LlamaConfig
-    image_size: int = 224  # tower input resolution
+    tower_size: int = 224  # tower input resolution
     patch_size: int = 14
-    input_size: int = 224  # camera resolution the model accepts (resized in-graph to image_size)
+    camera_size: int = 224  # camera resolution the model accepts (resized in-graph to tower_size)
     num_images: int = len(CAMERAS)  # overview, then wrist
     projector_dim: int = 8704  # fc1 width of the fused GELU projector
     action_dim: int = ACTION_DIM
@@ -120,15 +120,15 @@ class PolicyConfig:
         for tower in ("dino", "siglip"):
             _check_sizes(tower, getattr(self, tower), _VIT_SIZES)
         _check_sizes("llm", self.llm, _LLM_SIZES)
-        if self.image_size % self.patch_size:
-            raise ValueError(f"image_size {self.image_size} is not a multiple of patch_size {self.patch_size}")
+        if self.tower_size % self.patch_size:
+            raise ValueError(f"tower_size {self.tower_size} is not a multiple of patch_size {self.patch_size}")
         for tower in ("dino", "siglip"):
             vit = getattr(self, tower)
             if vit.width % vit.heads:
                 raise ValueError(f"{tower}.width {vit.width} not divisible by heads {vit.heads}")
         if self.llm.hidden % self.llm.heads or self.llm.head_dim % 2:
             raise ValueError(f"llm.hidden {self.llm.hidden} / heads {self.llm.heads} must give an even head dim")
-        for name in ("num_images", "action_dim", "chunk", "input_size"):
+        for name in ("num_images", "action_dim", "chunk", "camera_size"):
             if getattr(self, name) < 1:
                 raise ValueError(f"PolicyConfig.{name} must be >= 1, got {getattr(self, name)}")
         for name in ("critic_dim", "aux_dim"):
@@ -154,7 +154,7 @@ class PolicyConfig:
 
     @property
     def patches_per_image(self) -> int:
-        return (self.image_size // self.patch_size) ** 2
+        return (self.tower_size // self.patch_size) ** 2
 
     @property
     def vision_dim(self) -> int:
@@ -191,9 +191,9 @@ def _openvla_7b() -> PolicyConfig:
         ),
         siglip=ViTConfig(width=1152, depth=27, heads=16, mlp_dim=4304),
         llm=LlamaConfig(vocab_size=32064, hidden=4096, layers=32, heads=32, mlp_dim=11008),
-        image_size=224,
+        tower_size=224,
         patch_size=14,
-        input_size=224,
+        camera_size=224,
         projector_dim=8704,
         head_hidden=4096,
         dtype="bfloat16",
@@ -224,9 +224,9 @@ def _small() -> PolicyConfig:
         ),
         siglip=ViTConfig(width=128, depth=3, heads=2, mlp_dim=512),
         llm=LlamaConfig(vocab_size=WORD_VOCAB_SIZE, hidden=192, layers=4, heads=3, mlp_dim=576),
-        image_size=64,
+        tower_size=64,
         patch_size=8,
-        input_size=64,
+        camera_size=64,
         projector_dim=384,
         head_hidden=192,
         lora_rank=0,
@@ -256,9 +256,9 @@ def _tiny() -> PolicyConfig:
         ),
         siglip=ViTConfig(width=32, depth=3, heads=2, mlp_dim=64),
         llm=LlamaConfig(vocab_size=WORD_VOCAB_SIZE, hidden=64, layers=2, heads=4, mlp_dim=128),
-        image_size=32,
+        tower_size=32,
         patch_size=8,
-        input_size=32,
+        camera_size=32,
         projector_dim=96,
         head_hidden=64,
         lora_rank=4,

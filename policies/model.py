@@ -128,10 +128,10 @@ def check_inputs(cfg: PolicyConfig, images, tokens, token_mask, proprio) -> None
         raise ValueError(f"images must be uint8, got {images.dtype}")
     if channels != 3:
         raise ValueError(f"images must have 3 channels (RGB), got {channels} (shape {images.shape})")
-    if (height, width) != (cfg.input_size, cfg.input_size):
+    if (height, width) != (cfg.camera_size, cfg.camera_size):
         raise ValueError(
             f"images are {height}x{width}, config {cfg.name!r} expects "
-            f"{cfg.input_size}x{cfg.input_size} (set input_size)"
+            f"{cfg.camera_size}x{cfg.camera_size} (set camera_size)"
         )
     if n_images != cfg.num_images:
         raise ValueError(f"got {n_images} images per sample, config expects num_images={cfg.num_images}")

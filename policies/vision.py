@@ -124,6 +124,6 @@ class FusedVisionBackbone(nnx.Module):
     def __call__(self, images: jax.Array, film_cond=None) -> jax.Array:
         """uint8 (N, H, W, 3) -> patch features (N, patches, dino.width + siglip.width)."""
         cfg = self.cfg
-        dino = preprocess(images, cfg.image_size, cfg.dino.mean, cfg.dino.std).astype(cfg.compute_dtype)
-        siglip = preprocess(images, cfg.image_size, cfg.siglip.mean, cfg.siglip.std).astype(cfg.compute_dtype)
+        dino = preprocess(images, cfg.tower_size, cfg.dino.mean, cfg.dino.std).astype(cfg.compute_dtype)
+        siglip = preprocess(images, cfg.tower_size, cfg.siglip.mean, cfg.siglip.std).astype(cfg.compute_dtype)
         return jnp.concatenate([self.featurizer(dino, film_cond), self.fused_featurizer(siglip, film_cond)], axis=-1)

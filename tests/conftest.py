@@ -62,7 +62,7 @@ def warp_env():
     """impl="warp", 48 px rendering of both cameras, all 12 instructions, 3-decision episodes."""
     from mjx_cdpr import EnvConfig
 
-    cfg = EnvConfig(impl="warp", render=True, image_size=48, instructions="all", episode_decisions=3)
+    cfg = EnvConfig(impl="warp", render=True, camera_size=48, instructions="all", episode_decisions=3)
     return CompiledEnv(cfg, ENV_TEST_WORLDS)
 
 

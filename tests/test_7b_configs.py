@@ -46,7 +46,7 @@ def test_7b_config_resolves_to_the_papers_settings(name):
     assert (pcfg.dtype, pcfg.base_dtype, pcfg.param_dtype) == ("bfloat16", "bfloat16", "float32")
     assert pcfg.remat is True
     assert pcfg.proprio_dim == 0, "the paper's policy has no proprio token"
-    assert env_cfg.render and env_cfg.image_size == 224 and pcfg.input_size == pcfg.image_size == 224
+    assert env_cfg.render and env_cfg.camera_size == 224 and pcfg.camera_size == pcfg.tower_size == 224
     assert pcfg.log_std_init == -1.2 and pcfg.chunk == 8 and pcfg.action_dim == 5
     prompt_table, _ = prompts.tokenize_instructions(
         policy_tokenizer(cfg.replace(policy=dataclasses.replace(cfg.policy, random_weights=True)), pcfg),
@@ -197,7 +197,7 @@ def test_random_init_is_a_sane_network(tiny_random):
 def test_random_init_forward_is_finite_and_lora_is_off(tiny_random):
     tokens, mask = prompts.tokenize_instructions(build_word_tokenizer(), ["move left", "move to cup"], 24)
     rng = np.random.default_rng(0)
-    images = rng.integers(0, 256, (2, TINY.num_images, TINY.input_size, TINY.input_size, 3), dtype=np.uint8)
+    images = rng.integers(0, 256, (2, TINY.num_images, TINY.camera_size, TINY.camera_size, 3), dtype=np.uint8)
     proprio = rng.normal(size=(2, TINY.proprio_dim)).astype(np.float32)
     out = nnx.jit(lambda m, *a: m(*a))(tiny_random, *map(jnp.asarray, (images, tokens, mask, proprio)))
     assert np.isfinite(out.mean).all() and np.isfinite(out.value).all()

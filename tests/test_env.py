@@ -24,7 +24,7 @@ def direction_oracle(instructions, magnitude=0.9, chunk=8):
     [
         ({"impl": "cuda"}, "impl"),
         ({"impl": "jax", "render": True}, "render"),
-        ({"image_size": 4}, "image_size"),
+        ({"camera_size": 4}, "camera_size"),
         ({"min_objects": 3, "max_objects": 2}, "max_objects"),
         ({"instructions": "everything"}, "instructions"),
         ({"object_xy_bound": 0.9}, "object_xy_bound"),

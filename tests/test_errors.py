@@ -55,7 +55,7 @@ def _argparse_line(main, argv, capsys, *needles):
 @pytest.mark.parametrize(
     "override,needles",
     [
-        ("env.image_size=abc", ["env", "image_size='abc'", "must be an int in [8, 1024]"]),
+        ("env.camera_size=abc", ["env", "camera_size='abc'", "must be an int in [8, 1024]"]),
         ("env.render=3", ["env", "render=3", "must be a bool"]),
         ("env.impl=cuda", ["env", "impl", "cuda"]),
         ("env.nope=1", ["env", "nope"]),
@@ -267,8 +267,8 @@ def test_eval_bad_run_folders_and_values(tmp_path, run_without_checkpoints, caps
 
 
 def test_eval_overrides_and_flags_in_any_order():
-    args = eval_parse_args(["--run", "r", "env.image_size=32", "--split", "val", "eval.seed=3"])
-    assert args.overrides == ["env.image_size=32", "eval.seed=3"] and args.split == "val"
+    args = eval_parse_args(["--run", "r", "env.camera_size=32", "--split", "val", "eval.seed=3"])
+    assert args.overrides == ["env.camera_size=32", "eval.seed=3"] and args.split == "val"
 
 
 # ------------------------------------------------------------------------------------- mjx-cdpr-bench

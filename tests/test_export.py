@@ -238,7 +238,7 @@ def test_torch_reference_reads_the_export_to_the_flax_actions(exported, trained,
     ref = TorchOFT(pcfg)
     load_reference(ref, exported)
     out = jax.jit(agent.forward)(params, obs)
-    images = np.zeros((pcfg.num_images, pcfg.input_size, pcfg.input_size, 3), np.uint8)
+    images = np.zeros((pcfg.num_images, pcfg.camera_size, pcfg.camera_size, 3), np.uint8)
     tokens, mask = np.asarray(agent.token_table), np.asarray(agent.mask_table).astype(bool)
     for b, instruction in enumerate(np.asarray(obs["instruction"])):
         ids = tokens[instruction][mask[instruction]].tolist()
@@ -321,7 +321,7 @@ def test_snapshot_started_policy_keeps_the_snapshot_files(tmp_path):
     reloaded = load_pretrained(str(out), CFG)
     tokens, mask = prompts.tokenize_instructions(reloaded.tokenizer, ["move left", "move to mug"], 20)
     rng = np.random.default_rng(1)
-    images = jnp.asarray(rng.integers(0, 256, (2, CFG.num_images, CFG.input_size, CFG.input_size, 3), np.uint8))
+    images = jnp.asarray(rng.integers(0, 256, (2, CFG.num_images, CFG.camera_size, CFG.camera_size, 3), np.uint8))
     proprio = jnp.asarray(rng.normal(size=(2, CFG.proprio_dim)).astype(np.float32))
     args = (images, jnp.asarray(tokens), jnp.asarray(mask), proprio)
     assert rel_err(reloaded.model(*args).mean, loaded.model(*args).mean) < TOL

@@ -14,15 +14,15 @@ def test_figure_rolls_out_a_pixel_policy_at_the_size_it_reads(tmp_path, monkeypa
     sizes = []
 
     def rollout_frames(cfg, key, *, policy, instruction, split):
-        sizes.append(cfg.image_size)
-        frame = np.zeros((cfg.image_size, 2 * cfg.image_size, 3), np.uint8)
+        sizes.append(cfg.camera_size)
+        frame = np.zeros((cfg.camera_size, 2 * cfg.camera_size, 3), np.uint8)
         camera = {"pos": np.zeros(3), "mat": np.eye(3), "fovy": 45.0}
         info = {"overview_camera": camera, "tool_path": np.zeros((2, 3)), "target_pos": np.ones(3), "success": [0.0]}
         return [frame], info
 
     monkeypatch.setattr(video, "rollout_frames", rollout_frames)
     monkeypatch.setattr(video, "project", lambda camera, pos, size: np.zeros(np.shape(pos)[:-1] + (2,)))
-    cfg = EnvConfig(impl="warp", render=render, image_size=32)
+    cfg = EnvConfig(impl="warp", render=render, camera_size=32)
     panels = figure.object_figure(tmp_path / "figure1.png", cfg, policy=None, seed=0)
     assert sizes == [32 if render else 192] * 8 and len(panels) == 8
     assert (tmp_path / "figure1.png").stat().st_size > 1000

@@ -90,7 +90,7 @@ def model():
 @pytest.fixture(scope="module")
 def inputs():
     tokens, mask = prompts.tokenize_instructions(build_word_tokenizer(), ["move right", "move to plate"], 20)
-    images = np.zeros((2, CFG.num_images, CFG.input_size, CFG.input_size, 3), np.uint8)
+    images = np.zeros((2, CFG.num_images, CFG.camera_size, CFG.camera_size, 3), np.uint8)
     return jnp.asarray(images), jnp.asarray(tokens), jnp.asarray(mask), jnp.ones((2, CFG.proprio_dim))
 
 

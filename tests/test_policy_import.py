@@ -102,7 +102,7 @@ def source():
 def batch():
     tokens, mask = prompts.tokenize_instructions(build_word_tokenizer(), ["move forward", "move to mug"], 20)
     rng = np.random.default_rng(0)
-    images = rng.integers(0, 256, (2, CFG.num_images, CFG.input_size, CFG.input_size, 3), dtype=np.uint8)
+    images = rng.integers(0, 256, (2, CFG.num_images, CFG.camera_size, CFG.camera_size, 3), dtype=np.uint8)
     return tuple(map(jnp.asarray, (images, tokens, mask, rng.normal(size=(2, CFG.proprio_dim)).astype(np.float32))))
 
 

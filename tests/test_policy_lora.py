@@ -22,7 +22,7 @@ BASE_CFG = dataclasses.replace(CFG, lora_rank=0)
 def batch():
     tokens, mask = prompts.tokenize_instructions(build_word_tokenizer(), ["move left", "move to cup"], 20)
     rng = np.random.default_rng(0)
-    images = rng.integers(0, 256, (2, CFG.num_images, CFG.input_size, CFG.input_size, 3), dtype=np.uint8)
+    images = rng.integers(0, 256, (2, CFG.num_images, CFG.camera_size, CFG.camera_size, 3), dtype=np.uint8)
     proprio = rng.normal(size=(2, CFG.proprio_dim)).astype(np.float32)
     return tuple(map(jnp.asarray, (images, tokens, mask, proprio)))
 

@@ -48,7 +48,7 @@ def torch_dino(cfg):
         mlp_ratio=vit.mlp_dim // vit.width,
         hidden_act="gelu",
         layer_norm_eps=vit.ln_eps,
-        image_size=cfg.image_size,
+        image_size=cfg.tower_size,
         patch_size=cfg.patch_size,
         qkv_bias=True,
         num_register_tokens=vit.num_registers,
@@ -64,7 +64,7 @@ def torch_siglip(cfg):
         intermediate_size=vit.mlp_dim,
         num_hidden_layers=vit.depth,
         num_attention_heads=vit.heads,
-        image_size=cfg.image_size,
+        image_size=cfg.tower_size,
         patch_size=cfg.patch_size,
         hidden_act="gelu",
         layer_norm_eps=vit.ln_eps,
@@ -279,7 +279,7 @@ def model(reference):
 @pytest.fixture(scope="module")
 def images():
     return np.random.default_rng(0).integers(
-        0, 256, (2, CFG.num_images, CFG.input_size, CFG.input_size, 3), dtype=np.uint8
+        0, 256, (2, CFG.num_images, CFG.camera_size, CFG.camera_size, 3), dtype=np.uint8
     )
 
 

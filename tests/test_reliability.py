@@ -242,7 +242,7 @@ def test_resume_with_another_policy_seed_is_refused_by_name(trainer, tmp_path):
         ("env.chunk=4", "env.chunk: checkpoint 8, config 4"),
         ("env.privileged_obs=true", "env.privileged_obs: checkpoint False, config True"),
         ("env.instructions=all", "env.instructions: checkpoint 'directions', config 'all'"),
-        ("env.image_size=64", "env.image_size: checkpoint 224, config 64"),
+        ("env.camera_size=64", "env.camera_size: checkpoint 224, config 64"),
         ("policy.max_prompt_len=8", "policy.max_prompt_len: checkpoint 32, config 8"),
         ("policy.random_weights=true", "policy.random_weights: checkpoint False, config True"),
         ("policy.name=small", "policy.name: checkpoint 'tiny', config 'small'"),

@@ -112,7 +112,7 @@ def test_video_rollout_writes_side_by_side_mp4(tmp_path):
 
     from mjx_cdpr import video
 
-    cfg = EnvConfig(impl="warp", render=True, image_size=32, episode_decisions=1)
+    cfg = EnvConfig(impl="warp", render=True, camera_size=32, episode_decisions=1)
     actions = np.zeros((1, 8, 5), np.float32)
     actions[:, :, 0] = -0.9
     path = tmp_path / "rollout.mp4"

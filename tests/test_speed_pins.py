@@ -20,7 +20,7 @@ def test_small_policy_is_bf16_and_about_a_gigaflop_per_decision():
     cfg = load_config("gpu")
     pcfg = policy_config(cfg, cfg.env, value_head=True)
     assert pcfg.name == "small" and pcfg.dtype == "bfloat16" and pcfg.param_dtype == "float32"
-    assert pcfg.proprio_dim == 0 and pcfg.input_size == pcfg.image_size == 64 and pcfg.patch_size == 8
+    assert pcfg.proprio_dim == 0 and pcfg.camera_size == pcfg.tower_size == 64 and pcfg.patch_size == 8
     prompt = 17  # BOS + "in : what action should the robot take to move to baseball ? out :" + marker
     assert pcfg.sequence_length(prompt) == 186  # 1 + 2 x 64 image tokens + 16 + 40 action tokens + EOS
     assert forward_flops_per_sample(pcfg, prompt) < 1.2e9  # the 2026-12-13 small policy: 4.1e9

@@ -364,13 +364,13 @@ def test_training_options_size_the_policy_and_the_camera_reaches_the_towers():
     cfg = load_config("cpu_pixels_objects")
     pcfg = policy_config(cfg, cfg.env, value_head=True)
     assert (pcfg.critic_dim, pcfg.aux_dim) == (CRITIC_OBS_DIM, TARGET_OFFSET_DIM)
-    assert pcfg.image_size == pcfg.input_size == cfg.env.image_size
-    wide = load_config("cpu_pixels", ["env.image_size=48"])
-    assert policy_config(wide, wide.env, value_head=True).image_size == 48
+    assert pcfg.tower_size == pcfg.camera_size == cfg.env.camera_size
+    wide = load_config("cpu_pixels", ["env.camera_size=48"])
+    assert policy_config(wide, wide.env, value_head=True).tower_size == 48
     plain = policy_config(load_config("cpu_pixels"), load_config("cpu_pixels").env, value_head=True)
     assert (plain.critic_dim, plain.aux_dim) == (0, 0)
-    bad = load_config("cpu_pixels", ["env.image_size=48", "policy.overrides.image_size=32"])
-    with pytest.raises(ConfigError, match=r"policy.overrides.image_size=32 differs from env.image_size=48"):
+    bad = load_config("cpu_pixels", ["env.camera_size=48", "policy.overrides.tower_size=32"])
+    with pytest.raises(ConfigError, match=r"policy.overrides.tower_size=32 differs from env.camera_size=48"):
         policy_config(bad, bad.env, value_head=True)
     with pytest.raises(ConfigError, match="ppo.critic"):
         load_config("cpu", ["ppo.critic=oracle"])

@@ -69,12 +69,12 @@ def test_ppo_run_improves_mean_return(ppo_run, tmp_path):
 def test_warp_rendering_trainer_smoke(tmp_path):
     """What every shipped GPU config runs: impl="warp" with both cameras rendered. One PPO update, then one
     GRPO step-group update from its checkpoint, at tiny sizes (16 px, 4 worlds, the tiny policy)."""
-    env = {"impl": "warp", "render": True, "image_size": 16}
+    env = {"impl": "warp", "render": True, "camera_size": 16}
     ppo_cfg = train_test_config(tmp_path / "ppo", num_updates=1, num_worlds=4, env=env, log={"tensorboard": False})
     (record,) = fit(ppo_cfg, resume=False, quiet=True, final_eval=False)["records"]
     assert np.isfinite(record["loss"]) and record["nan_actions"] == 0, record
     ppo_flat, meta = ckpt.load_params(tmp_path / "ppo")
-    assert meta["render"] is True and meta["image_size"] == 16
+    assert meta["render"] is True and meta["camera_size"] == 16
 
     grpo_cfg = train_test_config(
         tmp_path / "grpo",

@@ -97,7 +97,7 @@ def test_validator_videos_of_the_learned_policy(ppo_run, tmp_path):
     from train.eval.evaluate import write_videos
 
     trainer = ppo_run["trainer"]
-    env_cfg = trainer.env_cfg.replace(image_size=24, episode_decisions=1)
+    env_cfg = trainer.env_cfg.replace(camera_size=24, episode_decisions=1)
     video._one_world_env.cache_clear()
     written = write_videos(
         tmp_path,

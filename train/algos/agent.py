@@ -26,7 +26,7 @@ class Agent:
     token_table: jax.Array  # (num_instructions, L) int32
     mask_table: jax.Array  # (num_instructions, L) bool/int
     num_images: int
-    image_size: int
+    camera_size: int
     reads_critic: bool  # the value head takes obs["critic"] (simulator state); the action never does
     sample_fn: Callable
     log_prob_fn: Callable
@@ -49,7 +49,7 @@ class Agent:
             if images.shape[1] < self.num_images:
                 raise ValueError(f"policy wants {self.num_images} images, obs has {images.shape[1]}")
         else:  # render=False envs (fast CPU tests): constant blank images
-            images = jnp.zeros((batch, self.num_images, self.image_size, self.image_size, 3), jnp.uint8)
+            images = jnp.zeros((batch, self.num_images, self.camera_size, self.camera_size, 3), jnp.uint8)
         return images, tokens, mask, proprio
 
     def forward(self, params, obs):
@@ -104,7 +104,7 @@ def param_labels(trainable):
     )
 
 
-def build_agent(model, instructions, tokenize: Callable, distribution, num_images: int, image_size: int):
+def build_agent(model, instructions, tokenize: Callable, distribution, num_images: int, camera_size: int):
     """tokenize(instructions) -> (tokens (n, L), mask (n, L)). The table is cut to its longest prompt:
     padding columns only lengthen the sequence every forward pass runs over."""
     graphdef, trainable, frozen = split_model(model)
@@ -116,7 +116,7 @@ def build_agent(model, instructions, tokenize: Callable, distribution, num_image
         token_table=jnp.asarray(tokens, jnp.int32),
         mask_table=jnp.asarray(mask),
         num_images=num_images,
-        image_size=image_size,
+        camera_size=camera_size,
         reads_critic=bool(model.cfg.critic_dim),
         sample_fn=distribution.sample,
         log_prob_fn=distribution.log_prob,

@@ -31,7 +31,7 @@ GPU_CONFIGS = ("gpu", "gpu_grpo", str(BEFORE_CONFIG))
 # Small enough for a 2-core CPU: the same code path at toy sizes.
 CPU_OVERRIDES = (
     "num_worlds=4",
-    "env.image_size=32",
+    "env.camera_size=32",
     "decisions_per_update=2",
     "policy.name=tiny",
     "policy.overrides={}",
@@ -166,7 +166,7 @@ def bench_iteration(res: Results, sizes: Sizes, matmul_rate: float | None, confi
                 config=_label(name),
                 stage=cfg.stage,
                 policy=cfg.policy.name,
-                image_size=env_cfg.image_size,
+                image_size=env_cfg.camera_size,
                 worlds=cfg.num_worlds,
                 decisions_per_update=trainer.decisions_per_update,
                 devices=devices,
@@ -191,7 +191,7 @@ def bench_iteration(res: Results, sizes: Sizes, matmul_rate: float | None, confi
                     row["split_sum_as_shipped_s"] = split["sum"] + split["policy"] + split["render"]
             res.add(
                 "iteration",
-                f"{_label(name)} {cfg.stage.upper()} iteration @{env_cfg.image_size}px, {cfg.num_worlds} worlds on "
+                f"{_label(name)} {cfg.stage.upper()} iteration @{env_cfg.camera_size}px, {cfg.num_worlds} worlds on "
                 f"{devices} device(s)",
                 control,
                 "control steps/s",

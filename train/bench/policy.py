@@ -31,7 +31,7 @@ def bench_policy(res: Results, sizes: Sizes, matmul_rate: float | None) -> None:
 
         seq = 16
         for batch in sizes.batch_sizes:
-            images = jnp.zeros((batch, pcfg.num_images, pcfg.input_size, pcfg.input_size, 3), jnp.uint8)
+            images = jnp.zeros((batch, pcfg.num_images, pcfg.camera_size, pcfg.camera_size, 3), jnp.uint8)
             tokens = jnp.ones((batch, seq), jnp.int32)
             mask = jnp.ones((batch, seq), bool)
             proprio = jnp.zeros((batch, pcfg.proprio_dim), jnp.float32)
@@ -56,7 +56,7 @@ def bench_policy(res: Results, sizes: Sizes, matmul_rate: float | None) -> None:
         del state
 
 
-def _train_config(policy: str, num_worlds: int, image_size: int, stage: str = "ppo", extra=()):
+def _train_config(policy: str, num_worlds: int, camera_size: int, stage: str = "ppo", extra=()):
     from train.run.config import load_config
 
     overrides = [
@@ -65,7 +65,7 @@ def _train_config(policy: str, num_worlds: int, image_size: int, stage: str = "p
         f"stage={stage}",
         "env.impl=warp",
         "env.render=true",
-        f"env.image_size={image_size}",
+        f"env.camera_size={camera_size}",
         *extra,
     ]
     return load_config("gpu", overrides)
@@ -75,7 +75,7 @@ def _synthetic_batch(pcfg, env_cfg, batch: int, candidates: int, stage: str):
     """A training minibatch of the shapes the rollout stores (uint8 images, ids, proprio, actions)."""
     import jax.numpy as jnp
 
-    size = env_cfg.image_size
+    size = env_cfg.camera_size
     obs = {f"pixels/{cam}": jnp.full((batch, size, size, 3), 127, jnp.uint8) for cam in ("overview", "wrist")}
     obs.update(proprio=jnp.zeros((batch, 5), jnp.float32), instruction=jnp.zeros((batch,), jnp.int32))
     zeros = jnp.zeros((batch,), jnp.float32)

@@ -70,7 +70,7 @@ def bench_render(res: Results, sizes: Sizes) -> None:
 
     for size in sizes.image_sizes:
         for n in sizes.render_worlds:
-            config = EnvConfig(impl="warp", render=True, image_size=size)
+            config = EnvConfig(impl="warp", render=True, camera_size=size)
             env = make_env(config, num_worlds=n)
             state = block(jax.jit(env.reset)(jax.random.split(jax.random.PRNGKey(0), n)))
             inner = env.base

@@ -61,7 +61,7 @@ def parse_args(argv):
     p.add_argument("--table", nargs="+", metavar="RUN", help="PPO_RUN [PPO_GRPO_RUN]: the paper's Table 1")
     p.add_argument("--out", default=None, help="output folder (default: <run>/eval, or . for --table)")
     p.add_argument("--debug", action="store_true", help="show tracebacks instead of one-line errors")
-    p.add_argument("overrides", nargs="*", help="dotted config overrides, e.g. env.image_size=64")
+    p.add_argument("overrides", nargs="*", help="dotted config overrides, e.g. env.camera_size=64")
     return p.parse_intermixed_args(argv)
 
 

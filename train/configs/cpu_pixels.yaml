@@ -6,7 +6,7 @@ num_updates: 48
 out_dir: runs/cpu_pixels
 env:
   render: true
-  image_size: 32
+  camera_size: 32
 policy:
   overrides:
     proprio_dim: 0

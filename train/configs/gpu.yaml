@@ -11,7 +11,7 @@ out_dir: runs/gpu_ppo
 env:
   impl: warp
   render: true
-  image_size: 64
+  camera_size: 64
   instructions: directions
 policy:
   name: small

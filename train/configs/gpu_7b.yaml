@@ -27,7 +27,7 @@ out_dir: runs/gpu_7b
 env:
   impl: warp
   render: true
-  image_size: 224             # the towers' native resolution: no in-graph resize
+  camera_size: 224             # the towers' native resolution: no in-graph resize
   instructions: directions
 policy:
   name: openvla-7b

@@ -26,8 +26,8 @@ def object_figure(png_path, env_cfg, policy, seed: int, size: int = 192, split: 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    size = env_cfg.image_size if env_cfg.render else size
-    cfg = env_cfg.replace(instructions="all", image_size=size)
+    size = env_cfg.camera_size if env_cfg.render else size
+    cfg = env_cfg.replace(instructions="all", camera_size=size)
     fig, axes = plt.subplots(2, 4, figsize=(16, 8.6))
     panels = []
     for k, name in enumerate(OBJECT_NAMES):

@@ -38,7 +38,7 @@ def observation_of(env_cfg, policy_cfg) -> tuple[str, bool]:
     """(what the policy saw, whether that is the paper's setting: the paper's two cameras and the instruction
     only). Only runs in the paper's setting are ever shown beside the paper's numbers."""
     seen = ["instruction"]
-    cameras = f"two {env_cfg.image_size} px RGB cameras" + (
+    cameras = f"two {env_cfg.camera_size} px RGB cameras" + (
         "" if env_cfg.views == "paper" else f" ({env_cfg.views} views)"
     )
     seen.insert(0, cameras if env_cfg.render else "blank images")

@@ -30,8 +30,13 @@ CRITICS = ("features", "privileged")
 GRPO_MODES = ("step", "episode")
 CONTINUE_WITH = ("sample", "best")
 # Keys older versions read under another name (a run folder's config.json may still hold them): old -> new.
+# One name per concept: camera_size is a camera's resolution (the env's, and the one the policy accepts),
+# tower_size the resolution the policy's vision towers run at.
 RENAMED = {
     "env.num_worlds": "num_worlds",
+    "env.image_size": "env.camera_size",
+    "policy.overrides.input_size": "policy.overrides.camera_size",
+    "policy.overrides.image_size": "policy.overrides.tower_size",
     **{f"env.{f.name}": f"env.reward.{f.name}" for f in dataclasses.fields(RewardConfig)},
 }
 
@@ -304,10 +309,7 @@ def _build(defaults, tree: Any, prefix: str):
     if not isinstance(tree, dict):
         raise ConfigError(f"config {prefix.rstrip('.') or '<root>'}={tree!r} is invalid: must be a mapping")
     fields = {f.name: f for f in dataclasses.fields(defaults)}
-    for name, value in tree.items():
-        if name not in fields and prefix + name in RENAMED:
-            new = RENAMED[prefix + name]
-            raise ConfigError(f"config {prefix}{name} was renamed {new}: set {new}={value!r} instead")
+    _refuse_old_names(tree, prefix, known=fields)
     unknown = sorted(set(tree) - set(fields))
     if unknown:
         raise ConfigError(
@@ -322,6 +324,7 @@ def _build(defaults, tree: Any, prefix: str):
             kwargs[name] = _build(default, value, key + ".")
         elif isinstance(default, dict):
             _check(isinstance(value, dict), key, value, "a mapping")
+            _refuse_old_names(value, key + ".")
             kwargs[name] = dict(value)
         elif self_checking:  # JSON and YAML give a pair as a list
             kwargs[name] = tuple(value) if isinstance(default, tuple) and isinstance(value, list) else value
@@ -335,6 +338,14 @@ def _build(defaults, tree: Any, prefix: str):
         owner, text = type(defaults).__name__ + ".", str(err)
         where = prefix + text.removeprefix(owner) if text.startswith(owner) else f"{prefix.rstrip('.')}: {text}"
         raise ConfigError(f"config {where}") from None
+
+
+def _refuse_old_names(tree: dict, prefix: str, known=()):
+    """A key of `tree` that is an old name (RENAMED) is refused in one line naming the new one."""
+    for name, value in tree.items():
+        if name not in known and prefix + name in RENAMED:
+            new = RENAMED[prefix + name]
+            raise ConfigError(f"config {prefix}{name} was renamed {new}: set {new}={value!r} instead")
 
 
 def saved_config_tree(tree: Any) -> Any:

@@ -101,7 +101,7 @@ def _same_architecture_as_7b(pcfg) -> bool:
     from policies import get_config
 
     ref = get_config("openvla-7b")
-    fields = ("dino", "siglip", "llm", "image_size", "patch_size", "projector_dim")
+    fields = ("dino", "siglip", "llm", "tower_size", "patch_size", "projector_dim")
     return all(getattr(pcfg, f) == getattr(ref, f) for f in fields)
 
 
@@ -122,7 +122,7 @@ def hf_config(pcfg, snapshot_config: dict | None, stats: dict) -> dict:
             "arch_specifier": "no-align+fused-gelu-mlp",
             "use_fused_vision_backbone": True,
             "image_resize_strategy": "resize-naive",
-            "image_sizes": [pcfg.image_size, pcfg.image_size],
+            "image_sizes": [pcfg.tower_size, pcfg.tower_size],  # OpenVLA's name for the towers' resolution
             "n_action_bins": 256,
             "pad_token_id": pcfg.pad_id,
             "text_config": {

@@ -21,7 +21,7 @@ import time
 
 from mjx_cdpr.instructions import INSTRUCTIONS
 from train.run import checkpoint as ckpt
-from train.run.config import ConfigError
+from train.run.config import ConfigError, saved_config_tree
 from train.run.metrics import MetricsLog, read_metrics
 from train.run.rundir import check_run_dir, claim_run_dir, discard_run
 from train.run.sharding import replicate
@@ -341,13 +341,27 @@ RUN_SETTINGS = {
     "random_weights": "policy.random_weights",
     "max_prompt_len": "policy.max_prompt_len",
     "chunk": "env.chunk",
-    "image_size": "env.image_size",
+    "camera_size": "env.camera_size",
     "views": "env.views",  # the cameras the weights learned to read
     "render": "env.render",
     "privileged_obs": "env.privileged_obs",  # the proprio vector's size
     "instructions": "env.instructions",
     "critic": "ppo.critic",  # the value head's inputs
 }
+
+
+# RUN_SETTINGS keys older checkpoints wrote under another name: old -> new.
+RENAMED_SETTINGS = {"image_size": "camera_size"}
+
+
+def _saved_settings(meta: dict) -> dict:
+    """A checkpoint's meta in today's names: RENAMED_SETTINGS, and the old PolicyConfig field names in its
+    policy_overrides (as in an old run's config.json: config.saved_config_tree)."""
+    meta = {RENAMED_SETTINGS.get(key, key): value for key, value in meta.items()}
+    if isinstance(meta.get("policy_overrides"), dict):
+        tree = saved_config_tree({"policy": {"overrides": meta["policy_overrides"]}})
+        meta["policy_overrides"] = tree["policy"]["overrides"]
+    return meta
 
 
 def _run_settings(cfg) -> dict:
@@ -366,6 +380,7 @@ def _check_resumable(cfg, trainer, meta: dict, run_dir) -> None:
     import numpy as np
 
     ckpt.check_instructions(meta, run_dir)
+    meta = _saved_settings(meta)
     want = _run_settings(cfg)
     differ = [
         f"{RUN_SETTINGS[k]}: checkpoint {meta[k]!r}, config {v!r}"

@@ -27,20 +27,21 @@ AXIS = sharding.AXIS
 
 def policy_config(cfg, env_cfg, value_head: bool):
     """The run's PolicyConfig: the named config with policy.overrides, sized to the env (chunk, proprio, the
-    cameras' resolution as the towers' input) and to the training options (critic, auxiliary head)."""
+    cameras' resolution as the towers' input: camera_size = tower_size = env.camera_size) and to the training
+    options (critic, auxiliary head)."""
     from mjx_cdpr.config import CRITIC_OBS_DIM, TARGET_OFFSET_DIM
     from policies import get_config
 
     overrides = dict(cfg.policy.overrides)
     overrides["chunk"] = env_cfg.chunk
     if env_cfg.render:  # the towers see the camera's pixels as rendered: no resize in the graph
-        tower = overrides.get("image_size", env_cfg.image_size)
-        if tower != env_cfg.image_size:
+        tower = overrides.get("tower_size", env_cfg.camera_size)
+        if tower != env_cfg.camera_size:
             raise ConfigError(
-                f"config policy.overrides.image_size={tower!r} differs from env.image_size={env_cfg.image_size}: "
+                f"config policy.overrides.tower_size={tower!r} differs from env.camera_size={env_cfg.camera_size}: "
                 "the towers take the camera's resolution as it is (set both to the same size)"
             )
-        overrides["image_size"] = overrides["input_size"] = env_cfg.image_size
+        overrides["tower_size"] = overrides["camera_size"] = env_cfg.camera_size
     if overrides.get("proprio_dim", 1):  # a proprio token reads the env's whole proprio vector
         overrides["proprio_dim"] = env_cfg.proprio_size
     if not value_head:
@@ -114,7 +115,7 @@ def build_policy(cfg, env_cfg, value_head: bool = True, make_model=None, tokeniz
         lambda ins: prompts.tokenize_instructions(tokenizer, ins, cfg.policy.max_prompt_len),
         distribution,
         pcfg.num_images,
-        pcfg.input_size,
+        pcfg.camera_size,
     )
     return agent, trainable, frozen, pcfg
 
