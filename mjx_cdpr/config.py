@@ -1,8 +1,9 @@
 """Environment configuration and the task's shared facts: every tunable of the CDPR tasks, with the spec's
-defaults, and the constants every layer (env, policy, trainer) imports from here. Pure Python.
+defaults, and the constants every layer (env, policy, trainer) imports from here.
 
 API:
-    EnvConfig(...)            frozen dataclass; construct with keyword overrides.
+    EnvConfig(...)            frozen dataclass; construct with keyword overrides. camera_size: both cameras'
+                              resolution (px, square); reward: the reward's weights, a mjx_cdpr.rewards.RewardConfig.
     EnvConfig.validate()      raises ValueError naming the bad field and its allowed range.
     EnvConfig.replace(**kw)   validated copy with some fields changed.
     EnvConfig.stream_of(split)  the scene seed stream of "train", "val" or "test" (disjoint).
