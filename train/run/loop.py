@@ -155,45 +155,16 @@ def fit(
 
     # Every check comes before anything in out_dir is moved, created or written (config.json included):
     # paths, the stage, the mesh, the model (Trainer), then the checkpoint to resume.
-    if init_from is not None and not pathlib.Path(init_from).exists():
-        raise FileNotFoundError(f"--init-from {init_from}: no such directory")
-    run_dir = pathlib.Path(cfg.out_dir)
-    check_run_dir(run_dir, init_from)
-    if resume and (run_dir / "metrics.jsonl").exists():
-        read_metrics(run_dir)  # a line that is not a record is refused before anything is written
-    resumable = resume and (run_dir / "checkpoints" / "latest").exists()
-    if cfg.stage == "grpo" and init_from is None and not resumable:
-        raise ConfigError("stage grpo continues a PPO run: pass --init-from <ppo run dir>")
-    newest = _newest_meta(run_dir) if resume else None
-    if newest is not None:  # the settings, before the model is built and before restore_latest moves anything
-        _check_resumable(cfg, None, newest, run_dir)
+    run_dir, newest = _check_run_inputs(cfg, init_from, resume)
     if trainer is None:  # Trainer checks that the mesh divides the worlds and that the policy fits the env
         trainer = Trainer(cfg, mesh=mesh, base_env_factory=base_env_factory)
     else:
         trainer.reinitialize()
     if on_ready is not None:
         on_ready(trainer)
-    start = 0
     if newest is not None:  # the frozen base, before restore_latest moves anything
         _check_resumable(cfg, trainer, newest, run_dir)
-    restored = ckpt.restore_latest(run_dir / "checkpoints", trainer.trainable, trainer.opt_state) if resume else None
-    if cfg.stage == "grpo" and init_from is None and restored is None:
-        raise ConfigError(
-            f"stage grpo continues a PPO run: {run_dir} has no loadable GRPO checkpoint; pass --init-from <ppo run dir>"
-        )
-    init_meta = None
-    if restored is not None:
-        update, trainable, opt_state, meta = restored
-        _check_resumable(cfg, trainer, meta, run_dir)
-        trainer.set_trainable(trainable, opt_state)
-        if cfg.stage == "grpo" and meta.get("reference_from"):
-            ref_flat, _ = ckpt.load_params(meta["reference_from"], prefer="best")
-            trainer.ref_trainable = replicate(ckpt.unflat_params(trainer.trainable, ref_flat), trainer.mesh)
-        trainer.init_from = meta.get("init_from_checkpoint")
-        start = update + 1
-    elif init_from is not None:
-        init_meta = init_from_checkpoint(trainer, init_from)
-        trainer.init_from = f"{pathlib.Path(init_from).absolute()} update {init_meta.get('update')}"
+    start, restored = _restore_or_init(cfg, trainer, run_dir, init_from, resume)
     if resume:  # best saves of the updates this run redoes are not its history
         ckpt.set_aside_best_after(run_dir / "checkpoints", start - 1)
     else:
@@ -202,15 +173,7 @@ def fit(
     (run_dir / "config.json").write_text(json.dumps(cfg.to_dict(), indent=2))
     log = MetricsLog(run_dir, cfg.log.tensorboard, resume_from_update=start if restored is not None else None)
     saver = ckpt.Checkpointer(run_dir / "checkpoints", keep=cfg.checkpoint.keep)
-    meta = {
-        **_run_settings(cfg),
-        "instruction_list": list(INSTRUCTIONS),  # what the saved instruction ids index (checkpoint.check_instructions)
-        "frozen_fingerprint": ckpt.fingerprint(trainer.frozen),
-        "reference_from": str(pathlib.Path(init_from).absolute()) if init_from else None,
-        "init_from_checkpoint": trainer.init_from,
-    }
-    if restored is not None:
-        meta["reference_from"] = restored[3].get("reference_from")
+    meta = _checkpoint_meta(cfg, trainer, init_from, restored)
     progress = None
     if cfg.log.progress and not quiet:
         from tqdm import tqdm
@@ -261,19 +224,7 @@ def fit(
                 )
                 progress.update(1)
             elif not quiet:  # a log file instead of a terminal: one line per update
-                val = f" val_success {record['val_success']:.3f}" if "val_success" in record else ""
-                families = "".join(
-                    f" {family} {record[family + '/success']:.2f}/{record[family + '/net_progress']:+.3f} m"
-                    for family in ("dir", "obj")
-                    if record.get(family + "/episodes")
-                )
-                aux = f" aux_error {record['aux_error_m']:.3f} m" if "aux_error_m" in record else ""
-                print(
-                    f"[{cfg.stage} {run_dir.name}] update {update + 1}/{cfg.num_updates}: success "
-                    f"{record['success']:.3f} return {record['episode_return']:.3f}{families}{aux} "
-                    f"sps {record['sps']:.0f} ({elapsed:.2f} s){val}",
-                    flush=True,
-                )
+                print(_update_line(cfg, run_dir, record, elapsed), flush=True)
             if on_update is not None:
                 on_update(update)
             if out_of_time:
@@ -291,6 +242,77 @@ def fit(
         saver.close()
         log.close()
     return {"run_dir": str(run_dir), "records": records, "trainer": trainer, "start": start, "test": test}
+
+
+def _check_run_inputs(cfg, init_from, resume: bool):
+    """(run folder, meta of its newest save or None) after the checks that need no model: the --init-from
+    path, the run folder, its metrics, the stage, the newest save's settings. Nothing is moved or written."""
+    if init_from is not None and not pathlib.Path(init_from).exists():
+        raise FileNotFoundError(f"--init-from {init_from}: no such directory")
+    run_dir = pathlib.Path(cfg.out_dir)
+    check_run_dir(run_dir, init_from)
+    if resume and (run_dir / "metrics.jsonl").exists():
+        read_metrics(run_dir)  # a line that is not a record is refused before anything is written
+    resumable = resume and (run_dir / "checkpoints" / "latest").exists()
+    if cfg.stage == "grpo" and init_from is None and not resumable:
+        raise ConfigError("stage grpo continues a PPO run: pass --init-from <ppo run dir>")
+    newest = _newest_meta(run_dir) if resume else None
+    if newest is not None:  # the settings, before the model is built and before restore_latest moves anything
+        _check_resumable(cfg, None, newest, run_dir)
+    return run_dir, newest
+
+
+def _restore_or_init(cfg, trainer, run_dir, init_from, resume: bool):
+    """(first update to run, restore_latest's result or None): the trainer's parameters from the run's newest
+    loadable save (resume), else from the --init-from run's selected checkpoint, else as initialised."""
+    restored = ckpt.restore_latest(run_dir / "checkpoints", trainer.trainable, trainer.opt_state) if resume else None
+    if cfg.stage == "grpo" and init_from is None and restored is None:
+        raise ConfigError(
+            f"stage grpo continues a PPO run: {run_dir} has no loadable GRPO checkpoint; pass --init-from <ppo run dir>"
+        )
+    if restored is not None:
+        update, trainable, opt_state, meta = restored
+        _check_resumable(cfg, trainer, meta, run_dir)
+        trainer.set_trainable(trainable, opt_state)
+        if cfg.stage == "grpo" and meta.get("reference_from"):
+            ref_flat, _ = ckpt.load_params(meta["reference_from"], prefer="best")
+            trainer.ref_trainable = replicate(ckpt.unflat_params(trainer.trainable, ref_flat), trainer.mesh)
+        trainer.init_from = meta.get("init_from_checkpoint")
+        return update + 1, restored
+    if init_from is not None:
+        init_meta = init_from_checkpoint(trainer, init_from)
+        trainer.init_from = f"{pathlib.Path(init_from).absolute()} update {init_meta.get('update')}"
+    return 0, None
+
+
+def _checkpoint_meta(cfg, trainer, init_from, restored) -> dict:
+    """The JSON meta every save of this run carries (the update and its metrics are added per save)."""
+    meta = {
+        **_run_settings(cfg),
+        "instruction_list": list(INSTRUCTIONS),  # what the saved instruction ids index (checkpoint.check_instructions)
+        "frozen_fingerprint": ckpt.fingerprint(trainer.frozen),
+        "reference_from": str(pathlib.Path(init_from).absolute()) if init_from else None,
+        "init_from_checkpoint": trainer.init_from,
+    }
+    if restored is not None:
+        meta["reference_from"] = restored[3].get("reference_from")
+    return meta
+
+
+def _update_line(cfg, run_dir, record: dict, elapsed: float) -> str:
+    """One update's line in a log file (no terminal: no progress bar)."""
+    val = f" val_success {record['val_success']:.3f}" if "val_success" in record else ""
+    families = "".join(
+        f" {family} {record[family + '/success']:.2f}/{record[family + '/net_progress']:+.3f} m"
+        for family in ("dir", "obj")
+        if record.get(family + "/episodes")
+    )
+    aux = f" aux_error {record['aux_error_m']:.3f} m" if "aux_error_m" in record else ""
+    return (
+        f"[{cfg.stage} {run_dir.name}] update {record['update'] + 1}/{cfg.num_updates}: success "
+        f"{record['success']:.3f} return {record['episode_return']:.3f}{families}{aux} "
+        f"sps {record['sps']:.0f} ({elapsed:.2f} s){val}"
+    )
 
 
 def _final_test(trainer, cfg, run_dir, cache, log) -> dict:
