@@ -13,6 +13,8 @@ DINO_STD = (0.229, 0.224, 0.225)
 SIGLIP_MEAN = (0.5, 0.5, 0.5)
 SIGLIP_STD = (0.5, 0.5, 0.5)
 
+AUX_SOURCES = ("actions", "vision")
+POS_EMBEDS = ("learned", "sincos")
 _DTYPES = {"float32": jnp.float32, "bfloat16": jnp.bfloat16, "float16": jnp.float16}
 # The smallest value of each size field of the model's layers (every one an int); 0 turns a part off where it is
 # allowed. (num_images, action_dim, chunk and input_size: checked at the end of PolicyConfig.__post_init__.)
@@ -97,8 +99,14 @@ class PolicyConfig:
     value_head: bool = True
     value_detach: bool = True  # value head on stop-gradient features (its loss leaves LoRA alone)
     critic_dim: int = 0  # > 0: the value head also reads a simulator-state vector of this size (training only)
-    aux_dim: int = 0  # > 0: an auxiliary head predicts a vector of this size (the target's offset) from the
-    # action-token features; its loss shapes the shared trunk in training, the action head never reads it
+    aux_dim: int = 0  # > 0: an auxiliary head predicts a vector of this size (the target's offset); its loss
+    # shapes the shared trunk in training, the action head never reads it
+    # what the auxiliary head reads: "actions", the action-token states after the LLM (the whole trunk learns from
+    # it), or "vision", the mean of the projected image tokens (the towers and projector only, no LLM pass)
+    aux_source: str = "actions"
+    # "learned": the towers' learned position embeddings only (the checkpoints'); "sincos": plus fixed 2D sine-cosine
+    # features of unit scale, so a from-scratch tower can tell where a patch is before it has learned to
+    pos_embed: str = "learned"
     lora_rank: int = 32  # 0: no LoRA adapters
     lora_alpha: float = 16.0
     train_proprio: bool = True
@@ -131,6 +139,9 @@ class PolicyConfig:
         for name in ("num_images", "action_dim", "chunk", "input_size"):
             if getattr(self, name) < 1:
                 raise ValueError(f"PolicyConfig.{name} must be >= 1, got {getattr(self, name)}")
+        for name, allowed in (("aux_source", AUX_SOURCES), ("pos_embed", POS_EMBEDS)):
+            if getattr(self, name) not in allowed:
+                raise ValueError(f"PolicyConfig.{name}={getattr(self, name)!r} is invalid: must be one of {allowed}")
         for name in ("critic_dim", "aux_dim"):
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < 0:

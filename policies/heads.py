@@ -82,17 +82,18 @@ class ValueHead(nnx.Module):
 
 
 class AuxHead(nnx.Module):
-    """The same placeholder states as the value head -> LayerNorm -> Linear -> GELU -> Linear(aux_dim): a
-    training-time prediction (the target's offset from the tool) whose loss reaches the shared trunk."""
+    """The same placeholder states as the value head (cfg.aux_source "actions"), or the mean projected image token
+    ("vision") -> LayerNorm -> Linear -> GELU -> Linear(aux_dim): a training-time prediction (the target's offset
+    from the tool) whose loss reaches the shared trunk."""
 
     def __init__(self, cfg: PolicyConfig, *, rngs):
         kw = dict(dtype=cfg.compute_dtype, param_dtype=cfg.trainable_dtype, rngs=rngs)
         dense = dict(kw, kernel_init=DENSE_INIT)
-        in_dim = cfg.action_dim * cfg.llm.hidden
+        in_dim = cfg.llm.hidden if cfg.aux_source == "vision" else cfg.action_dim * cfg.llm.hidden
         self.norm = nnx.LayerNorm(in_dim, epsilon=1e-5, **kw)
         self.fc1 = nnx.Linear(in_dim, cfg.head_hidden, **dense)
         self.fc2 = nnx.Linear(cfg.head_hidden, cfg.aux_dim, **dense)
 
     def __call__(self, states):
-        """(B, action_dim * D) -> (B, aux_dim)."""
+        """(B, action_dim * D) or (B, D) -> (B, aux_dim)."""
         return self.fc2(jax.nn.gelu(self.fc1(self.norm(states)), approximate=False))

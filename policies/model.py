@@ -102,7 +102,10 @@ class OpenVLAOFT(nnx.Module):
             value = self.value_head(value_states, critic_obs).astype(jnp.float32)
         else:
             value = jnp.zeros((batch,), jnp.float32)
-        aux = self.aux_head(head_states).astype(jnp.float32) if self.aux_head is not None else None
+        aux = None
+        if self.aux_head is not None:
+            aux_states = image_tokens.mean(axis=1) if cfg.aux_source == "vision" else head_states
+            aux = self.aux_head(aux_states).astype(jnp.float32)
         return PolicyOutput(
             mean=mean.astype(jnp.float32), log_std=self.log_std[...].astype(jnp.float32), value=value, aux=aux
         )

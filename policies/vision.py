@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from flax import nnx
 
 from policies.configs import PolicyConfig, ViTConfig
@@ -65,6 +66,21 @@ class ViTBlock(nnx.Module):
         return x + (h * self.ls2[...].astype(h.dtype) if self.ls2 is not None else h)
 
 
+def sincos_2d(grid: int, width: int) -> np.ndarray:
+    """(1, grid * grid, width) fixed 2D sine-cosine position features of the row-major patches (as the patch
+    embedding flattens them): a quarter of the channels each sin and cos of the column and of the row, at MAE's
+    geometric frequencies from half a period over the grid down; the rest zero. Entries in [-1, 1]."""
+    quarter = width // 4
+    freqs = np.pi / grid / 10000.0 ** (np.arange(quarter) / max(quarter, 1))
+    rows, cols = np.meshgrid(np.arange(grid), np.arange(grid), indexing="ij")
+    parts = []
+    for coord in (cols.reshape(-1), rows.reshape(-1)):
+        angle = coord[:, None] * freqs[None]
+        parts += [np.sin(angle), np.cos(angle)]
+    table = np.concatenate(parts, axis=1)
+    return np.pad(table, ((0, 0), (0, width - table.shape[1]))).astype(np.float32)[None]
+
+
 class ViT(nnx.Module):
     """timm-style ViT returning the raw output of block depth-2 without prefix tokens."""
 
@@ -89,12 +105,16 @@ class ViT(nnx.Module):
         )
         self.pos_embed = nnx.Param(init(rngs.params(), (1, cfg.patches_per_image, width), fdt))
         self.blocks = nnx.List([ViTBlock(vit, cfg, rngs=rngs) for _ in range(vit.num_blocks_used)])
+        grid = cfg.image_size // cfg.patch_size
+        self.fixed_pos = nnx.data(sincos_2d(grid, width) if cfg.pos_embed == "sincos" else None)
 
     def __call__(self, pixels, film_cond=None):
         """pixels: normalised float (N, H, W, 3) -> (N, patches, width)."""
         x = self.patch_embed(pixels)
         n = x.shape[0]
         x = x.reshape(n, -1, x.shape[-1]) + self.pos_embed[...].astype(x.dtype)
+        if self.fixed_pos is not None:
+            x = x + self.fixed_pos.astype(x.dtype)
         prefix = [t[...].astype(x.dtype) for t in (self.cls_token, self.reg_token) if t is not None]
         if prefix:
             prefix = jnp.concatenate(prefix, axis=1)

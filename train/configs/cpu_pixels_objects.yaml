@@ -2,10 +2,13 @@
 # only the two 32 px cameras and the instruction (no proprio, no privileged state), on all twelve
 # instructions. What helps it find the target, each a named option:
 #   env.views: workspace      a top-down overview with the table across the image, a wide-angle wrist camera
-#   env.object_share: 0.75    three in four training episodes are "move to <object>" (evaluation: the paper's)
-#   policy.overrides          every weight trains (the towers' patch and position embeddings too), FiLM
+#   env.object_share: 0.6     three in five training episodes are "move to <object>" (evaluation: the paper's)
+#   policy.overrides          every weight trains (the towers' patch and position embeddings too), FiLM, fixed
+#                             sine-cosine patch positions, the auxiliary head on the pooled vision tokens
 #   ppo.critic: privileged    the value head also reads the target's offset and the tool's position (training)
 #   ppo.aux_coef              an auxiliary head learns the target's offset from the policy's features (training)
+#   ppo.aux_warmup_steps      before the first update, supervised steps of that loss alone on reset scenes
+#                             (no physics, no LLM pass): the towers learn to find the named object first
 base: cpu_pixels
 num_updates: 400
 max_minutes: 60
@@ -13,17 +16,21 @@ out_dir: runs/cpu_pixels_objects
 env:
   instructions: all
   views: workspace
-  object_share: 0.75
+  object_share: 0.6
 policy:
   overrides:
     proprio_dim: 0
     train_base: true
     lora_rank: 0
     use_film: true
+    pos_embed: sincos
+    aux_source: vision
 ppo:
   critic: privileged
-  aux_coef: 1.0
+  aux_coef: 0.25
+  aux_warmup_steps: 3000
 eval:
+  every: 20                    # validation scenes (8 per direction, 4 per object) select the checkpoint
   test_directions: 100
   test_per_object: 50
   batch_size: 64

@@ -92,6 +92,13 @@ class PPOSection:
     # > 0: an auxiliary head learns the target's offset from the tool (in units of AUX_SCALE) from the policy's
     # own features, on "move to <object>" samples; this weight scales its squared error (training only).
     aux_coef: float = 0.0
+    # > 0 (with aux_coef > 0 and rendering): before the first update of a fresh run, this many supervised steps of
+    # the auxiliary loss alone on aux_warmup_scenes freshly reset "move to <object>" training scenes (no physics),
+    # aux_warmup_batch scenes a step at aux_warmup_lr (train.algos.aux_warmup); its wall time counts in max_minutes
+    aux_warmup_steps: int = 0
+    aux_warmup_scenes: int = 8192
+    aux_warmup_batch: int = 128
+    aux_warmup_lr: float = 1e-3
 
 
 @dataclasses.dataclass(frozen=True)
@@ -241,6 +248,23 @@ class TrainConfig:
         _number("ppo.value_clip", self.ppo.value_clip, 0, lo_open=True)
         _number("ppo.vf_coef", self.ppo.vf_coef, 0)
         _check(self.ppo.critic in CRITICS, "ppo.critic", self.ppo.critic, f"one of {CRITICS}")
+        _non_negative_int("ppo.aux_warmup_steps", self.ppo.aux_warmup_steps)
+        _positive_int("ppo.aux_warmup_scenes", self.ppo.aux_warmup_scenes)
+        _positive_int("ppo.aux_warmup_batch", self.ppo.aux_warmup_batch)
+        _number("ppo.aux_warmup_lr", self.ppo.aux_warmup_lr, 0, 1, lo_open=True)
+        if self.ppo.aux_warmup_steps and self.stage == "ppo":
+            _check(
+                self.ppo.aux_coef > 0,
+                "ppo.aux_warmup_steps",
+                self.ppo.aux_warmup_steps,
+                "0 unless ppo.aux_coef > 0 (the warm-up trains the auxiliary head)",
+            )
+            _check(
+                bool(self.env.get("render", True)) and self.env.get("instructions") == "all",
+                "ppo.aux_warmup_steps",
+                self.ppo.aux_warmup_steps,
+                "0 unless env.render is true and env.instructions is 'all' (it finds the objects in pixels)",
+            )
         _check(self.grpo.mode in GRPO_MODES, "grpo.mode", self.grpo.mode, f"one of {GRPO_MODES}")
         _check(
             isinstance(self.grpo.group_size, int) and self.grpo.group_size >= 2,

@@ -218,6 +218,9 @@ def fit(
         progress = tqdm(total=cfg.num_updates, initial=start, desc=f"{cfg.stage} {run_dir.name}", unit="update")
     records, eval_cache, test = [], {}, None
     began_run = time.perf_counter()
+    if cfg.stage == "ppo" and cfg.ppo.aux_warmup_steps and restored is None and init_from is None:
+        curve = trainer.aux_warm_up(log=(lambda line: None) if quiet else (lambda line: print(line, flush=True)))
+        (run_dir / "aux_warmup.json").write_text(json.dumps({"curve": curve}, indent=1) + "\n")
     try:
         for update in range(start, cfg.num_updates):
             began = time.perf_counter()

@@ -7,6 +7,8 @@ All randomness of update u comes from fold_in(seed, u) (see checkpoint.py on res
 
 from __future__ import annotations
 
+import time
+
 import jax
 import jax.numpy as jnp
 from flax import nnx
@@ -23,6 +25,9 @@ from train.run.checkpoint import flat_params, unflat_params
 from train.run.config import ConfigError
 
 AXIS = sharding.AXIS
+
+
+AUX_WARMUP_SALT = 0x5EED  # the warm-up's scene keys: apart from the updates' (fold_in of the update number)
 
 
 def policy_config(cfg, env_cfg, value_head: bool):
@@ -189,6 +194,40 @@ class Trainer:
     def update_key(self, update):
         stream = jax.random.fold_in(self.base_key, self.env_cfg.train_stream)
         return jax.random.fold_in(stream, update)
+
+    def aux_warm_up(self, log=print) -> list[dict]:
+        """ppo.aux_warmup_steps supervised steps of the auxiliary loss on freshly reset "move to <object>" scenes
+        of the training stream (held out: as many validation-stream scenes as one batch), before the first update;
+        the optimiser's state is started afresh afterwards. Returns the error curve."""
+        from train.algos.aux_warmup import collect_scenes, warm_up
+
+        section = self.cfg.ppo
+        reset_batch = min(section.aux_warmup_scenes, 256)
+        count = -(-section.aux_warmup_scenes // reset_batch) * reset_batch
+        env_cfg = self.env_cfg.replace(object_share=1.0)
+        started = time.perf_counter()
+        reset = {
+            split: jax.jit(BatchedEnv(env_cfg, reset_batch, split, self.base_env_factory).reset)
+            for split in ("train", "val")
+        }
+        key = jax.random.fold_in(self.base_key, AUX_WARMUP_SALT)
+        scenes = collect_scenes(reset["train"], jax.random.split(jax.random.fold_in(key, 0), count), reset_batch)
+        held_out = collect_scenes(reset["val"], jax.random.split(jax.random.fold_in(key, 1), reset_batch), reset_batch)
+        log(f"[aux warm-up] {count} training + {reset_batch} held-out scenes in {time.perf_counter() - started:.0f} s")
+        trainable, curve = warm_up(
+            self.agent,
+            jax.device_get(self.trainable),
+            self.frozen,
+            scenes,
+            held_out,
+            section.aux_warmup_steps,
+            section.aux_warmup_batch,
+            section.aux_warmup_lr,
+            self.cfg.seed,
+            log=log,
+        )
+        self.set_trainable(trainable)
+        return curve
 
     def step(self, update: int):
         """Runs update number `update` (0-based) in place; returns its metrics as floats."""

@@ -1,0 +1,81 @@
+"""Perception warm-up: supervised steps of the auxiliary target loss on freshly reset scenes, before RL.
+
+The auxiliary head (ppo.aux_coef) learns the instructed object's offset from the tool out of the policy's own
+features; on "move to <object>" the towers need far more gradient steps to find the named object than the
+RL updates of a CPU budget give (docs/move-to-object.md). Reset scenes cost one render and no physics, and with
+the head on the vision tokens (policy aux_source "vision") a step runs no LLM pass, so a few minutes of these
+steps precede the first update. Training-time help only: the labels are simulator state, the actor's inputs
+stay the cameras and the instruction, and the action head is untouched.
+
+    collect_scenes(reset, keys, batch) -> dict      observations of freshly reset scenes, batch by batch
+    warm_up(agent, trainable, frozen, scenes, held_out, steps, batch, lr, seed, log) -> (trainable, curve)
+"""
+
+from __future__ import annotations
+
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from train.algos.ppo import aux_target_loss
+
+EVAL_POINTS = 6  # error measurements over a warm-up (and one before it)
+
+
+def collect_scenes(reset, keys, batch: int) -> dict:
+    """The observations (no simulator state) of one freshly reset scene per key, `batch` worlds per call of the
+    jitted batch reset `reset`; keys (N, 2) with N a multiple of `batch`."""
+    parts = []
+    for start in range(0, len(keys), batch):
+        obs = reset(keys[start : start + batch]).obs
+        parts.append(jax.device_get({k: v for k, v in obs.items() if k != "state"}))
+    return jax.tree.map(lambda *x: np.concatenate(x), *parts)
+
+
+def warm_up(
+    agent, trainable, frozen, scenes: dict, held_out: dict, steps: int, batch: int, lr: float, seed: int, log=print
+):
+    """`steps` Adam steps (own optimiser state, dropped afterwards) of the auxiliary loss on batches drawn from
+    `scenes`; the error on `held_out` scenes (never trained on) is measured EVAL_POINTS times. Returns the new
+    trainable params and the curve [{step, error_m, held_out_error_m, seconds}]."""
+
+    def loss_fn(params, data):
+        return aux_target_loss(agent.forward((params, frozen), data).aux, data)
+
+    opt = optax.adam(lr)
+
+    @jax.jit
+    def step(params, opt_state, data):
+        (_, stats), grads = jax.value_and_grad(loss_fn, has_aux=True)(params, data)
+        updates, opt_state = opt.update(grads, opt_state, params)
+        return optax.apply_updates(params, updates), opt_state, stats["aux_error_m"]
+
+    error = jax.jit(lambda params, data: loss_fn(params, data)[1]["aux_error_m"])
+    rng = np.random.default_rng(seed)
+    count = len(scenes["instruction"])
+    params, opt_state = trainable, opt.init(trainable)
+    curve, recent, start = [], [], time.perf_counter()
+    every = max(steps // EVAL_POINTS, 1)
+    for i in range(steps + 1):
+        if i % every == 0 or i == steps:
+            row = {
+                "step": i,
+                "error_m": float(np.mean(recent)) if recent else None,  # on the training batches since the last row
+                "held_out_error_m": float(error(params, held_out)),
+                "seconds": round(time.perf_counter() - start, 1),
+            }
+            curve.append(row)
+            recent = []
+            trained = "" if row["error_m"] is None else f"training batches {row['error_m']:.3f} m, "
+            log(
+                f"[aux warm-up] step {i}/{steps}: {trained}held-out scenes {row['held_out_error_m']:.3f} m "
+                f"({row['seconds']:.0f} s)"
+            )
+        if i < steps:
+            idx = rng.integers(0, count, batch)
+            params, opt_state, err = step(params, opt_state, jax.tree.map(lambda x: jnp.asarray(x[idx]), scenes))
+            recent.append(float(err))
+    return params, curve
