@@ -105,7 +105,7 @@ class ViT(nnx.Module):
         )
         self.pos_embed = nnx.Param(init(rngs.params(), (1, cfg.patches_per_image, width), fdt))
         self.blocks = nnx.List([ViTBlock(vit, cfg, rngs=rngs) for _ in range(vit.num_blocks_used)])
-        grid = cfg.image_size // cfg.patch_size
+        grid = cfg.tower_size // cfg.patch_size
         self.fixed_pos = nnx.data(sincos_2d(grid, width) if cfg.pos_embed == "sincos" else None)
 
     def __call__(self, pixels, film_cond=None):

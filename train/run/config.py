@@ -259,7 +259,7 @@ class TrainConfig:
                 "0 unless ppo.aux_coef > 0 (the warm-up trains the auxiliary head)",
             )
             _check(
-                bool(self.env.get("render", True)) and self.env.get("instructions") == "all",
+                self.env.render and self.env.instructions == "all",
                 "ppo.aux_warmup_steps",
                 self.ppo.aux_warmup_steps,
                 "0 unless env.render is true and env.instructions is 'all' (it finds the objects in pixels)",

@@ -1,0 +1,127 @@
+"""The perception warm-up (ppo.aux_warmup_steps), the vision-token auxiliary head and the fixed patch positions."""
+
+import json
+
+import jax
+import numpy as np
+import pytest
+from conftest import train_test_config
+
+from mjx_cdpr.instructions import NUM_DIRECTIONS
+from policies.vision import sincos_2d
+from train.algos.agent import path_string
+from train.algos.aux_warmup import warm_up
+from train.run.config import ConfigError, load_config
+from train.run.trainer import Trainer, build_policy
+
+SIZE = 16
+
+
+def _policy(aux_source="vision"):
+    cfg = load_config(
+        "cpu_pixels_objects",
+        [f"env.camera_size={SIZE}", f"policy.overrides.aux_source={aux_source}", "ppo.aux_warmup_steps=0"],
+    )
+    return build_policy(cfg, cfg.env)
+
+
+def _scenes(count, seed):
+    """Overview images of one grey level each; the target's offset is a linear function of it (what a pooled
+    readout can learn in a few steps)."""
+    rng = np.random.default_rng(seed)
+    grey = rng.integers(60, 200, count)
+    overview = np.broadcast_to(grey[:, None, None, None], (count, SIZE, SIZE, 3)).astype(np.uint8)
+    offset = np.stack([(grey - 130) / 70 * 0.15, (130 - grey) / 70 * 0.1, np.zeros(count)], axis=1)
+    return {
+        "pixels/overview": overview,
+        "pixels/wrist": np.full((count, SIZE, SIZE, 3), 90, np.uint8),
+        "instruction": np.full((count,), NUM_DIRECTIONS, np.int32),  # "move to <first object>"
+        "proprio": np.zeros((count, 5), np.float32),
+        "critic": np.concatenate([offset, np.zeros((count, 3))], axis=1).astype(np.float32),
+    }
+
+
+def _leaves(params):
+    flat = jax.tree_util.tree_leaves_with_path(params)
+    return {path_string(path): np.asarray(leaf) for path, leaf in flat}
+
+
+def test_warm_up_lowers_the_aux_error_and_leaves_the_action_head_alone():
+    """Supervised steps of the auxiliary loss alone: its error on the scenes falls, the towers move, and the
+    action head, the log-std and the value head are bit-for-bit what they were (a warm-up that optimised the
+    PPO loss, or one whose updates were dropped, fails here)."""
+    agent, trainable, frozen, _ = _policy()
+    scenes = _scenes(8, seed=0)
+    new, curve = warm_up(
+        agent, trainable, frozen, scenes, scenes, steps=36, batch=8, lr=3e-3, seed=0, log=lambda line: None
+    )
+    assert [row["step"] for row in curve] == [0, 6, 12, 18, 24, 30, 36]
+    assert curve[-1]["held_out_error_m"] < 0.5 * curve[0]["held_out_error_m"], curve
+    before, after = _leaves(trainable), _leaves(new)
+    untouched = [k for k in before if k.split("/")[0] in ("action_head", "log_std", "value_head")]
+    assert untouched and all(np.array_equal(before[k], after[k]) for k in untouched)
+    towers = [k for k in before if k.startswith("vision_backbone")]
+    assert any(not np.array_equal(before[k], after[k]) for k in towers)
+
+
+def _in_llm_layers(path: str) -> bool:
+    return path.startswith("language_model") and "embed_tokens" not in path
+
+
+def test_vision_aux_head_reads_the_image_tokens_not_the_llm():
+    """aux_source "vision": the auxiliary prediction does not change when the LLM's layers do (it reads the
+    pooled projected image tokens; the token embeddings, which FiLM reads, are left as they are); "actions": it
+    does (it reads the action-token states after the LLM)."""
+    scenes = {k: v[:4] for k, v in _scenes(4, seed=1).items()}
+    for source, depends in (("vision", False), ("actions", True)):
+        agent, trainable, frozen, _ = _policy(source)
+        aux = agent.forward((trainable, frozen), scenes).aux
+        scrambled = jax.tree_util.tree_map_with_path(
+            lambda p, x: x * 1.5 + 0.1 if _in_llm_layers(path_string(p)) else x, trainable
+        )
+        moved = not np.allclose(aux, agent.forward((scrambled, frozen), scenes).aux, atol=1e-6)
+        assert moved == depends, source
+
+
+def test_sincos_positions_tell_every_patch_apart_row_major():
+    table = sincos_2d(4, 32)[0]
+    assert table.shape == (16, 32) and np.abs(table).max() <= 1.0
+    assert len({tuple(np.round(row, 5)) for row in table}) == 16  # every patch its own code
+    # row-major like the flattened patch grid: patch 1 is the next column (column channels change, rows' don't)
+    np.testing.assert_array_equal(table[1, 16:], table[0, 16:])
+    assert not np.allclose(table[1, :16], table[0, :16])
+    np.testing.assert_array_equal(table[4, :16], table[0, :16])
+
+
+def test_warm_up_settings_are_checked_in_one_line():
+    with pytest.raises(ConfigError, match=r"ppo.aux_warmup_steps=5 is invalid: must be 0 unless ppo.aux_coef > 0"):
+        load_config("cpu_pixels_objects", ["ppo.aux_coef=0", "ppo.aux_warmup_steps=5"])
+    with pytest.raises(ConfigError, match=r"ppo.aux_warmup_steps=5 is invalid: .*env.render is true"):
+        load_config("cpu_pixels_objects", ["env.render=false", "ppo.aux_warmup_steps=5"])
+    with pytest.raises(ConfigError, match=r"ppo.aux_warmup_batch=0"):
+        load_config("cpu_pixels_objects", ["ppo.aux_warmup_batch=0"])
+    with pytest.raises(ConfigError, match=r"aux_source='pixels' is invalid: must be one of"):
+        cfg = load_config("cpu_pixels_objects", ["policy.overrides.aux_source=pixels"])
+        Trainer(cfg)
+
+
+def test_trainer_warms_up_on_rendered_scenes(tmp_path):
+    """The trainer's warm-up on the real rendered env: training-stream scenes to learn from and validation-stream
+    scenes to measure on, then its params are the trainer's (and the optimiser starts afresh)."""
+    cfg = train_test_config(
+        tmp_path,
+        num_worlds=4,
+        env={"impl": "warp", "render": True, "camera_size": SIZE, "instructions": "all"},
+        policy={"name": "tiny", "seed": 0, "overrides": {"proprio_dim": 0, "aux_source": "vision"}},
+        ppo={"aux_coef": 0.5, "aux_warmup_steps": 2, "aux_warmup_scenes": 8, "aux_warmup_batch": 4},
+        log={"tensorboard": False, "progress": False},
+    )
+    trainer = Trainer(cfg)
+    before = _leaves(jax.device_get(trainer.trainable))
+    lines = []
+    curve = trainer.aux_warm_up(log=lines.append)
+    assert [row["step"] for row in curve] == [0, 1, 2] and all(np.isfinite(r["held_out_error_m"]) for r in curve)
+    assert lines[0].startswith("[aux warm-up] 8 training + 8 held-out scenes")
+    after = _leaves(jax.device_get(trainer.trainable))
+    assert any(not np.array_equal(before[k], after[k]) for k in before if k.startswith("vision_backbone"))
+    json.dumps(curve)  # what fit writes to aux_warmup.json
