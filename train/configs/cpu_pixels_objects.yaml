@@ -11,7 +11,7 @@
 #                             (no physics, no LLM pass): the towers learn to find the named object first
 base: cpu_pixels
 num_updates: 400
-max_minutes: 60
+max_minutes: 40
 out_dir: runs/cpu_pixels_objects
 env:
   instructions: all
@@ -26,9 +26,11 @@ policy:
     pos_embed: sincos
     aux_source: vision
 ppo:
+  lr: 1.0e-4                  # every weight trains: at the cpu demo's 5e-4 approx_kl ran 0.2-0.6 an update
   critic: privileged
   aux_coef: 0.25
   aux_warmup_steps: 3000
+  aux_warmup_scenes: 32768    # 8192 were memorised (training batches 0.13 m, held-out 0.20 m after 3000 steps)
 eval:
   every: 20                    # validation scenes (8 per direction, 4 per object) select the checkpoint
   test_directions: 100
