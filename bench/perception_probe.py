@@ -20,11 +20,9 @@ from pathlib import Path
 
 import jax
 import jax.numpy as jnp
-import numpy as np
-import optax
 
 from mjx_cdpr.batched import BatchedEnv
-from train.algos.ppo import aux_target_loss
+from train.algos.aux_warmup import warm_up
 from train.run.config import ConfigError, load_config
 from train.run.trainer import build_policy
 
@@ -73,38 +71,8 @@ def probe(cfg, steps: int, batch: int, pool: int, lr: float, log=print) -> dict:
         f"constant {refs['constant']:.3f} m, objects (not which) {refs['objects']:.3f} m"
     )
     train, test = policy_inputs(train), policy_inputs(test)
-
-    def loss_fn(params, data):
-        return aux_target_loss(agent.forward((params, frozen), data).aux, data)
-
-    opt = optax.adam(lr)
-
-    @jax.jit
-    def step(params, opt_state, data):
-        (_, stats), grads = jax.value_and_grad(loss_fn, has_aux=True)(params, data)
-        updates, opt_state = opt.update(grads, opt_state, params)
-        return optax.apply_updates(params, updates), opt_state, stats
-
-    error = jax.jit(lambda params, data: loss_fn(params, data)[1]["aux_error_m"])
-    params, opt_state = trainable, opt.init(trainable)
-    rng = np.random.default_rng(0)
-    curve, start = [], time.time()
-    for i in range(steps + 1):
-        if i % max(steps // 6, 1) == 0 or i == steps:
-            row = {
-                "step": i,
-                "train_error_m": float(error(params, jax.tree.map(lambda x: x[:512], train))),
-                "test_error_m": float(error(params, test)),
-                "seconds": round(time.time() - start, 1),
-            }
-            curve.append(row)
-            log(
-                f"[probe] step {i}: train {row['train_error_m']:.3f} m, test {row['test_error_m']:.3f} m "
-                f"({row['seconds']:.0f} s)"
-            )
-        if i < steps:
-            idx = rng.integers(0, pool, batch)
-            params, opt_state, _ = step(params, opt_state, jax.tree.map(lambda x: x[idx], train))
+    # the trainer's perception warm-up (ppo.aux_warmup_steps) is these steps; the probe adds the references
+    _, curve = warm_up(agent, trainable, frozen, train, test, steps, batch, lr, seed=0, log=log)
     return {"references_m": refs, "curve": curve, "steps": steps, "batch": batch, "pool": pool, "lr": lr}
 
 
