@@ -125,3 +125,12 @@ def test_trainer_warms_up_on_rendered_scenes(tmp_path):
     after = _leaves(jax.device_get(trainer.trainable))
     assert any(not np.array_equal(before[k], after[k]) for k in before if k.startswith("vision_backbone"))
     json.dumps(curve)  # what fit writes to aux_warmup.json
+
+
+def test_the_tables_say_a_run_was_warmed_up():
+    """The "trained with" line of every table names the warm-up (training-time help from simulator labels)."""
+    from train.eval.report import training_help
+
+    line = training_help(load_config("cpu_pixels_objects"))
+    assert "a perception warm-up first (3000 supervised steps of that loss on 32768 reset scenes)" in line
+    assert "warm-up" not in training_help(load_config("cpu_pixels_objects", ["ppo.aux_warmup_steps=0"]))

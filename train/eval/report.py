@@ -51,8 +51,8 @@ def observation_of(env_cfg, policy_cfg) -> tuple[str, bool]:
 
 
 def training_help(cfg) -> str:
-    """What the run used in training only (never a policy input): the critic's inputs, the auxiliary target,
-    the training stream's instruction mix."""
+    """What the run used in training only (never a policy input): the critic's inputs, the auxiliary target and
+    its warm-up, the training stream's instruction mix."""
     section = cfg.grpo if cfg.stage == "grpo" else cfg.ppo
     env = cfg.env
     parts = []
@@ -64,6 +64,11 @@ def training_help(cfg) -> str:
         )
     if section.aux_coef > 0:
         parts.append(f"auxiliary target-offset loss (weight {section.aux_coef:g})")
+    if cfg.stage == "ppo" and cfg.ppo.aux_warmup_steps:
+        parts.append(
+            f"a perception warm-up first ({cfg.ppo.aux_warmup_steps} supervised steps of that loss on "
+            f"{cfg.ppo.aux_warmup_scenes} reset scenes)"
+        )
     if env.instructions == "all":
         parts.append(
             "instructions uniform over the valid ones"
