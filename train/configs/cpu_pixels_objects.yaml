@@ -31,6 +31,8 @@ ppo:
   aux_coef: 0.25
   aux_warmup_steps: 3000
   aux_warmup_scenes: 32768    # 8192 were memorised (training batches 0.13 m, held-out 0.20 m after 3000 steps)
+checkpoint:
+  every: 10                   # every validated update is a saved one (the best is chosen among them)
 eval:
   every: 20                    # validation scenes (8 per direction, 4 per object) select the checkpoint
   test_directions: 100
