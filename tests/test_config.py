@@ -25,7 +25,7 @@ from train.run.config import (
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 # config.json files of runs made before the renames (committed results; historical, never rewritten)
-OLD_RUN_CONFIGS = sorted((ROOT / "results").glob("*/*_config.json"))
+RUN_CONFIGS = sorted((ROOT / "results").glob("*/*_config.json"))
 SHIPPED = [p.stem for p in sorted(CONFIG_DIR.glob("*.yaml"))] + ["bench/configs/gpu-2026-12-13.yaml"]
 
 # A run's config.json as the code before the renames wrote it: num_worlds, the camera's size and the reward
@@ -126,14 +126,21 @@ def test_an_old_run_config_json_loads_in_the_new_names():
     assert again.env.camera_size == 64
 
 
-@pytest.mark.parametrize("path", OLD_RUN_CONFIGS, ids=lambda p: f"{p.parent.name}/{p.name}")
-def test_committed_old_run_configs_still_load(path):
+def test_the_committed_run_configs_include_one_in_the_old_names():
+    """The translation below is exercised on real files, not only on OLD_TREE."""
+    assert any("num_worlds" in json.loads(p.read_text())["env"] for p in RUN_CONFIGS)
+
+
+@pytest.mark.parametrize("path", RUN_CONFIGS, ids=lambda p: f"{p.parent.name}/{p.name}")
+def test_committed_run_configs_still_load(path):
+    """Each run config committed under results/, written before the renames or after, still builds the config
+    it was run with: a rename that forgets old runs, or a translation that touches new ones, fails here."""
     tree = json.loads(path.read_text())
-    assert "num_worlds" in tree["env"]  # written before num_worlds moved
+    env = tree["env"]
     assert is_config_tree(tree)
     cfg = TrainConfig.from_dict(saved_config_tree(tree))
-    assert cfg.num_worlds == tree["env"]["num_worlds"]
-    assert cfg.env.camera_size == tree["env"].get("image_size", EnvConfig.camera_size)
+    assert cfg.num_worlds == env.get("num_worlds", tree.get("num_worlds"))
+    assert cfg.env.camera_size == env.get("image_size", env.get("camera_size", EnvConfig.camera_size))
 
 
 def test_an_old_checkpoints_settings_are_read_in_the_new_names(tmp_path):
