@@ -41,8 +41,8 @@ case $step in
     mkdir -p /tmp/stage && cp .gpu/site.part.aa /tmp/stage/
     nvidia-smi --query-gpu=name,memory.total,driver_version,clocks.sm,clocks.max.sm --format=csv | tee "$out/gpu.txt"
     python3 -c 'import jax; print(jax.__version__, jax.devices())' | tee -a "$out/gpu.txt"
-    # The matmul part needs only the image's JAX: the card's bf16 rate, the denominator of MFU.
-    python3 -c "from pathlib import Path; from train.bench.results import Results; \
+    # The matmul part needs only the image's JAX: the card's bf16 rate, the denominator of MFU (MATMUL=0 skips it).
+    [ "${MATMUL:-1}" = 0 ] || python3 -c "from pathlib import Path; from train.bench.results import Results; \
 from train.bench.common import default_sizes; from train.bench.matmul import bench_matmul; \
 r = Results(Path('$out'), 'gpu', 'matmul'); bench_matmul(r, default_sizes(True)); r.finalize()" 2>&1 | tail -3
     ;;
