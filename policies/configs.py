@@ -100,10 +100,14 @@ class PolicyConfig:
     value_detach: bool = True  # value head on stop-gradient features (its loss leaves LoRA alone)
     critic_dim: int = 0  # > 0: the value head also reads a simulator-state vector of this size (training only)
     aux_dim: int = 0  # > 0: an auxiliary head predicts a vector of this size (the target's offset); its loss
-    # shapes the shared trunk in training, the action head never reads it
+    # shapes the shared trunk in training; the action head reads it only with aux_to_action
     # what the auxiliary head reads: "actions", the action-token states after the LLM (the whole trunk learns from
     # it), or "vision", the mean of the projected image tokens (the towers and projector only, no LLM pass)
     aux_source: str = "actions"
+    # True: the action head also reads the auxiliary head's prediction (a Linear of it is added to its first layer;
+    # stop-gradient, so only the auxiliary loss shapes what it predicts). The prediction is computed from the
+    # cameras and the instruction, as every actor input is. Needs aux_dim
+    aux_to_action: bool = False
     # "learned": the towers' learned position embeddings only (the checkpoints'); "sincos": plus fixed 2D sine-cosine
     # features of unit scale, so a from-scratch tower can tell where a patch is before it has learned to
     pos_embed: str = "learned"
@@ -146,6 +150,8 @@ class PolicyConfig:
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < 0:
                 raise ValueError(f"PolicyConfig.{name} must be an int >= 0, got {value!r}")
+        if self.aux_to_action and not self.aux_dim:
+            raise ValueError("PolicyConfig.aux_to_action needs aux_dim > 0 (an auxiliary head to read)")
         if self.critic_dim and not self.value_head:
             raise ValueError(
                 f"PolicyConfig.critic_dim={self.critic_dim} needs value_head=True (it feeds the value head)"

@@ -38,9 +38,12 @@ class L1ActionHead(nnx.Module):
         self.layer_norm2 = nnx.LayerNorm(cfg.head_hidden, epsilon=1e-5, **kw)
         self.fc2 = nnx.Linear(cfg.head_hidden, cfg.action_dim, **kw, kernel_init=ACTION_OUT_INIT)
 
-    def __call__(self, action_states):
-        """(B, chunk, action_dim * D) -> (B, chunk, action_dim)."""
-        x = jax.nn.relu(self.fc1(self.layer_norm1(action_states)))
+    def __call__(self, action_states, extra=None):
+        """(B, chunk, action_dim * D) [, (B, head_hidden) added to the first layer] -> (B, chunk, action_dim)."""
+        x = self.fc1(self.layer_norm1(action_states))
+        if extra is not None:
+            x = x + extra[:, None, :]
+        x = jax.nn.relu(x)
         for block in self.blocks:
             x = block(x)
         return self.fc2(self.layer_norm2(x))
@@ -84,7 +87,8 @@ class ValueHead(nnx.Module):
 class AuxHead(nnx.Module):
     """The same placeholder states as the value head (cfg.aux_source "actions"), or the mean projected image token
     ("vision") -> LayerNorm -> Linear -> GELU -> Linear(aux_dim): a training-time prediction (the target's offset
-    from the tool) whose loss reaches the shared trunk."""
+    from the tool) whose loss reaches the shared trunk. With cfg.aux_to_action, `to_action` maps the prediction to
+    what the action head adds to its first layer."""
 
     def __init__(self, cfg: PolicyConfig, *, rngs):
         kw = dict(dtype=cfg.compute_dtype, param_dtype=cfg.trainable_dtype, rngs=rngs)
@@ -93,6 +97,7 @@ class AuxHead(nnx.Module):
         self.norm = nnx.LayerNorm(in_dim, epsilon=1e-5, **kw)
         self.fc1 = nnx.Linear(in_dim, cfg.head_hidden, **dense)
         self.fc2 = nnx.Linear(cfg.head_hidden, cfg.aux_dim, **dense)
+        self.to_action = nnx.Linear(cfg.aux_dim, cfg.head_hidden, **dense) if cfg.aux_to_action else None
 
     def __call__(self, states):
         """(B, action_dim * D) or (B, D) -> (B, aux_dim)."""

@@ -93,21 +93,27 @@ class OpenVLAOFT(nnx.Module):
             [marker[:, None], jnp.broadcast_to(first_placeholder + jnp.arange(n_act - 1), (batch, n_act - 1))], axis=1
         )
         action_states = jnp.take_along_axis(hidden, index[..., None], axis=1)
-        mean = self.action_head(action_states.reshape(batch, cfg.chunk, cfg.action_dim * cfg.llm.hidden))
-
         head_states = hidden[:, first_placeholder : first_placeholder + cfg.action_dim].reshape(batch, -1)
+        aux = None
+        if self.aux_head is not None:
+            aux_states = image_tokens.mean(axis=1) if cfg.aux_source == "vision" else head_states
+            aux = self.aux_head(aux_states)
+        extra = None
+        if cfg.aux_to_action:
+            extra = self.aux_head.to_action(jax.lax.stop_gradient(aux))
+        mean = self.action_head(action_states.reshape(batch, cfg.chunk, cfg.action_dim * cfg.llm.hidden), extra)
+
         if self.value_head is not None:
             # value_detach: the value loss trains the value head only, not the shared trunk
             value_states = jax.lax.stop_gradient(head_states) if cfg.value_detach else head_states
             value = self.value_head(value_states, critic_obs).astype(jnp.float32)
         else:
             value = jnp.zeros((batch,), jnp.float32)
-        aux = None
-        if self.aux_head is not None:
-            aux_states = image_tokens.mean(axis=1) if cfg.aux_source == "vision" else head_states
-            aux = self.aux_head(aux_states).astype(jnp.float32)
         return PolicyOutput(
-            mean=mean.astype(jnp.float32), log_std=self.log_std[...].astype(jnp.float32), value=value, aux=aux
+            mean=mean.astype(jnp.float32),
+            log_std=self.log_std[...].astype(jnp.float32),
+            value=value,
+            aux=None if aux is None else aux.astype(jnp.float32),
         )
 
 

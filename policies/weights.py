@@ -161,6 +161,8 @@ def checkpoint_entries(cfg: PolicyConfig) -> list[Entry]:
         _layernorm(entries, "aux_head.norm", ("aux_head", "norm"), "aux_head")
         _linear(entries, "aux_head.fc1", ("aux_head", "fc1"), "aux_head")
         _linear(entries, "aux_head.fc2", ("aux_head", "fc2"), "aux_head")
+        if cfg.aux_to_action:
+            _linear(entries, "aux_head.to_action", ("aux_head", "to_action"), "aux_head")
     entries.append(Entry("log_std", ("log_std",), RAW, "log_std"))
     return entries
 

@@ -232,3 +232,36 @@ def test_asymmetric_critic_and_auxiliary_head_stay_out_of_the_actions(inputs):
     assert patch_grad(lambda out: jnp.sum(out.value**2)) == 0.0
     with pytest.raises(ValueError, match="critic_dim=6 needs value_head"):
         dataclasses.replace(CFG, critic_dim=6, value_head=False)
+
+
+def test_aux_to_action_feeds_the_prediction_to_the_actions_but_not_their_gradient_to_it(inputs):
+    """aux_to_action: the action mean reads the auxiliary prediction (a different prediction moves the mean; without
+    the option it does not), and the actions' gradient stops at the prediction, so only the auxiliary loss trains
+    the head that makes it (its to_action Linear learns from the actions)."""
+    args = tuple(inputs[:3]) + (inputs[3],)
+
+    def mean_shift_and_grads(aux_to_action):
+        cfg = dataclasses.replace(CFG, aux_dim=3, aux_to_action=aux_to_action)
+        net = OpenVLAOFT(cfg, rngs=nnx.Rngs(2))
+        graphdef, state = nnx.split(net)
+        before = nnx.merge(graphdef, state)(*args).mean
+        pure = nnx.to_pure_dict(state)
+        pure["aux_head"]["fc2"]["bias"] = pure["aux_head"]["fc2"]["bias"] + 1.0
+        bumped = nnx.clone(state)
+        nnx.replace_by_pure_dict(bumped, pure)
+        after = nnx.merge(graphdef, bumped)(*args).mean
+
+        def action_loss(state):
+            return jnp.sum(nnx.merge(graphdef, state)(*args).mean)
+
+        grads = nnx.to_pure_dict(jax.grad(action_loss)(state))["aux_head"]
+        return float(jnp.abs(after - before).max()), grads
+
+    shift, grads = mean_shift_and_grads(True)
+    assert shift > 1e-6
+    assert float(jnp.abs(grads["fc1"]["kernel"]).sum()) == 0.0  # stop-gradient: PPO leaves the predictor alone
+    assert float(jnp.abs(grads["to_action"]["kernel"]).sum()) > 0
+    shift_off, _ = mean_shift_and_grads(False)
+    assert shift_off == 0.0
+    with pytest.raises(ValueError, match="aux_to_action needs aux_dim"):
+        dataclasses.replace(CFG, aux_to_action=True)

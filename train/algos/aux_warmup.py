@@ -8,7 +8,8 @@ steps precede the first update. Training-time help only: the labels are simulato
 stay the cameras and the instruction, and the action head is untouched.
 
     collect_scenes(reset, keys, batch) -> dict      observations of freshly reset scenes, batch by batch
-    warm_up(agent, trainable, frozen, scenes, held_out, steps, batch, lr, seed, log) -> (trainable, curve)
+    warm_up(agent, trainable, frozen, scenes, held_out, steps, batch, lr, seed, instructions, log)
+        -> (trainable, curve)
 """
 
 from __future__ import annotations
@@ -36,14 +37,24 @@ def collect_scenes(reset, keys, batch: int) -> dict:
 
 
 def warm_up(
-    agent, trainable, frozen, scenes: dict, held_out: dict, steps: int, batch: int, lr: float, seed: int, log=print
+    agent,
+    trainable,
+    frozen,
+    scenes: dict,
+    held_out: dict,
+    steps: int,
+    batch: int,
+    lr: float,
+    seed: int,
+    instructions: str = "objects",
+    log=print,
 ):
     """`steps` Adam steps (own optimiser state, dropped afterwards) of the auxiliary loss on batches drawn from
     `scenes`; the error on `held_out` scenes (never trained on) is measured EVAL_POINTS times. Returns the new
     trainable params and the curve [{step, error_m, held_out_error_m, seconds}]."""
 
     def loss_fn(params, data):
-        return aux_target_loss(agent.forward((params, frozen), data).aux, data)
+        return aux_target_loss(agent.forward((params, frozen), data).aux, data, instructions)
 
     opt = optax.adam(lr)
 

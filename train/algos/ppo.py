@@ -46,12 +46,16 @@ def ppo_loss_terms(log_prob, entropy, values, batch, cfg):
     return loss, dict(stats, policy_loss=policy_loss, value_loss=value_loss, entropy=entropy_mean)
 
 
-def aux_target_loss(prediction, obs) -> tuple[jax.Array, dict]:
-    """Squared error of the auxiliary head's target offset on "move to <object>" samples (obs["critic"][:, :3]
-    is target - tool), in units of AUX_SCALE; and its RMS planar error in metres, the measure of whether the
-    policy's features locate the target."""
+def aux_target_loss(prediction, obs, instructions: str = "objects") -> tuple[jax.Array, dict]:
+    """Squared error of the auxiliary head's target offset (obs["critic"][:, :3] is target - tool), in units of
+    AUX_SCALE, on the samples of `instructions` (AUX_INSTRUCTIONS: "objects", the "move to <object>" ones, or
+    "all", the directions' goal points too); and its RMS planar error in metres on them, the measure of whether
+    the policy's features locate the target."""
     target = obs["critic"][:, :TARGET_OFFSET_DIM] / AUX_SCALE
-    weight = is_object_instruction(obs["instruction"]).astype(jnp.float32)
+    if instructions == "all":
+        weight = jnp.ones(target.shape[0], jnp.float32)
+    else:
+        weight = is_object_instruction(obs["instruction"]).astype(jnp.float32)
     count = jnp.maximum(jnp.sum(weight), 1.0)
     squared = jnp.square(prediction[:, :TARGET_OFFSET_DIM] - target)
     loss = jnp.sum(weight * jnp.sum(squared, axis=-1)) / count
@@ -59,11 +63,12 @@ def aux_target_loss(prediction, obs) -> tuple[jax.Array, dict]:
     return loss, {"aux_loss": loss, "aux_error_m": AUX_SCALE * jnp.sqrt(planar)}
 
 
-def with_aux(loss, stats, out, obs, coef: float):
-    """loss + coef * the auxiliary loss, when the policy has the head and coef > 0."""
+def with_aux(loss, stats, out, obs, coef: float, instructions: str = "objects"):
+    """loss + coef * the auxiliary loss (on the samples of `instructions`), when the policy has the head and
+    coef > 0."""
     if coef <= 0 or out.aux is None:
         return loss, stats
-    aux, aux_stats = aux_target_loss(out.aux, obs)
+    aux, aux_stats = aux_target_loss(out.aux, obs, instructions)
     return loss + coef * aux, dict(stats, **aux_stats)
 
 
@@ -97,6 +102,6 @@ def make_ppo_loss(agent, frozen, cfg):
         log_prob = agent.log_prob_fn(out.mean, out.log_std, batch["action"])
         entropy = agent.entropy_fn(out.mean, out.log_std)
         loss, stats = ppo_loss_terms(log_prob, entropy, out.value, batch, cfg)
-        return with_aux(loss, stats, out, batch["obs"], cfg.aux_coef)
+        return with_aux(loss, stats, out, batch["obs"], cfg.aux_coef, cfg.aux_instructions)
 
     return loss_fn

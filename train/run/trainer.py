@@ -197,15 +197,16 @@ class Trainer:
         return jax.random.fold_in(stream, update)
 
     def aux_warm_up(self, log=print) -> list[dict]:
-        """ppo.aux_warmup_steps supervised steps of the auxiliary loss on freshly reset "move to <object>" scenes
-        of the training stream (held out: as many validation-stream scenes as one batch), before the first update;
-        the optimiser's state is started afresh afterwards. Returns the error curve."""
+        """ppo.aux_warmup_steps supervised steps of the auxiliary loss on freshly reset training-stream scenes of
+        ppo.aux_instructions ("objects": "move to <object>" only; "all": the stream's mix), held out as many
+        validation-stream scenes as one batch, before the first update; the optimiser's state is started afresh
+        afterwards. Returns the error curve."""
         from train.algos.aux_warmup import collect_scenes, warm_up
 
         section = self.cfg.ppo
         reset_batch = min(section.aux_warmup_scenes, 256)
         count = -(-section.aux_warmup_scenes // reset_batch) * reset_batch
-        env_cfg = self.env_cfg.replace(object_share=1.0)
+        env_cfg = self.env_cfg.replace(object_share=1.0) if section.aux_instructions == "objects" else self.env_cfg
         started = time.perf_counter()
         reset = {
             split: jax.jit(BatchedEnv(env_cfg, reset_batch, split, self.base_env_factory).reset)
@@ -225,6 +226,7 @@ class Trainer:
             section.aux_warmup_batch,
             section.aux_warmup_lr,
             self.cfg.seed,
+            instructions=section.aux_instructions,
             log=log,
         )
         self.set_trainable(trainable)
