@@ -98,6 +98,15 @@ def test_warm_up_settings_are_checked_in_one_line():
         load_config("cpu_pixels_objects", ["ppo.aux_coef=0", "ppo.aux_warmup_steps=5"])
     with pytest.raises(ConfigError, match=r"ppo.aux_warmup_steps=5 is invalid: .*env.render is true"):
         load_config("cpu_pixels_objects", ["env.render=false", "ppo.aux_warmup_steps=5"])
+    with pytest.raises(ConfigError, match=r"^config ppo.aux_instructions='some' is invalid: must be one of"):
+        load_config("cpu_pixels_objects", ["ppo.aux_instructions=some"])
+    with pytest.raises(ConfigError, match=r"^config policy: PolicyConfig.aux_to_action needs aux_dim > 0"):
+        Trainer(
+            load_config(
+                "cpu_pixels_objects",
+                ["ppo.aux_coef=0", "ppo.aux_warmup_steps=0", "policy.overrides.aux_to_action=true"],
+            )
+        )
     with pytest.raises(ConfigError, match=r"ppo.aux_warmup_batch=0"):
         load_config("cpu_pixels_objects", ["ppo.aux_warmup_batch=0"])
     with pytest.raises(ConfigError, match=r"aux_source='pixels' is invalid: must be one of"):
@@ -134,3 +143,7 @@ def test_the_tables_say_a_run_was_warmed_up():
     line = training_help(load_config("cpu_pixels_objects"))
     assert "a perception warm-up first (3000 supervised steps of that loss on 32768 reset scenes)" in line
     assert "warm-up" not in training_help(load_config("cpu_pixels_objects", ["ppo.aux_warmup_steps=0"]))
+    assert "goal points" not in line
+    assert "(weight 0.25, the directions' goal points too)" in training_help(
+        load_config("cpu_pixels_objects", ["ppo.aux_instructions=all"])
+    )

@@ -63,7 +63,8 @@ def training_help(cfg) -> str:
             else "critic on the policy's features"
         )
     if section.aux_coef > 0:
-        parts.append(f"auxiliary target-offset loss (weight {section.aux_coef:g})")
+        on = ", the directions' goal points too" if section.aux_instructions == "all" else ""
+        parts.append(f"auxiliary target-offset loss (weight {section.aux_coef:g}{on})")
     if cfg.stage == "ppo" and cfg.ppo.aux_warmup_steps:
         parts.append(
             f"a perception warm-up first ({cfg.ppo.aux_warmup_steps} supervised steps of that loss on "
