@@ -22,7 +22,7 @@ import jax
 import jax.numpy as jnp
 
 from mjx_cdpr.batched import BatchedEnv
-from train.algos.aux_warmup import warm_up
+from train.algos.aux_warmup import collect_scenes, warm_up
 from train.run.config import ConfigError, load_config
 from train.run.trainer import build_policy
 
@@ -31,12 +31,12 @@ RESET_BATCH = 256  # worlds reset (and rendered) at once while collecting scenes
 
 def collect(reset, count: int, seed: int) -> dict:
     """Observations and privileged state of `count` freshly reset scenes; `reset` is the jitted batch reset."""
-    parts = []
-    for i in range(-(-count // RESET_BATCH)):
-        state = reset(jax.random.split(jax.random.PRNGKey(seed * 100_003 + i), RESET_BATCH))
-        obs = {k: v for k, v in state.obs.items() if k != "state"}
-        parts.append(dict(obs, privileged=state.info["privileged"]))
-    return jax.tree.map(lambda *x: jnp.concatenate(x)[:count], *parts)
+    batches = -(-count // RESET_BATCH)
+    keys = jnp.concatenate(
+        [jax.random.split(jax.random.PRNGKey(seed * 100_003 + i), RESET_BATCH) for i in range(batches)]
+    )
+    scenes = collect_scenes(reset, keys, RESET_BATCH, privileged=True)
+    return jax.tree.map(lambda x: jnp.asarray(x[:count]), scenes)
 
 
 def policy_inputs(data: dict) -> dict:

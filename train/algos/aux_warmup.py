@@ -26,13 +26,17 @@ from train.algos.ppo import aux_target_loss
 EVAL_POINTS = 6  # error measurements over a warm-up (and one before it)
 
 
-def collect_scenes(reset, keys, batch: int) -> dict:
-    """The observations (no simulator state) of one freshly reset scene per key, `batch` worlds per call of the
-    jitted batch reset `reset`; keys (N, 2) with N a multiple of `batch`."""
+def collect_scenes(reset, keys, batch: int, privileged: bool = False) -> dict:
+    """The observations of one freshly reset scene per key, `batch` worlds per call of the jitted batch reset
+    `reset`; keys (N, 2) with N a multiple of `batch`. With `privileged`, also the simulator state (under
+    "privileged": the probe's references read it; the policy and the loss never do)."""
     parts = []
     for start in range(0, len(keys), batch):
-        obs = reset(keys[start : start + batch]).obs
-        parts.append(jax.device_get({k: v for k, v in obs.items() if k != "state"}))
+        state = reset(keys[start : start + batch])
+        part = {k: v for k, v in state.obs.items() if k != "state"}
+        if privileged:
+            part["privileged"] = state.info["privileged"]
+        parts.append(jax.device_get(part))
     return jax.tree.map(lambda *x: np.concatenate(x), *parts)
 
 
@@ -74,7 +78,8 @@ def warm_up(
         if i % every == 0 or i == steps:
             row = {
                 "step": i,
-                "error_m": float(np.mean(recent)) if recent else None,  # on the training batches since the last row
+                # on the training batches since the last row (read here: no device sync in the step loop)
+                "error_m": float(np.mean(jax.device_get(recent))) if recent else None,
                 "held_out_error_m": float(error(params, held_out)),
                 "seconds": round(time.perf_counter() - start, 1),
             }
@@ -88,5 +93,5 @@ def warm_up(
         if i < steps:
             idx = rng.integers(0, count, batch)
             params, opt_state, err = step(params, opt_state, jax.tree.map(lambda x: jnp.asarray(x[idx]), scenes))
-            recent.append(float(err))
+            recent.append(err)
     return params, curve
