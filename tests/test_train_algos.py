@@ -331,7 +331,10 @@ def test_aux_target_loss_on_fixed_numbers_counts_only_object_samples():
     loss_all, stats_all = ppo.aux_target_loss(prediction, obs, "all")
     direction = 3 * (9.0 - 3.0) ** 2
     assert float(loss_all) == pytest.approx(np.mean(per_sample + [direction]), rel=1e-5)
-    assert float(stats_all["aux_error_m"]) == pytest.approx(np.sqrt(np.mean([1.0, 72.0, 1.0])) * 0.1, rel=1e-5)
+    # the error stays the objects' (comparable across runs); the directions' is reported apart
+    assert float(stats_all["aux_error_m"]) == pytest.approx(planar, rel=1e-5)
+    assert float(stats_all["aux_direction_error_m"]) == pytest.approx(np.sqrt(72.0) * ppo.AUX_SCALE, rel=1e-5)
+    assert "aux_direction_error_m" not in stats
 
 
 def test_episode_trace_reports_each_episode_across_auto_resets():

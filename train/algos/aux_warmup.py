@@ -55,7 +55,8 @@ def warm_up(
 ):
     """`steps` Adam steps (own optimiser state, dropped afterwards) of the auxiliary loss on batches drawn from
     `scenes`; the error on `held_out` scenes (never trained on) is measured EVAL_POINTS times. Returns the new
-    trainable params and the curve [{step, error_m, held_out_error_m, seconds}]."""
+    trainable params and the curve [{step, error_m, held_out_error_m, [held_out_direction_error_m,] seconds}]: the
+    errors on the "move to <object>" scenes, and with instructions "all" on the directions' too."""
 
     def loss_fn(params, data):
         return aux_target_loss(agent.forward((params, frozen), data).aux, data, instructions)
@@ -68,7 +69,7 @@ def warm_up(
         updates, opt_state = opt.update(grads, opt_state, params)
         return optax.apply_updates(params, updates), opt_state, stats["aux_error_m"]
 
-    error = jax.jit(lambda params, data: loss_fn(params, data)[1]["aux_error_m"])
+    errors = jax.jit(lambda params, data: {k: v for k, v in loss_fn(params, data)[1].items() if k != "aux_loss"})
     rng = np.random.default_rng(seed)
     count = len(scenes["instruction"])
     params, opt_state = trainable, opt.init(trainable)
@@ -76,19 +77,24 @@ def warm_up(
     every = max(steps // EVAL_POINTS, 1)
     for i in range(steps + 1):
         if i % every == 0 or i == steps:
+            held = {k: float(v) for k, v in errors(params, held_out).items()}
             row = {
                 "step": i,
                 # on the training batches since the last row (read here: no device sync in the step loop)
                 "error_m": float(np.mean(jax.device_get(recent))) if recent else None,
-                "held_out_error_m": float(error(params, held_out)),
-                "seconds": round(time.perf_counter() - start, 1),
+                "held_out_error_m": held["aux_error_m"],
             }
+            directions = ""
+            if "aux_direction_error_m" in held:
+                row["held_out_direction_error_m"] = held["aux_direction_error_m"]
+                directions = f", directions {held['aux_direction_error_m']:.3f} m"
+            row["seconds"] = round(time.perf_counter() - start, 1)
             curve.append(row)
             recent = []
             trained = "" if row["error_m"] is None else f"training batches {row['error_m']:.3f} m, "
             log(
-                f"[aux warm-up] step {i}/{steps}: {trained}held-out scenes {row['held_out_error_m']:.3f} m "
-                f"({row['seconds']:.0f} s)"
+                f"[aux warm-up] step {i}/{steps}: {trained}held-out scenes {row['held_out_error_m']:.3f} m"
+                f"{directions} ({row['seconds']:.0f} s)"
             )
         if i < steps:
             idx = rng.integers(0, count, batch)

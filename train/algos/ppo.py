@@ -49,18 +49,22 @@ def ppo_loss_terms(log_prob, entropy, values, batch, cfg):
 def aux_target_loss(prediction, obs, instructions: str = "objects") -> tuple[jax.Array, dict]:
     """Squared error of the auxiliary head's target offset (obs["critic"][:, :3] is target - tool), in units of
     AUX_SCALE, on the samples of `instructions` (AUX_INSTRUCTIONS: "objects", the "move to <object>" ones, or
-    "all", the directions' goal points too); and its RMS planar error in metres on them, the measure of whether
-    the policy's features locate the target."""
+    "all", the directions' goal points too). Stats: the loss, and the RMS planar error in metres on the
+    "move to <object>" samples (aux_error_m: whether the policy's features locate the named object, whatever
+    `instructions`) and, with "all", on the directions' (aux_direction_error_m)."""
     target = obs["critic"][:, :TARGET_OFFSET_DIM] / AUX_SCALE
-    if instructions == "all":
-        weight = jnp.ones(target.shape[0], jnp.float32)
-    else:
-        weight = is_object_instruction(obs["instruction"]).astype(jnp.float32)
-    count = jnp.maximum(jnp.sum(weight), 1.0)
+    is_object = is_object_instruction(obs["instruction"]).astype(jnp.float32)
+    weight = jnp.ones_like(is_object) if instructions == "all" else is_object
     squared = jnp.square(prediction[:, :TARGET_OFFSET_DIM] - target)
-    loss = jnp.sum(weight * jnp.sum(squared, axis=-1)) / count
-    planar = jnp.sum(weight * jnp.sum(squared[:, :2], axis=-1)) / count
-    return loss, {"aux_loss": loss, "aux_error_m": AUX_SCALE * jnp.sqrt(planar)}
+    loss = jnp.sum(weight * jnp.sum(squared, axis=-1)) / jnp.maximum(jnp.sum(weight), 1.0)
+
+    def planar_rms_m(mask):
+        return AUX_SCALE * jnp.sqrt(jnp.sum(mask * jnp.sum(squared[:, :2], axis=-1)) / jnp.maximum(jnp.sum(mask), 1.0))
+
+    stats = {"aux_loss": loss, "aux_error_m": planar_rms_m(is_object)}
+    if instructions == "all":
+        stats["aux_direction_error_m"] = planar_rms_m(1.0 - is_object)
+    return loss, stats
 
 
 def with_aux(loss, stats, out, obs, coef: float, instructions: str = "objects"):
