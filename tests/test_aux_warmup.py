@@ -98,8 +98,8 @@ def test_warm_up_settings_are_checked_in_one_line():
         load_config("cpu_pixels_objects", ["ppo.aux_coef=0", "ppo.aux_warmup_steps=5"])
     with pytest.raises(ConfigError, match=r"ppo.aux_warmup_steps=5 is invalid: .*env.render is true"):
         load_config("cpu_pixels_objects", ["env.render=false", "ppo.aux_warmup_steps=5"])
-    with pytest.raises(ConfigError, match=r"^config ppo.aux_instructions='some' is invalid: must be one of"):
-        load_config("cpu_pixels_objects", ["ppo.aux_instructions=some"])
+    with pytest.raises(ConfigError, match=r"^config ppo.aux_direction_weight=-1.0 is invalid: must be a finite"):
+        load_config("cpu_pixels_objects", ["ppo.aux_direction_weight=-1.0"])
     with pytest.raises(ConfigError, match=r"^config policy: PolicyConfig.aux_to_action needs aux_dim > 0"):
         Trainer(
             load_config(
@@ -114,15 +114,23 @@ def test_warm_up_settings_are_checked_in_one_line():
         Trainer(cfg)
 
 
-def test_trainer_warms_up_on_rendered_scenes(tmp_path):
+@pytest.mark.parametrize("direction_weight", [0.0, 0.5])
+def test_trainer_warms_up_on_rendered_scenes(tmp_path, direction_weight):
     """The trainer's warm-up on the real rendered env: training-stream scenes to learn from and validation-stream
-    scenes to measure on, then its params are the trainer's (and the optimiser starts afresh)."""
+    scenes to measure on, then its params are the trainer's (and the optimiser starts afresh). With a direction
+    weight, direction scenes come beside the object scenes and their error is measured apart."""
     cfg = train_test_config(
         tmp_path,
         num_worlds=4,
         env={"impl": "warp", "render": True, "camera_size": SIZE, "instructions": "all"},
         policy={"name": "tiny", "seed": 0, "overrides": {"proprio_dim": 0, "aux_source": "vision"}},
-        ppo={"aux_coef": 0.5, "aux_warmup_steps": 2, "aux_warmup_scenes": 8, "aux_warmup_batch": 4},
+        ppo={
+            "aux_coef": 0.5,
+            "aux_warmup_steps": 2,
+            "aux_warmup_scenes": 8,
+            "aux_warmup_batch": 4,
+            "aux_direction_weight": direction_weight,
+        },
         log={"tensorboard": False, "progress": False},
     )
     trainer = Trainer(cfg)
@@ -130,7 +138,12 @@ def test_trainer_warms_up_on_rendered_scenes(tmp_path):
     lines = []
     curve = trainer.aux_warm_up(log=lines.append)
     assert [row["step"] for row in curve] == [0, 1, 2] and all(np.isfinite(r["held_out_error_m"]) for r in curve)
-    assert lines[0].startswith("[aux warm-up] 8 training + 8 held-out scenes")
+    if direction_weight:
+        assert lines[0].startswith("[aux warm-up] 16 training + 16 held-out scenes")
+        assert all(np.isfinite(r["held_out_direction_error_m"]) for r in curve)
+    else:
+        assert lines[0].startswith("[aux warm-up] 8 training + 8 held-out scenes")
+        assert "held_out_direction_error_m" not in curve[0]
     after = _leaves(jax.device_get(trainer.trainable))
     assert any(not np.array_equal(before[k], after[k]) for k in before if k.startswith("vision_backbone"))
     json.dumps(curve)  # what fit writes to aux_warmup.json
@@ -144,6 +157,6 @@ def test_the_tables_say_a_run_was_warmed_up():
     assert "a perception warm-up first (3000 supervised steps of that loss on 32768 reset scenes)" in line
     assert "warm-up" not in training_help(load_config("cpu_pixels_objects", ["ppo.aux_warmup_steps=0"]))
     assert "goal points" not in line
-    assert "(weight 0.25, the directions' goal points too)" in training_help(
-        load_config("cpu_pixels_objects", ["ppo.aux_instructions=all"])
+    assert "(weight 0.25, the directions' goal points too at weight 0.1)" in training_help(
+        load_config("cpu_pixels_objects", ["ppo.aux_direction_weight=0.1"])
     )

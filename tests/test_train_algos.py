@@ -327,10 +327,10 @@ def test_aux_target_loss_on_fixed_numbers_counts_only_object_samples():
     assert float(loss) == pytest.approx(np.mean(per_sample), rel=1e-5)
     planar = np.sqrt(np.mean([1.0, 1.0])) * ppo.AUX_SCALE
     assert float(stats["aux_error_m"]) == pytest.approx(planar, rel=1e-5)
-    # aux_instructions "all": the direction's sample (its goal point's offset) counts too
-    loss_all, stats_all = ppo.aux_target_loss(prediction, obs, "all")
+    # a direction weight: the direction's sample (its goal point's offset) counts too, at that weight
+    loss_all, stats_all = ppo.aux_target_loss(prediction, obs, 0.5)
     direction = 3 * (9.0 - 3.0) ** 2
-    assert float(loss_all) == pytest.approx(np.mean(per_sample + [direction]), rel=1e-5)
+    assert float(loss_all) == pytest.approx((sum(per_sample) + 0.5 * direction) / 2.5, rel=1e-5)
     # the error stays the objects' (comparable across runs); the directions' is reported apart
     assert float(stats_all["aux_error_m"]) == pytest.approx(planar, rel=1e-5)
     assert float(stats_all["aux_direction_error_m"]) == pytest.approx(np.sqrt(72.0) * ppo.AUX_SCALE, rel=1e-5)

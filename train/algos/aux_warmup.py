@@ -8,7 +8,7 @@ steps precede the first update. Training-time help only: the labels are simulato
 stay the cameras and the instruction, and the action head is untouched.
 
     collect_scenes(reset, keys, batch) -> dict      observations of freshly reset scenes, batch by batch
-    warm_up(agent, trainable, frozen, scenes, held_out, steps, batch, lr, seed, instructions, log)
+    warm_up(agent, trainable, frozen, scenes, held_out, steps, batch, lr, seed, direction_weight, extra, log)
         -> (trainable, curve)
 """
 
@@ -50,16 +50,19 @@ def warm_up(
     batch: int,
     lr: float,
     seed: int,
-    instructions: str = "objects",
+    direction_weight: float = 0.0,
+    extra: tuple[dict, int] | None = None,
     log=print,
 ):
     """`steps` Adam steps (own optimiser state, dropped afterwards) of the auxiliary loss on batches drawn from
-    `scenes`; the error on `held_out` scenes (never trained on) is measured EVAL_POINTS times. Returns the new
+    `scenes` (`batch` a step), each with `extra` = (more scenes, how many a step) drawn from a second pool (the
+    directions' scenes beside the objects', so that they add to the object samples of a step instead of taking
+    their place); the error on `held_out` scenes (never trained on) is measured EVAL_POINTS times. Returns the new
     trainable params and the curve [{step, error_m, held_out_error_m, [held_out_direction_error_m,] seconds}]: the
-    errors on the "move to <object>" scenes, and with instructions "all" on the directions' too."""
+    errors on the "move to <object>" scenes, and with a direction_weight > 0 on the directions' too."""
 
     def loss_fn(params, data):
-        return aux_target_loss(agent.forward((params, frozen), data).aux, data, instructions)
+        return aux_target_loss(agent.forward((params, frozen), data).aux, data, direction_weight)
 
     opt = optax.adam(lr)
 
@@ -98,6 +101,11 @@ def warm_up(
             )
         if i < steps:
             idx = rng.integers(0, count, batch)
-            params, opt_state, err = step(params, opt_state, jax.tree.map(lambda x: jnp.asarray(x[idx]), scenes))
+            data = jax.tree.map(lambda x: x[idx], scenes)
+            if extra is not None:
+                more, per_step = extra
+                jdx = rng.integers(0, len(more["instruction"]), per_step)
+                data = jax.tree.map(lambda a, b: np.concatenate([a, b[jdx]]), data, more)
+            params, opt_state, err = step(params, opt_state, jax.tree.map(jnp.asarray, data))
             recent.append(err)
     return params, curve

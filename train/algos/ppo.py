@@ -46,15 +46,15 @@ def ppo_loss_terms(log_prob, entropy, values, batch, cfg):
     return loss, dict(stats, policy_loss=policy_loss, value_loss=value_loss, entropy=entropy_mean)
 
 
-def aux_target_loss(prediction, obs, instructions: str = "objects") -> tuple[jax.Array, dict]:
-    """Squared error of the auxiliary head's target offset (obs["critic"][:, :3] is target - tool), in units of
-    AUX_SCALE, on the samples of `instructions` (AUX_INSTRUCTIONS: "objects", the "move to <object>" ones, or
-    "all", the directions' goal points too). Stats: the loss, and the RMS planar error in metres on the
-    "move to <object>" samples (aux_error_m: whether the policy's features locate the named object, whatever
-    `instructions`) and, with "all", on the directions' (aux_direction_error_m)."""
+def aux_target_loss(prediction, obs, direction_weight: float = 0.0) -> tuple[jax.Array, dict]:
+    """Weighted mean squared error of the auxiliary head's target offset (obs["critic"][:, :3] is target - tool),
+    in units of AUX_SCALE: weight 1 on "move to <object>" samples, `direction_weight` on the directions' (their
+    goal points). Stats: the loss, and the RMS planar error in metres on the "move to <object>" samples
+    (aux_error_m: whether the policy's features locate the named object, whatever the weights) and, with a
+    direction_weight > 0, on the directions' (aux_direction_error_m)."""
     target = obs["critic"][:, :TARGET_OFFSET_DIM] / AUX_SCALE
     is_object = is_object_instruction(obs["instruction"]).astype(jnp.float32)
-    weight = jnp.ones_like(is_object) if instructions == "all" else is_object
+    weight = is_object + direction_weight * (1.0 - is_object)
     squared = jnp.square(prediction[:, :TARGET_OFFSET_DIM] - target)
     loss = jnp.sum(weight * jnp.sum(squared, axis=-1)) / jnp.maximum(jnp.sum(weight), 1.0)
 
@@ -62,17 +62,17 @@ def aux_target_loss(prediction, obs, instructions: str = "objects") -> tuple[jax
         return AUX_SCALE * jnp.sqrt(jnp.sum(mask * jnp.sum(squared[:, :2], axis=-1)) / jnp.maximum(jnp.sum(mask), 1.0))
 
     stats = {"aux_loss": loss, "aux_error_m": planar_rms_m(is_object)}
-    if instructions == "all":
+    if direction_weight > 0:
         stats["aux_direction_error_m"] = planar_rms_m(1.0 - is_object)
     return loss, stats
 
 
-def with_aux(loss, stats, out, obs, coef: float, instructions: str = "objects"):
-    """loss + coef * the auxiliary loss (on the samples of `instructions`), when the policy has the head and
-    coef > 0."""
+def with_aux(loss, stats, out, obs, coef: float, direction_weight: float = 0.0):
+    """loss + coef * the auxiliary loss (its direction samples weighted `direction_weight`), when the policy has
+    the head and coef > 0."""
     if coef <= 0 or out.aux is None:
         return loss, stats
-    aux, aux_stats = aux_target_loss(out.aux, obs, instructions)
+    aux, aux_stats = aux_target_loss(out.aux, obs, direction_weight)
     return loss + coef * aux, dict(stats, **aux_stats)
 
 
@@ -106,6 +106,6 @@ def make_ppo_loss(agent, frozen, cfg):
         log_prob = agent.log_prob_fn(out.mean, out.log_std, batch["action"])
         entropy = agent.entropy_fn(out.mean, out.log_std)
         loss, stats = ppo_loss_terms(log_prob, entropy, out.value, batch, cfg)
-        return with_aux(loss, stats, out, batch["obs"], cfg.aux_coef, cfg.aux_instructions)
+        return with_aux(loss, stats, out, batch["obs"], cfg.aux_coef, cfg.aux_direction_weight)
 
     return loss_fn

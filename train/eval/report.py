@@ -63,7 +63,8 @@ def training_help(cfg) -> str:
             else "critic on the policy's features"
         )
     if section.aux_coef > 0:
-        on = ", the directions' goal points too" if section.aux_instructions == "all" else ""
+        w = section.aux_direction_weight
+        on = f", the directions' goal points too at weight {w:g}" if w > 0 else ""
         parts.append(f"auxiliary target-offset loss (weight {section.aux_coef:g}{on})")
     if cfg.stage == "ppo" and cfg.ppo.aux_warmup_steps:
         parts.append(

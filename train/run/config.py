@@ -27,7 +27,6 @@ from mjx_cdpr.rewards import RewardConfig
 CONFIG_DIR = pathlib.Path(__file__).parents[1] / "configs"  # train/configs/
 STAGES = ("ppo", "grpo")
 CRITICS = ("features", "privileged")
-AUX_INSTRUCTIONS = ("objects", "all")  # the samples the auxiliary loss counts (train.algos.ppo.aux_target_loss)
 GRPO_MODES = ("step", "episode")
 CONTINUE_WITH = ("sample", "best")
 # Keys older versions read under another name (a run folder's config.json may still hold them): old -> new.
@@ -109,10 +108,11 @@ class PPOSection:
     # > 0: an auxiliary head learns the target's offset from the tool (in units of AUX_SCALE) from the policy's
     # own features; this weight scales its squared error (training only).
     aux_coef: float = 0.0
-    # the samples it learns from: "objects", the "move to <object>" ones; "all", the directions' goal points too
-    aux_instructions: str = "objects"
+    # its weight on the directions' samples (their goal points), against 1 on "move to <object>" ones; 0: objects only
+    aux_direction_weight: float = 0.0
     # > 0 (with aux_coef > 0 and rendering): before the first update of a fresh run, this many supervised steps of
-    # the auxiliary loss alone on aux_warmup_scenes freshly reset training scenes of aux_instructions (no physics),
+    # the auxiliary loss alone on aux_warmup_scenes freshly reset training scenes (no physics; "move to <object>"
+    # only unless aux_direction_weight > 0),
     # aux_warmup_batch scenes a step at aux_warmup_lr (train.algos.aux_warmup); its wall time counts in max_minutes
     aux_warmup_steps: int = 0
     aux_warmup_scenes: int = 8192
@@ -135,7 +135,7 @@ class GRPOSection:
     grad_accum: int = 1
     continue_with: str = "sample"  # step mode: which candidate continues the episode
     aux_coef: float = 0.0  # as ppo.aux_coef
-    aux_instructions: str = "objects"  # as ppo.aux_instructions
+    aux_direction_weight: float = 0.0  # as ppo.aux_direction_weight
 
 
 @dataclasses.dataclass(frozen=True)
@@ -245,12 +245,7 @@ class TrainConfig:
             _positive_int(f"{name}.minibatches", section.minibatches)
             _positive_int(f"{name}.grad_accum", section.grad_accum)
             _number(f"{name}.aux_coef", section.aux_coef, 0)
-            _check(
-                section.aux_instructions in AUX_INSTRUCTIONS,
-                f"{name}.aux_instructions",
-                section.aux_instructions,
-                f"one of {AUX_INSTRUCTIONS}",
-            )
+            _number(f"{name}.aux_direction_weight", section.aux_direction_weight, 0)
         _number("ppo.value_lr", self.ppo.value_lr, 0, 1, lo_open=True)
         _number("ppo.gamma", self.ppo.gamma, 0, 1)
         _number("ppo.lam", self.ppo.lam, 0, 1)

@@ -11,6 +11,7 @@ import time
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from flax import nnx
 from jax.sharding import PartitionSpec as P
 
@@ -197,25 +198,36 @@ class Trainer:
         return jax.random.fold_in(stream, update)
 
     def aux_warm_up(self, log=print) -> list[dict]:
-        """ppo.aux_warmup_steps supervised steps of the auxiliary loss on freshly reset training-stream scenes of
-        ppo.aux_instructions ("objects": "move to <object>" only; "all": the stream's mix), held out as many
-        validation-stream scenes as one batch, before the first update; the optimiser's state is started afresh
-        afterwards. Returns the error curve."""
+        """ppo.aux_warmup_steps supervised steps of the auxiliary loss on freshly reset "move to <object>" scenes of
+        the training stream, held out as many validation-stream scenes as one batch, before the first update; with
+        ppo.aux_direction_weight > 0 also on direction scenes (an eighth as many, beside a step's object scenes).
+        The optimiser's state is started afresh afterwards. Returns the error curve."""
         from train.algos.aux_warmup import collect_scenes, warm_up
 
         section = self.cfg.ppo
         reset_batch = min(section.aux_warmup_scenes, 256)
-        count = -(-section.aux_warmup_scenes // reset_batch) * reset_batch
-        env_cfg = self.env_cfg.replace(object_share=1.0) if section.aux_instructions == "objects" else self.env_cfg
         started = time.perf_counter()
-        reset = {
-            split: jax.jit(BatchedEnv(env_cfg, reset_batch, split, self.base_env_factory).reset)
-            for split in ("train", "val")
-        }
         key = jax.random.fold_in(self.base_key, AUX_WARMUP_SALT)
-        scenes = collect_scenes(reset["train"], jax.random.split(jax.random.fold_in(key, 0), count), reset_batch)
-        held_out = collect_scenes(reset["val"], jax.random.split(jax.random.fold_in(key, 1), reset_batch), reset_batch)
-        log(f"[aux warm-up] {count} training + {reset_batch} held-out scenes in {time.perf_counter() - started:.0f} s")
+
+        def pools(object_share: float, scenes: int, salt: int):
+            """(training-stream scenes, validation-stream scenes) at this instruction mix."""
+            env_cfg = self.env_cfg.replace(object_share=object_share)
+            count = -(-scenes // reset_batch) * reset_batch
+            out = []
+            for split, n, k in (("train", count, salt), ("val", reset_batch, salt + 1)):
+                reset = jax.jit(BatchedEnv(env_cfg, reset_batch, split, self.base_env_factory).reset)
+                out.append(collect_scenes(reset, jax.random.split(jax.random.fold_in(key, k), n), reset_batch))
+            return out
+
+        scenes, held_out = pools(1.0, section.aux_warmup_scenes, 0)
+        extra = None
+        if section.aux_direction_weight > 0:
+            directions, held_out_directions = pools(0.0, section.aux_warmup_scenes // 8, 2)
+            held_out = jax.tree.map(lambda a, b: np.concatenate([a, b]), held_out, held_out_directions)
+            extra = (directions, max(section.aux_warmup_batch // 8, 1))
+        count = len(scenes["instruction"]) + (len(extra[0]["instruction"]) if extra else 0)
+        held = len(held_out["instruction"])
+        log(f"[aux warm-up] {count} training + {held} held-out scenes in {time.perf_counter() - started:.0f} s")
         trainable, curve = warm_up(
             self.agent,
             jax.device_get(self.trainable),
@@ -226,7 +238,8 @@ class Trainer:
             section.aux_warmup_batch,
             section.aux_warmup_lr,
             self.cfg.seed,
-            instructions=section.aux_instructions,
+            direction_weight=section.aux_direction_weight,
+            extra=extra,
             log=log,
         )
         self.set_trainable(trainable)
