@@ -156,7 +156,5 @@ def test_the_tables_say_a_run_was_warmed_up():
     line = training_help(load_config("cpu_pixels_objects"))
     assert "a perception warm-up first (3000 supervised steps of that loss on 32768 reset scenes)" in line
     assert "warm-up" not in training_help(load_config("cpu_pixels_objects", ["ppo.aux_warmup_steps=0"]))
-    assert "goal points" not in line
-    assert "(weight 0.25, the directions' goal points too at weight 0.1)" in training_help(
-        load_config("cpu_pixels_objects", ["ppo.aux_direction_weight=0.1"])
-    )
+    assert "(weight 0.25, the directions' goal points too at weight 0.1)" in line
+    assert "goal points" not in training_help(load_config("cpu_pixels_objects", ["ppo.aux_direction_weight=0"]))

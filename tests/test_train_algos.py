@@ -262,8 +262,9 @@ def _gpu_plan():
 
 
 def test_bare_train_command_on_a_cpu_trains_from_pixels():
-    """`make train` on a CPU once ran the blank-image proprio demo: the default CPU plan must give the policy
-    the paper's observation (rendered cameras and the instruction, no proprio)."""
+    """`make train` on a CPU once ran the blank-image proprio demo, then the directions alone: the default CPU
+    plan must give the policy the paper's observation (rendered cameras and the instruction, no proprio) and
+    train every instruction, "move to <object>" too."""
     from unittest import mock
 
     from train.run import backend
@@ -275,6 +276,7 @@ def test_bare_train_command_on_a_cpu_trains_from_pixels():
         cfg = load_config(name, [])
         assert cfg.env.render, name
         assert policy_config(cfg, cfg.env, value_head=True).proprio_dim == 0, name
+        assert cfg.env.instructions == "all" and cfg.eval.test_per_object > 0, name
 
 
 # (PPO config, the GRPO config that continues it): the GPU default plan, the 7B pair, and the CPU pair when shipped

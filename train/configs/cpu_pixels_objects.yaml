@@ -9,6 +9,10 @@
 #   ppo.aux_coef              an auxiliary head learns the target's offset from the policy's features (training)
 #   ppo.aux_warmup_steps      before the first update, supervised steps of that loss alone on reset scenes
 #                             (no physics, no LLM pass): the towers learn to find the named object first
+#   aux_direction_weight      that loss also counts the directions' goal points (weight 0.1), and
+#   aux_to_action             the action head reads its prediction (computed from the cameras and the
+#                             instruction; stop-gradient): one "move along the predicted offset" for every
+#                             instruction
 base: cpu_pixels
 num_updates: 400
 max_minutes: 40
@@ -25,10 +29,12 @@ policy:
     use_film: true
     pos_embed: sincos
     aux_source: vision
+    aux_to_action: true
 ppo:
   lr: 1.0e-4                  # every weight trains: at the cpu demo's 5e-4 approx_kl ran 0.2-0.6 an update
   critic: privileged
   aux_coef: 0.25
+  aux_direction_weight: 0.1
   aux_warmup_steps: 3000
   aux_warmup_scenes: 32768    # 8192 were memorised (training batches 0.13 m, held-out 0.20 m after 3000 steps)
 checkpoint:
