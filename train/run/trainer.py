@@ -28,6 +28,7 @@ from train.run.config import ConfigError
 AXIS = sharding.AXIS
 
 
+WARMUP_OBJECTS_PER_DIRECTION = 8  # the warm-up's object scenes per direction scene, in the pool and in a step
 AUX_WARMUP_SALT = 0x5EED  # the warm-up's scene keys: apart from the updates' (fold_in of the update number)
 
 
@@ -222,9 +223,10 @@ class Trainer:
         scenes, held_out = pools(1.0, section.aux_warmup_scenes, 0)
         extra = None
         if section.aux_direction_weight > 0:
-            directions, held_out_directions = pools(0.0, section.aux_warmup_scenes // 8, 2)
+            per = WARMUP_OBJECTS_PER_DIRECTION
+            directions, held_out_directions = pools(0.0, max(section.aux_warmup_scenes // per, 1), 2)
             held_out = jax.tree.map(lambda a, b: np.concatenate([a, b]), held_out, held_out_directions)
-            extra = (directions, max(section.aux_warmup_batch // 8, 1))
+            extra = (directions, max(section.aux_warmup_batch // per, 1))
         count = len(scenes["instruction"]) + (len(extra[0]["instruction"]) if extra else 0)
         held = len(held_out["instruction"])
         log(f"[aux warm-up] {count} training + {held} held-out scenes in {time.perf_counter() - started:.0f} s")
