@@ -13,7 +13,7 @@ DINO_STD = (0.229, 0.224, 0.225)
 SIGLIP_MEAN = (0.5, 0.5, 0.5)
 SIGLIP_STD = (0.5, 0.5, 0.5)
 
-AUX_SOURCES = ("actions", "vision")
+AUX_SOURCES = ("actions", "vision", "keypoints")
 POS_EMBEDS = ("learned", "sincos")
 _DTYPES = {"float32": jnp.float32, "bfloat16": jnp.bfloat16, "float16": jnp.float16}
 # The smallest value of each size field of the model's layers (every one an int); 0 turns a part off where it is
@@ -28,6 +28,7 @@ _SIZES = {
     "head_hidden": 1,
     "head_blocks": 0,
     "lora_rank": 0,
+    "aux_keypoints": 1,
 }
 
 
@@ -102,8 +103,11 @@ class PolicyConfig:
     aux_dim: int = 0  # > 0: an auxiliary head predicts a vector of this size (the target's offset); its loss
     # shapes the shared trunk in training; the action head reads it only with aux_to_action
     # what the auxiliary head reads: "actions", the action-token states after the LLM (the whole trunk learns from
-    # it), or "vision", the mean of the projected image tokens (the towers and projector only, no LLM pass)
+    # it), "vision", the mean of the projected image tokens (the towers and projector only, no LLM pass), or
+    # "keypoints", the mean token beside aux_keypoints instruction-queried spatial-softmax points of each camera
+    # (policies.heads.KeypointPool; no LLM pass either)
     aux_source: str = "actions"
+    aux_keypoints: int = 4
     # True: the action head also reads the auxiliary head's prediction (a Linear of it is added to its first layer;
     # stop-gradient, so only the auxiliary loss shapes what it predicts). The prediction is computed from the
     # cameras and the instruction, as every actor input is. Needs aux_dim

@@ -53,11 +53,9 @@ class OpenVLAOFT(nnx.Module):
         embed = self.language_model.embed_tokens
         token_embeds = embed(tokens)
 
-        film_cond = None
-        if cfg.use_film:
-            weights = token_mask.astype(token_embeds.dtype)[..., None]
-            film_cond = (token_embeds * weights).sum(1) / jnp.maximum(weights.sum(1), 1.0)
-            film_cond = jnp.repeat(film_cond, images.shape[1], axis=0)
+        weights = token_mask.astype(token_embeds.dtype)[..., None]
+        instruction = (token_embeds * weights).sum(1) / jnp.maximum(weights.sum(1), 1.0)  # the prompt's mean token
+        film_cond = jnp.repeat(instruction, images.shape[1], axis=0) if cfg.use_film else None
 
         flat_images = images.reshape((-1,) + images.shape[2:])
         patches = self.vision_backbone(flat_images, film_cond)
@@ -96,8 +94,7 @@ class OpenVLAOFT(nnx.Module):
         head_states = hidden[:, first_placeholder : first_placeholder + cfg.action_dim].reshape(batch, -1)
         aux = None
         if self.aux_head is not None:
-            aux_states = image_tokens.mean(axis=1) if cfg.aux_source == "vision" else head_states
-            aux = self.aux_head(aux_states)
+            aux = self.aux_head(head_states, image_tokens, instruction)
         extra = None
         if cfg.aux_to_action:
             extra = self.aux_head.to_action(jax.lax.stop_gradient(aux))

@@ -158,6 +158,9 @@ def checkpoint_entries(cfg: PolicyConfig) -> list[Entry]:
         if cfg.critic_dim:
             _linear(entries, "value_head.critic", ("value_head", "critic"), "value_head")
     if cfg.aux_dim:
+        if cfg.aux_source == "keypoints":
+            _linear(entries, "aux_head.pool.keys", ("aux_head", "pool", "keys"), "aux_head")
+            _linear(entries, "aux_head.pool.queries", ("aux_head", "pool", "queries"), "aux_head")
         _layernorm(entries, "aux_head.norm", ("aux_head", "norm"), "aux_head")
         _linear(entries, "aux_head.fc1", ("aux_head", "fc1"), "aux_head")
         _linear(entries, "aux_head.fc2", ("aux_head", "fc2"), "aux_head")
