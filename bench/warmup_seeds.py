@@ -32,8 +32,8 @@ def main(argv=None):
     for seed in args.seeds:
         try:
             cfg = load_config(name, overrides + [f"seed={seed}", f"policy.seed={seed}"])
-            if cfg.ppo.aux_warmup_steps <= 0:
-                raise ConfigError(f"config {name}: ppo.aux_warmup_steps is 0, there is no warm-up to run")
+            if cfg.stage_section.aux_warmup_steps <= 0:
+                raise ConfigError(f"config {name}: {cfg.stage}.aux_warmup_steps is 0, there is no warm-up to run")
         except ConfigError as err:
             sys.exit(f"error: {err}")
         start = time.perf_counter()

@@ -1,6 +1,7 @@
 """The perception warm-up (ppo.aux_warmup_steps), the vision-token auxiliary head and the fixed patch positions."""
 
 import json
+import re
 
 import jax
 import numpy as np
@@ -10,7 +11,7 @@ from conftest import train_test_config
 from mjx_cdpr.instructions import NUM_DIRECTIONS
 from policies.vision import sincos_2d
 from train.algos.agent import path_string
-from train.algos.aux_warmup import warm_up
+from train.algos.aux_warmup import _draw, every_object_a_target, warm_up
 from train.run.config import ConfigError, load_config
 from train.run.trainer import Trainer, build_policy
 
@@ -114,11 +115,12 @@ def test_warm_up_settings_are_checked_in_one_line():
         Trainer(cfg)
 
 
-@pytest.mark.parametrize("direction_weight", [0.0, 0.5])
-def test_trainer_warms_up_on_rendered_scenes(tmp_path, direction_weight):
+@pytest.mark.parametrize("direction_weight, targets", [(0.0, "instructed"), (0.5, "every_object")])
+def test_trainer_warms_up_on_rendered_scenes(tmp_path, direction_weight, targets):
     """The trainer's warm-up on the real rendered env: training-stream scenes to learn from and validation-stream
     scenes to measure on, then its params are the trainer's (and the optimiser starts afresh). With a direction
-    weight, direction scenes come beside the object scenes and their error is measured apart."""
+    weight, direction scenes come beside the object scenes and their error is measured apart; with every_object
+    targets, each object scene gives a row per present object, whose offsets agree with the env's own."""
     cfg = train_test_config(
         tmp_path,
         num_worlds=4,
@@ -130,6 +132,7 @@ def test_trainer_warms_up_on_rendered_scenes(tmp_path, direction_weight):
             "aux_warmup_scenes": 8,
             "aux_warmup_batch": 4,
             "aux_direction_weight": direction_weight,
+            "aux_warmup_targets": targets,
         },
         log={"tensorboard": False, "progress": False},
     )
@@ -139,7 +142,7 @@ def test_trainer_warms_up_on_rendered_scenes(tmp_path, direction_weight):
     curve = trainer.aux_warm_up(log=lines.append)
     assert [row["step"] for row in curve] == [0, 1, 2] and all(np.isfinite(r["held_out_error_m"]) for r in curve)
     if direction_weight:
-        assert lines[0].startswith("[aux warm-up] 16 training + 16 held-out scenes")
+        assert re.match(r"\[aux warm-up\] 16 training \((1[6-9]|2[0-4]) object targets\) \+ 16 held-out", lines[0])
         assert all(np.isfinite(r["held_out_direction_error_m"]) for r in curve)
     else:
         assert lines[0].startswith("[aux warm-up] 8 training + 8 held-out scenes")
@@ -147,6 +150,41 @@ def test_trainer_warms_up_on_rendered_scenes(tmp_path, direction_weight):
     after = _leaves(jax.device_get(trainer.trainable))
     assert any(not np.array_equal(before[k], after[k]) for k in before if k.startswith("vision_backbone"))
     json.dumps(curve)  # what fit writes to aux_warmup.json
+
+
+def _scene_pool():
+    """Two scenes of two and three objects (slot order is not category order), their instructed target first."""
+    object_ids = np.array([[5, 2, -1], [0, 7, 3]])
+    object_pos = np.array(
+        [[[0.1, 0.2, 0.8], [-0.3, 0.0, 0.8], [0, 0, 0]], [[0.2, -0.2, 0.8], [0, 0.3, 0.8], [-0.1, 0, 0.8]]]
+    )
+    tool = np.array([[0.0, 0.0, 1.0], [0.1, 0.1, 1.0]])
+    return {
+        "pixels/overview": np.arange(2)[:, None, None, None] * np.ones((2, 4, 4, 3), np.uint8),
+        "instruction": NUM_DIRECTIONS + object_ids[:, 0],
+        "critic": np.concatenate([object_pos[:, 0] - tool, tool], axis=1),
+        "privileged": {"object_ids": object_ids, "object_pos": object_pos, "tool_pos": tool},
+    }
+
+
+def test_every_object_a_target_gives_each_present_object_its_own_row():
+    """One row per present object, named by its category's instruction, with its offset from the tool; the
+    instructed object's row is the scene's own (instruction, critic): a slot/category mix-up, an absent slot taken
+    for an object, or an offset from the wrong point fails."""
+    scenes = _scene_pool()
+    rows = every_object_a_target(scenes)
+    np.testing.assert_array_equal(rows["scene"], [0, 0, 1, 1, 1])
+    np.testing.assert_array_equal(rows["instruction"], NUM_DIRECTIONS + np.array([5, 2, 0, 7, 3]))
+    np.testing.assert_allclose(rows["critic"][[0, 2]], scenes["critic"])
+    np.testing.assert_allclose(rows["critic"][4], [-0.2, -0.1, -0.2, 0.1, 0.1, 1.0])
+    draw = _draw(np.random.default_rng(0), scenes, 64, rows)
+    assert "privileged" not in draw
+    first = draw["pixels/overview"][:, 0, 0, 0]  # each sample's image is its row's scene
+    row_of = {(int(i), tuple(np.round(c, 6))): s for s, i, c in zip(rows["scene"], rows["instruction"], rows["critic"])}
+    assert all(
+        row_of[(int(i), tuple(np.round(c, 6)))] == f for i, c, f in zip(draw["instruction"], draw["critic"], first)
+    )
+    assert len(set(draw["instruction"].tolist())) == 5  # every row is drawn
 
 
 def test_the_tables_say_a_run_was_warmed_up():

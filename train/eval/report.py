@@ -53,7 +53,7 @@ def observation_of(env_cfg, policy_cfg) -> tuple[str, bool]:
 def training_help(cfg) -> str:
     """What the run used in training only (never a policy input): the critic's inputs, the auxiliary target and
     its warm-up, the training stream's instruction mix."""
-    section = cfg.grpo if cfg.stage == "grpo" else cfg.ppo
+    section = cfg.stage_section
     env = cfg.env
     parts = []
     if cfg.stage == "ppo":
@@ -66,10 +66,11 @@ def training_help(cfg) -> str:
         w = section.aux_direction_weight
         on = f", the directions' goal points too at weight {w:g}" if w > 0 else ""
         parts.append(f"auxiliary target-offset loss (weight {section.aux_coef:g}{on})")
-    if cfg.stage == "ppo" and cfg.ppo.aux_warmup_steps:
+    if section.aux_warmup_steps:
+        every = ", each present object a target" if section.aux_warmup_targets == "every_object" else ""
         parts.append(
-            f"a perception warm-up first ({cfg.ppo.aux_warmup_steps} supervised steps of that loss on "
-            f"{cfg.ppo.aux_warmup_scenes} reset scenes)"
+            f"a perception warm-up first ({section.aux_warmup_steps} supervised steps of that loss on "
+            f"{section.aux_warmup_scenes} reset scenes{every})"
         )
     if env.instructions == "all":
         parts.append(

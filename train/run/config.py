@@ -27,6 +27,7 @@ from mjx_cdpr.rewards import RewardConfig
 CONFIG_DIR = pathlib.Path(__file__).parents[1] / "configs"  # train/configs/
 STAGES = ("ppo", "grpo")
 CRITICS = ("features", "privileged")
+WARMUP_TARGETS = ("instructed", "every_object")
 GRPO_MODES = ("step", "episode")
 CONTINUE_WITH = ("sample", "best")
 # Keys older versions read under another name (a run folder's config.json may still hold them): old -> new.
@@ -83,7 +84,29 @@ class PolicySection:
 
 
 @dataclasses.dataclass(frozen=True)
-class PPOSection:
+class AuxSettings:
+    """The auxiliary target loss and its perception warm-up: the same settings in either stage's section."""
+
+    # > 0: an auxiliary head learns the target's offset from the tool (in units of AUX_SCALE) from the policy's
+    # own features; this weight scales its squared error (training only).
+    aux_coef: float = 0.0
+    # its weight on the directions' samples (their goal points), against 1 on "move to <object>" ones; 0: objects only
+    aux_direction_weight: float = 0.0
+    # > 0 (with aux_coef > 0 and rendering): before the first update of a fresh run, this many supervised steps of
+    # the auxiliary loss alone on aux_warmup_scenes freshly reset training scenes (no physics; "move to <object>"
+    # only unless aux_direction_weight > 0),
+    # aux_warmup_batch scenes a step at aux_warmup_lr (train.algos.aux_warmup); its wall time counts in max_minutes
+    aux_warmup_steps: int = 0
+    aux_warmup_scenes: int = 8192
+    aux_warmup_batch: int = 128
+    aux_warmup_lr: float = 1e-3
+    # what an object scene of the warm-up teaches: "instructed", its own instruction's object; "every_object", each
+    # object present in it, drawn anew each time (train.algos.aux_warmup.every_object_a_target)
+    aux_warmup_targets: str = "instructed"
+
+
+@dataclasses.dataclass(frozen=True)
+class PPOSection(AuxSettings):
     lr: float = 3e-4  # LoRA / action head / log-std
     value_lr: float = 1e-3  # value head
     gamma: float = 0.99
@@ -105,23 +128,10 @@ class PPOSection:
     # "privileged": an asymmetric critic, the value head also reads simulator state (obs["critic"]: the target's
     # offset and the tool's position) in training; the actor never does. "features": the policy's features only.
     critic: str = "features"
-    # > 0: an auxiliary head learns the target's offset from the tool (in units of AUX_SCALE) from the policy's
-    # own features; this weight scales its squared error (training only).
-    aux_coef: float = 0.0
-    # its weight on the directions' samples (their goal points), against 1 on "move to <object>" ones; 0: objects only
-    aux_direction_weight: float = 0.0
-    # > 0 (with aux_coef > 0 and rendering): before the first update of a fresh run, this many supervised steps of
-    # the auxiliary loss alone on aux_warmup_scenes freshly reset training scenes (no physics; "move to <object>"
-    # only unless aux_direction_weight > 0),
-    # aux_warmup_batch scenes a step at aux_warmup_lr (train.algos.aux_warmup); its wall time counts in max_minutes
-    aux_warmup_steps: int = 0
-    aux_warmup_scenes: int = 8192
-    aux_warmup_batch: int = 128
-    aux_warmup_lr: float = 1e-3
 
 
 @dataclasses.dataclass(frozen=True)
-class GRPOSection:
+class GRPOSection(AuxSettings):
     mode: str = "step"  # "step": candidates per decision (paper); "episode": whole-episode groups
     group_size: int = 2
     lr: float = 1e-4
@@ -134,8 +144,6 @@ class GRPOSection:
     minibatches: int = 4
     grad_accum: int = 1
     continue_with: str = "sample"  # step mode: which candidate continues the episode
-    aux_coef: float = 0.0  # as ppo.aux_coef
-    aux_direction_weight: float = 0.0  # as ppo.aux_direction_weight
 
 
 @dataclasses.dataclass(frozen=True)
@@ -192,6 +200,11 @@ class TrainConfig:
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
+
+    @property
+    def stage_section(self):
+        """The section of the stage this run trains: ppo or grpo."""
+        return self.grpo if self.stage == "grpo" else self.ppo
 
     @classmethod
     def from_dict(cls, tree: dict) -> TrainConfig:
@@ -252,21 +265,29 @@ class TrainConfig:
         _number("ppo.value_clip", self.ppo.value_clip, 0, lo_open=True)
         _number("ppo.vf_coef", self.ppo.vf_coef, 0)
         _check(self.ppo.critic in CRITICS, "ppo.critic", self.ppo.critic, f"one of {CRITICS}")
-        _non_negative_int("ppo.aux_warmup_steps", self.ppo.aux_warmup_steps)
-        _positive_int("ppo.aux_warmup_scenes", self.ppo.aux_warmup_scenes)
-        _positive_int("ppo.aux_warmup_batch", self.ppo.aux_warmup_batch)
-        _number("ppo.aux_warmup_lr", self.ppo.aux_warmup_lr, 0, 1, lo_open=True)
-        if self.ppo.aux_warmup_steps and self.stage == "ppo":
+        for section, name in ((self.ppo, "ppo"), (self.grpo, "grpo")):
+            _non_negative_int(f"{name}.aux_warmup_steps", section.aux_warmup_steps)
+            _positive_int(f"{name}.aux_warmup_scenes", section.aux_warmup_scenes)
+            _positive_int(f"{name}.aux_warmup_batch", section.aux_warmup_batch)
+            _number(f"{name}.aux_warmup_lr", section.aux_warmup_lr, 0, 1, lo_open=True)
             _check(
-                self.ppo.aux_coef > 0,
-                "ppo.aux_warmup_steps",
-                self.ppo.aux_warmup_steps,
-                "0 unless ppo.aux_coef > 0 (the warm-up trains the auxiliary head)",
+                section.aux_warmup_targets in WARMUP_TARGETS,
+                f"{name}.aux_warmup_targets",
+                section.aux_warmup_targets,
+                f"one of {WARMUP_TARGETS}",
+            )
+        section, name = self.stage_section, self.stage
+        if section.aux_warmup_steps:
+            _check(
+                section.aux_coef > 0,
+                f"{name}.aux_warmup_steps",
+                section.aux_warmup_steps,
+                f"0 unless {name}.aux_coef > 0 (the warm-up trains the auxiliary head)",
             )
             _check(
                 self.env.render and self.env.instructions == "all",
-                "ppo.aux_warmup_steps",
-                self.ppo.aux_warmup_steps,
+                f"{name}.aux_warmup_steps",
+                section.aux_warmup_steps,
                 "0 unless env.render is true and env.instructions is 'all' (it finds the objects in pixels)",
             )
         _check(self.grpo.mode in GRPO_MODES, "grpo.mode", self.grpo.mode, f"one of {GRPO_MODES}")

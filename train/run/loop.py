@@ -181,7 +181,7 @@ def fit(
         progress = tqdm(total=cfg.num_updates, initial=start, desc=f"{cfg.stage} {run_dir.name}", unit="update")
     records, eval_cache, test = [], {}, None
     began_run = time.perf_counter()
-    if cfg.stage == "ppo" and cfg.ppo.aux_warmup_steps and restored is None and init_from is None:
+    if cfg.stage_section.aux_warmup_steps and restored is None:  # a fresh run, or one that starts from --init-from
         curve = trainer.aux_warm_up(log=(lambda line: None) if quiet else (lambda line: print(line, flush=True)))
         (run_dir / "aux_warmup.json").write_text(json.dumps({"curve": curve}, indent=1) + "\n")
     try:

@@ -55,8 +55,7 @@ def policy_config(cfg, env_cfg, value_head: bool):
         overrides["value_head"] = False
     elif cfg.ppo.critic == "privileged":
         overrides["critic_dim"] = CRITIC_OBS_DIM
-    section = cfg.grpo if cfg.stage == "grpo" else cfg.ppo
-    if section.aux_coef > 0:
+    if cfg.stage_section.aux_coef > 0:
         overrides["aux_dim"] = TARGET_OFFSET_DIM
     try:
         return get_config(cfg.policy.name, **overrides)
@@ -154,7 +153,7 @@ class Trainer:
                 )
         self.agent, trainable, frozen, self.policy_cfg = build_policy(cfg, self.env_cfg, value_head=not self.is_grpo)
         self._initial_trainable = jax.device_get(trainable)
-        section = cfg.grpo if self.is_grpo else cfg.ppo
+        section = cfg.stage_section
         self.section = section
         self.optimizer = make_optimizer(section.lr, section.max_grad_norm, None if self.is_grpo else cfg.ppo.value_lr)
         self.trainable, self.frozen = sharding.place_params(trainable, frozen, self.mesh, cfg.mesh.fsdp)
@@ -199,28 +198,32 @@ class Trainer:
         return jax.random.fold_in(stream, update)
 
     def aux_warm_up(self, log=print) -> list[dict]:
-        """ppo.aux_warmup_steps supervised steps of the auxiliary loss on freshly reset "move to <object>" scenes of
+        """<stage>.aux_warmup_steps supervised steps of the auxiliary loss on freshly reset "move to <object>" scenes of
         the training stream, held out as many validation-stream scenes as one batch, before the first update; with
-        ppo.aux_direction_weight > 0 also on direction scenes (an eighth as many, beside a step's object scenes).
+        <stage>.aux_direction_weight > 0 also on direction scenes (an eighth as many, beside a step's object scenes).
         The optimiser's state is started afresh afterwards. Returns the error curve."""
-        from train.algos.aux_warmup import collect_scenes, warm_up
+        from train.algos.aux_warmup import collect_scenes, every_object_a_target, warm_up
 
-        section = self.cfg.ppo
+        section = self.section
         reset_batch = min(section.aux_warmup_scenes, 256)
         started = time.perf_counter()
         key = jax.random.fold_in(self.base_key, AUX_WARMUP_SALT)
 
-        def pools(object_share: float, scenes: int, salt: int):
+        every_object = section.aux_warmup_targets == "every_object"
+
+        def pools(object_share: float, scenes: int, salt: int, privileged: bool = False):
             """(training-stream scenes, validation-stream scenes) at this instruction mix."""
             env_cfg = self.env_cfg.replace(object_share=object_share)
             count = -(-scenes // reset_batch) * reset_batch
             out = []
             for split, n, k in (("train", count, salt), ("val", reset_batch, salt + 1)):
                 reset = jax.jit(BatchedEnv(env_cfg, reset_batch, split, self.base_env_factory).reset)
-                out.append(collect_scenes(reset, jax.random.split(jax.random.fold_in(key, k), n), reset_batch))
+                keys = jax.random.split(jax.random.fold_in(key, k), n)
+                out.append(collect_scenes(reset, keys, reset_batch, privileged and split == "train"))
             return out
 
-        scenes, held_out = pools(1.0, section.aux_warmup_scenes, 0)
+        scenes, held_out = pools(1.0, section.aux_warmup_scenes, 0, privileged=every_object)
+        targets = every_object_a_target(scenes) if every_object else None
         extra = None
         if section.aux_direction_weight > 0:
             per = WARMUP_OBJECTS_PER_DIRECTION
@@ -229,7 +232,8 @@ class Trainer:
             extra = (directions, max(section.aux_warmup_batch // per, 1))
         count = len(scenes["instruction"]) + (len(extra[0]["instruction"]) if extra else 0)
         held = len(held_out["instruction"])
-        log(f"[aux warm-up] {count} training + {held} held-out scenes in {time.perf_counter() - started:.0f} s")
+        rows = f" ({len(targets['scene'])} object targets)" if every_object else ""
+        log(f"[aux warm-up] {count} training{rows} + {held} held-out scenes in {time.perf_counter() - started:.0f} s")
         trainable, curve = warm_up(
             self.agent,
             jax.device_get(self.trainable),
@@ -243,6 +247,7 @@ class Trainer:
             direction_weight=section.aux_direction_weight,
             extra=extra,
             log=log,
+            targets=targets,
         )
         self.set_trainable(trainable)
         return curve
