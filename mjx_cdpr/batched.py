@@ -6,6 +6,8 @@ API:
         .step(state, actions (N, chunk, 5), reset_keys=None) -> State
             = observe(reset_done(advance(state, actions), reset_keys))
         .advance(state, actions)    every world's decision: physics, reward, success, episode counters
+        .relabel(state, instructions)  fresh episodes told other instruction ids in the same scenes (the
+                                    base env's relabel: the validator's swapped-instruction control)
         .reset_done(state, keys)    worlds whose episode ended start a fresh one (not yet rendered);
                                     keys default to ones split off state.info["reset_rng"]
         .observe(state)             renders both cameras once for all N worlds
@@ -110,6 +112,14 @@ class BatchedEnv:
         reset = functools.partial(self.base.reset_with, stream=stream, observe=False)
         state = jax.vmap(reset)(keys, jnp.asarray(instructions, jnp.int32))
         return self.observe(self._start_episodes(state, keys))
+
+    def relabel(self, state: State, instructions) -> State:
+        """Freshly reset episodes (no decision taken yet) told other instruction ids (N,) in the same scenes:
+        target, distance, reward, success and the observation's instruction follow `instructions`; scenes,
+        physics and images stay. Needs a base env with relabel (CDPREnv)."""
+        self._check_count(state.reward.shape[0])
+        told = jax.vmap(self.base.relabel)(state, jnp.asarray(instructions, jnp.int32))
+        return told.replace(info=dict(told.info, start_distance=told.metrics["distance"]))
 
     def step(self, state: State, actions, reset_keys=None) -> State:
         return self.observe(self.reset_done(self.advance(state, actions), reset_keys))

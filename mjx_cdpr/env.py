@@ -3,6 +3,7 @@
 API:
     CDPREnv(config, num_worlds=1, build_renderer=True, render_devices=None)   unbatched brax Env
         .reset(rng, stream=None, observe=True) / .reset_with(rng, instruction, stream=None, observe=True)
+        .relabel(state, instruction)   a fresh episode told another instruction in the same scene
         .step(state, action) = .observe(.advance(state, action))
         .advance(state, action)   physics, reward and success of one decision; pixels not re-rendered
         .observe(state)           renders the cameras into state.obs (no-op without rendering)
@@ -130,6 +131,19 @@ class CDPREnv(Env):
         key_scene, _ = jax.random.split(scenes.scene_key(rng, self._stream(stream)))
         scene = scenes.sample_scene(key_scene, self.config, self.layout, tasks.instruction_object(instruction))
         return self.reset_to(scene, instruction, observe=observe)
+
+    def relabel(self, state: State, instruction) -> State:
+        """A freshly reset episode (before its first decision) told another instruction in the same scene: the
+        target, distance, reward and success and the observation's instruction (obs["instruction"], the one-hot in
+        obs["state"], the privileged offset) follow `instruction`; the scene, the physics and the rendered images
+        stay. The validator's swapped-instruction control (train/eval/validator.py) runs on it."""
+        instruction = jnp.asarray(self.instruction_index(instruction), jnp.int32)
+        ps = state.pipeline_state.replace(instruction=instruction)
+        ps = ps.replace(distance=self._measure(ps)[0])
+        obs = dict(state.obs, **self._state_obs(ps))
+        metrics = dict(state.metrics, distance=ps.distance, closest_distance=ps.distance)
+        info = dict(state.info, privileged=self._privileged(ps))
+        return state.replace(pipeline_state=ps, obs=obs, metrics=metrics, info=info)
 
     def step(self, state: State, action: jax.Array) -> State:
         return self.observe(self.advance(state, action))

@@ -10,8 +10,10 @@ the paper's Figure 1, the paper's Table 1 from two runs' test reports.
 
 A report is <out_dir>/<split>.md and <split>.json (per instruction: first-passage success with its 95% Wilson
 interval, success at 0.02 m, success at the end of the episode, closest approach, final distance, pushing of other
-objects, and the object the tool ended nearest; beside them the stay-put and random policies on the same scenes)
-and the run's learning curve (learning_curve.png).
+objects, and the object the tool ended nearest; beside them the stay-put and random policies on the same scenes and,
+when move-to-<object> episodes are evaluated, the swapped-instruction control: the same policy on the same scenes
+told another object present, how often it reached the told object and how often the scene's true target) and the
+run's learning curve (learning_curve.png).
 """
 
 from __future__ import annotations
@@ -33,6 +35,7 @@ from train.eval.validator import (
     learned_policy,
     protocol_instructions,
     scripted_policy,
+    swap_control_report,
 )
 
 
@@ -54,9 +57,12 @@ def write_evaluation(
     extra: dict | None = None,
 ) -> dict:
     """The report of one policy on `split` (report.run_report): its episodes' summary, `meta`, unless
-    baselines=False the stay-put and random policies on the same scenes, the learning curve of `records` (a run's
-    metrics, when given) and `extra` (figure, videos) -> <out_dir>/<split>.json and .md; returns the report.
-    `scripted`: `validator` runs scripted_policy, so the baselines reuse its compiled runner."""
+    baselines=False the stay-put and random policies on the same scenes and, when there are move-to-<object>
+    episodes (per_object > 0), the swapped-instruction control (validator.swap_control_report: the policy told
+    another object present in the same scenes), the learning curve of `records` (a run's metrics, when given) and
+    `extra` (figure, videos) -> <out_dir>/<split>.json and .md; returns the report. `scripted`: `validator` runs
+    scripted_policy, so the baselines reuse its compiled runner. A base env without relabel (a test stand-in)
+    gets no control."""
     out_dir = pathlib.Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     protocol = dict(directions=directions, per_object=per_object, seed=seed)
@@ -72,7 +78,11 @@ def write_evaluation(
             scripted=validator if scripted else None,
             **protocol,
         )
-    report = report_lib.run_report(evaluation_summary(episodes, validator.instructions), meta, base)
+    swap = None
+    has_objects = per_object > 0 and any(name not in tasks.DIRECTIONS for name in validator.instructions)
+    if baselines and has_objects and hasattr(validator.env.base, "relabel"):
+        swap = swap_control_report(validator, params, split, progress=progress, **protocol)
+    report = report_lib.run_report(evaluation_summary(episodes, validator.instructions), meta, base, swap)
     if records is not None:
         png = out_dir / "learning_curve.png"
         report["learning_curve"] = str(png) if report_lib.plot_learning_curve(records, png) else None

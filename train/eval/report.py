@@ -5,10 +5,14 @@ API:
     PAPER                                   the paper's Table 1 (percent) and move-to-object 39/400.
     evaluation_meta(cfg, env_cfg, policy_cfg, *, split, seed, checkpoint, ...) -> dict   the facts a report
                                                     states of the policy, its run and its scenes.
-    run_report(evaluation, meta, baselines=None) -> dict   the JSON of one evaluation (eval/<split>.json):
-                                                    validator.evaluation_summary of the policy's episodes, the
-                                                    run's facts, and the stay-put / random baselines' summaries.
-    run_markdown(report) -> str                     its markdown table, the baselines beside the learned rates.
+    run_report(evaluation, meta, baselines=None, swap_control=None) -> dict   the JSON of one evaluation
+                                                    (eval/<split>.json): validator.evaluation_summary of the
+                                                    policy's episodes, the run's facts, the stay-put / random
+                                                    baselines' summaries and the swapped-instruction control
+                                                    (validator.swap_control_report; key "swap_control").
+    run_markdown(report) -> str                     its markdown table, the baselines and the control beside the
+                                                    learned rates.
+    swap_markdown(control) -> [str]                 the control's lines.
     write_report(out_dir, split, report)            <out_dir>/<split>.json and .md.
     table1(ppo_report, grpo_report) -> dict         the paper's rows, our two columns, the paper's, deltas.
     table1_markdown(table) -> str
@@ -111,8 +115,8 @@ def evaluation_meta(
     }
 
 
-def run_report(evaluation: dict, meta: dict, baselines: dict | None = None) -> dict:
-    return {**meta, **evaluation, "baselines": baselines, "paper": PAPER}
+def run_report(evaluation: dict, meta: dict, baselines: dict | None = None, swap_control: dict | None = None) -> dict:
+    return {**meta, **evaluation, "baselines": baselines, "swap_control": swap_control, "paper": PAPER}
 
 
 def write_report(out_dir, split: str, report: dict) -> None:
@@ -163,6 +167,27 @@ def baseline_markdown(report: dict) -> list[str]:
             continue
         lines.append(f"| {title} | " + " | ".join("-" if v is None else fmt.format(v) for v in cells) + " |")
     return lines
+
+
+def swap_markdown(control: dict) -> list[str]:
+    """The swapped-instruction control (validator.swap_control_report) in one short block."""
+    head = "The same policy on the same move-to-<object> scenes, told another object present in the scene"
+    if not control.get("episodes"):
+        return ["", f"{head}: no scene had a second object ({control.get('excluded', 0)} excluded)."]
+    told, true = control["told"], control["true_target"]
+    excluded = f", {control['excluded']} one-object scenes excluded" if control.get("excluded") else ""
+
+    def pct(row):
+        lo, hi = row["ci95"]
+        return f"{row['rate']:.1f}% [{lo:.1f}, {hi:.1f}]"
+
+    return [
+        "",
+        f"{head} ({control['episodes']} episodes{excluded}): reached the told object {pct(told)}, reached the "
+        f"scene's true target {pct(true)}; at the end {told['final']['rate']:.1f}%/{true['final']['rate']:.1f}%. "
+        "A policy that follows the instruction reaches the object it is told; one that sweeps reaches both; one "
+        "that ignores the instruction reaches the true target about as often as when told it.",
+    ]
 
 
 def _ci(row) -> str:
@@ -245,6 +270,8 @@ def run_markdown(report: dict) -> str:
             ]
     if baselines:
         lines += baseline_markdown(report)
+    if report.get("swap_control"):
+        lines += swap_markdown(report["swap_control"])
     return "\n".join(lines) + "\n"
 
 

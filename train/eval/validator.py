@@ -10,6 +10,9 @@ API:
     summarize(table)     four-direction mean (and its pooled interval), pooled move-to-<object> rates.
     baseline_reports(env_cfg, split, ...) -> {"stay": ..., "random": ...}: the do-nothing and the random
                          policy on the same scenes (same seed and split), summarised as the learned table is.
+    swap_control_report(validator, params, split, ...) -> dict: the instruction control, the same policy on
+                         the same move-to-<object> scenes told another object present in the scene (below).
+    Validator.run_swapped(params, split, ...) -> Episodes of that control; summarize_swap(episodes, radius).
     protocol_instructions(instructions, directions, per_object)   instruction id per episode.
 
 Every episode runs the full episode length (env.episode_decisions decisions), so that besides the
@@ -23,6 +26,20 @@ end-effector was still at the target at the end ("reaches, then drifts away"). P
     pushed                      largest XY displacement of a scene object other than the target (m)
     nearest_object              category id of the present object nearest the tool at the end (-1: none)
 Test scenes come only from the test stream; checkpoint selection uses the validation stream.
+
+The swapped-instruction control (issue 28): first-passage success beside stay-put and random does not show that
+a policy follows the instruction (a tool that visits the objects nearest-first passes the instructed one often).
+So the policy runs on its own move-to-<object> scenes (the same keys, split and seed: each scene is drawn for its
+true instruction, as in the protocol) told another object present in that scene instead: the decoy, chosen from
+the episode key (decoy_instruction) among the scene's other objects. The relabel (BatchedEnv.relabel) comes
+before the first observation the policy sees, so its obs["instruction"] is the decoy's and the reward and success
+refer to the told object. A second copy of each episode, told its true instruction, takes the same actions
+(physics does not read the instruction; `lockstep_gap` checks that the copies stay together), so reaching the
+scene's true target is measured exactly as success is: per sub-action, within the spec's radius. Per episode
+(SWAP_FIELDS): valid (the scene has another object; one-object scenes are excluded and counted), told_instruction,
+told_success / told_final (first passage / at the end, the told object), true_success / true_final (the scene's
+true target), nearest_object, lockstep_gap. A policy that follows the instruction reaches the told object; one
+that sweeps reaches both; one that ignores the instruction reaches the true target as often as it did told it.
 """
 
 from __future__ import annotations
@@ -37,6 +54,7 @@ from mjx_cdpr import tasks
 from mjx_cdpr.actions import POSITION_STEP
 from mjx_cdpr.batched import BatchedEnv
 from mjx_cdpr.config import ACTION_DIM, OBJECT_NAMES
+from mjx_cdpr.instructions import NUM_DIRECTIONS
 
 EPISODE_FIELDS = (
     "success",
@@ -50,6 +68,19 @@ EPISODE_FIELDS = (
     "pushed",
     "nearest_object",
 )
+
+
+SWAP_FIELDS = (
+    "valid",
+    "told_instruction",
+    "told_success",
+    "told_final",
+    "true_success",
+    "true_final",
+    "nearest_object",
+    "lockstep_gap",
+)
+SWAP_KEY_SALT = 0x5A4D  # folded into an episode's key to choose its decoy (independent of the scene's draws)
 
 
 @dataclasses.dataclass
@@ -163,6 +194,61 @@ def make_episode_runner(env: BatchedEnv, policy):
     return jax.jit(run)
 
 
+def decoy_instruction(key, instruction, object_ids):
+    """(decoy instruction id, valid) of one episode: "move to" another object present in the scene (object_ids,
+    -1 for empty slots), chosen uniformly from the episode's key; valid=False (and the instruction unchanged) for a
+    direction or a scene with no other object."""
+    others = (object_ids >= 0) & (object_ids != tasks.instruction_object(instruction))
+    valid = tasks.is_object_instruction(instruction) & jnp.any(others)
+    slot = jax.random.categorical(jax.random.fold_in(key, SWAP_KEY_SALT), jnp.where(others, 0.0, -jnp.inf))
+    decoy = jnp.where(valid, object_ids[slot] + NUM_DIRECTIONS, instruction)
+    return decoy.astype(jnp.int32), valid
+
+
+def make_swap_runner(env: BatchedEnv, policy):
+    """jit(run(params, keys (N, 2), instructions (N,), stream, policy_key)) -> dict of (N,) SWAP_FIELDS: the
+    swapped-instruction control. The scenes are reset for `instructions` (the protocol's), then told the decoy
+    before the policy's first observation; a copy told the true instruction takes the same actions unobserved.
+    The policy's state carries info["scene_instruction"] (privileged, for scripted test policies; a learned
+    policy reads state.obs only)."""
+    env_cfg = env.config
+
+    def run(params, keys, instructions, stream, policy_key):
+        true = env.reset_with(keys, instructions, stream=stream)
+        decoy, valid = jax.vmap(decoy_instruction)(keys, instructions, true.info["privileged"]["object_ids"])
+        told = env.relabel(true, decoy)
+        told = told.replace(info=dict(told.info, scene_instruction=true.info["privileged"]["instruction"]))
+        zeros = jnp.zeros(keys.shape[0], jnp.float32)
+
+        def step(carry, t):
+            told, true, told_success, true_success, gap = carry
+            action = policy(params, told, jax.random.fold_in(policy_key, t))
+            told = env.observe(env.advance(told, action))
+            true = env.advance(true, action)  # never observed: the policy only sees `told`
+            tools = told.info["privileged"]["tool_pos"], true.info["privileged"]["tool_pos"]
+            tool_gap = jnp.linalg.norm(tools[0] - tools[1], axis=-1)
+            told_success = jnp.maximum(told_success, told.info["success"])
+            true_success = jnp.maximum(true_success, true.info["success"])
+            return (told, true, told_success, true_success, jnp.maximum(gap, tool_gap)), None
+
+        start = (told, true, zeros, zeros, zeros)
+        (told, true, told_success, true_success, gap), _ = jax.lax.scan(step, start, jnp.arange(env.episode_length))
+        told_final, _, nearest, _ = _end_metrics(env_cfg, told)
+        true_final = _end_metrics(env_cfg, true)[0]
+        return {
+            "valid": valid.astype(jnp.float32),
+            "told_instruction": decoy,
+            "told_success": told_success,
+            "told_final": told_final,
+            "true_success": true_success,
+            "true_final": true_final,
+            "nearest_object": nearest,
+            "lockstep_gap": gap,
+        }
+
+    return jax.jit(run)
+
+
 class Validator:
     """One compiled episode runner for a policy; serves the validation and the test stream alike."""
 
@@ -170,7 +256,9 @@ class Validator:
         self.env = BatchedEnv(env_cfg, batch_size, split="val", base_env_factory=base_env_factory)
         self.batch_size = batch_size
         self.instructions = self.env.instructions
+        self._policy = policy
         self._run = make_episode_runner(self.env, policy)
+        self._swap_run = None  # the swapped-instruction control's runner, compiled when first asked for
 
     def run(
         self,
@@ -188,31 +276,65 @@ class Validator:
         ids = protocol_instructions(self.instructions, directions, per_object)
         if ids.size == 0:
             raise ValueError("evaluation has no episodes: directions and per_object are both 0")
+        keys = jax.random.split(jax.random.PRNGKey(seed), ids.size)
+        out = self._batches(self._run, params, split, keys, ids, seed, EPISODE_FIELDS, f"eval {split}", progress)
+        return Episodes(instruction=ids, fields=out)
+
+    def run_swapped(
+        self,
+        params,
+        split: str,
+        *,
+        directions: int = 100,
+        per_object: int = 50,
+        seed: int = 12345,
+        progress: bool = False,
+    ) -> Episodes:
+        """The swapped-instruction control on the protocol's move-to-<object> episodes of `split`: the same keys
+        as run() with the same arguments (so the same scenes), each told another object present in its scene
+        (make_swap_runner). Episodes.instruction: the scene's true instruction; fields: SWAP_FIELDS. Sampled
+        actions draw other noise than run()'s (the policy keys follow the batches)."""
+        if split not in ("val", "test"):
+            raise ValueError(f"split={split!r}: the validator runs held-out scenes, 'val' or 'test'")
+        ids = protocol_instructions(self.instructions, directions, per_object)
+        keys = jax.random.split(jax.random.PRNGKey(seed), max(ids.size, 1))[: ids.size]
+        objects = np.flatnonzero(np.asarray(tasks.is_object_instruction(ids)))
+        if objects.size == 0:
+            raise ValueError("the swapped-instruction control needs move-to-<object> episodes: per_object is 0")
+        if self._swap_run is None:
+            self._swap_run = make_swap_runner(self.env, self._policy)
+        ids, keys = ids[objects], keys[objects]
+        out = self._batches(
+            self._swap_run, params, split, keys, ids, seed, SWAP_FIELDS, f"eval {split}, told another object", progress
+        )
+        return Episodes(instruction=ids, fields=out)
+
+    def _batches(self, runner, params, split, keys, ids, seed, fields, desc, progress) -> dict:
+        """`runner` over the episodes (keys, ids) in batches of batch_size -> {field: (E,) numpy}."""
         # One device runs the validator: parameters replicated over a training mesh are copied to it (a
         # program over the mesh's devices would run every episode on each of them).
         params = jax.device_put(params, jax.local_devices()[0])
         stream = jnp.int32(self.env.config.stream_of(split))
-        keys = jax.random.split(jax.random.PRNGKey(seed), ids.size)
-        out = {name: np.zeros(ids.size) for name in EPISODE_FIELDS}
+        out = {name: np.zeros(ids.size) for name in fields}
         bar = None
         if progress:
             from tqdm import tqdm
 
             # left in place when done: its closing newline puts what is printed next (the table) on a line of its
             # own, in a log file too (a cleared bar leaves the cursor at the start of its line, and no newline)
-            bar = tqdm(total=ids.size, desc=f"eval {split}", unit="episode", leave=True)
+            bar = tqdm(total=ids.size, desc=desc, unit="episode", leave=True)
         for start in range(0, ids.size, self.batch_size):
             idx = np.arange(start, start + self.batch_size) % ids.size  # last batch padded by wrapping around
             policy_key = jax.random.fold_in(jax.random.PRNGKey(seed), start)
-            result = self._run(params, keys[idx], jnp.asarray(ids[idx]), stream, policy_key)
+            result = runner(params, keys[idx], jnp.asarray(ids[idx]), stream, policy_key)
             n = min(self.batch_size, ids.size - start)
-            for name in EPISODE_FIELDS:
+            for name in fields:
                 out[name][start : start + n] = np.asarray(result[name])[:n]
             if bar is not None:
                 bar.update(n)
         if bar is not None:
             bar.close()
-        return Episodes(instruction=ids, fields=out)
+        return out
 
 
 def wilson_interval(successes: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
@@ -337,3 +459,50 @@ def baseline_reports(
         )
         out[name] = evaluation_summary(episodes, validator.instructions)
     return out
+
+
+def summarize_swap(episodes: Episodes) -> dict:
+    """The swapped-instruction control's numbers: over the episodes whose scene had another object (`excluded`:
+    one-object scenes), how often the policy reached the object it was told (first passage, with its Wilson
+    interval, and at the end), how often the scene's true target, both, and how often it ended nearest each. The
+    told-object rate reads against the policy's own move-to-<object> rate; a policy that ignores the instruction
+    reaches the true target about as often as when it was told it."""
+    f = episodes.fields
+    valid = f["valid"] > 0
+    n = int(valid.sum())
+    out = {"episodes": n, "excluded": int(valid.size - n)}
+    if n == 0:
+        return out
+    told_object = f["told_instruction"][valid].astype(int) - NUM_DIRECTIONS
+    true_object = episodes.instruction[valid].astype(int) - NUM_DIRECTIONS
+    nearest = f["nearest_object"][valid].astype(int)
+
+    def reached(first, final, ends_nearest):
+        return {**_rate(f[first][valid]), "final": _rate(f[final][valid]), "nearest": _rate(ends_nearest)}
+
+    out.update(
+        told=reached("told_success", "told_final", nearest == told_object),
+        true_target=reached("true_success", "true_final", nearest == true_object),
+        both=_rate((f["told_success"][valid] > 0) & (f["true_success"][valid] > 0)),
+        lockstep_gap_max_m=float(np.max(f["lockstep_gap"])),
+    )
+    return out
+
+
+def swap_control_report(
+    validator: Validator,
+    params,
+    split: str,
+    *,
+    directions: int,
+    per_object: int,
+    seed: int,
+    progress: bool = False,
+) -> dict:
+    """The instruction control of `validator`'s policy (params): its move-to-<object> episodes of the protocol on
+    `split` (the same scenes as validator.run with the same arguments) told another object present in the scene,
+    summarised by summarize_swap, with the success radius it was measured at."""
+    episodes = validator.run_swapped(
+        params, split, directions=directions, per_object=per_object, seed=seed, progress=progress
+    )
+    return {**summarize_swap(episodes), "radius_m": float(validator.env.config.object_success_radius)}
