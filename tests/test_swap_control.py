@@ -174,7 +174,8 @@ def test_the_control_block_in_the_markdown():
         "pushed_over_2cm": 0,
     }
     evaluation = {"per_instruction": {"move to apple": row}}
-    with_control = report.run_markdown(report.run_report(evaluation, {}, None, SWAP))
+    rep = report.run_report(evaluation, {}, None, SWAP)
+    with_control = report.run_markdown(rep)
     assert (
         "told another object present in the scene (400 episodes): reached the told object 12.5% [9.6, 16.1], "
         "reached the scene's true target 60.2% [55.4, 64.9]; at the end 5.0%/40.0%" in with_control
@@ -182,6 +183,11 @@ def test_the_control_block_in_the_markdown():
     assert "told another object" not in report.run_markdown(report.run_report(evaluation, {}, None))
     empty = report.run_markdown(report.run_report(evaluation, {}, None, {"episodes": 0, "excluded": 3}))
     assert "no scene had a second object (3 excluded)" in empty
+    table = report.table1(rep, None)  # Table 1 says it too, per run that has it
+    assert table["swap_control"] == {"ppo": SWAP}
+    assert "- ppo, instruction control (the same move-to-<object> scenes): told another object" in (
+        report.table1_markdown(table)
+    )
 
 
 def test_write_evaluation_runs_the_control_with_objects_and_not_for_directions_only(validator, tmp_path):

@@ -12,7 +12,8 @@ API:
                                                     (validator.swap_control_report; key "swap_control").
     run_markdown(report) -> str                     its markdown table, the baselines and the control beside the
                                                     learned rates.
-    swap_markdown(control) -> [str]                 the control's lines.
+    swap_markdown(control) -> [str]                 the control's block; swap_sentence(control) its sentence
+                                                    (Table 1 prints one per run that has it).
     write_report(out_dir, split, report)            <out_dir>/<split>.json and .md.
     table1(ppo_report, grpo_report) -> dict         the paper's rows, our two columns, the paper's, deltas.
     table1_markdown(table) -> str
@@ -169,11 +170,11 @@ def baseline_markdown(report: dict) -> list[str]:
     return lines
 
 
-def swap_markdown(control: dict) -> list[str]:
-    """The swapped-instruction control (validator.swap_control_report) in one short block."""
-    head = "The same policy on the same move-to-<object> scenes, told another object present in the scene"
+def swap_sentence(control: dict) -> str:
+    """The swapped-instruction control (validator.swap_control_report) in a sentence."""
+    head = "told another object present in the scene"
     if not control.get("episodes"):
-        return ["", f"{head}: no scene had a second object ({control.get('excluded', 0)} excluded)."]
+        return f"{head}: no scene had a second object ({control.get('excluded', 0)} excluded)"
     told, true = control["told"], control["true_target"]
     excluded = f", {control['excluded']} one-object scenes excluded" if control.get("excluded") else ""
 
@@ -181,12 +182,19 @@ def swap_markdown(control: dict) -> list[str]:
         lo, hi = row["ci95"]
         return f"{row['rate']:.1f}% [{lo:.1f}, {hi:.1f}]"
 
+    return (
+        f"{head} ({control['episodes']} episodes{excluded}): reached the told object {pct(told)}, reached the "
+        f"scene's true target {pct(true)}; at the end {told['final']['rate']:.1f}%/{true['final']['rate']:.1f}%"
+    )
+
+
+def swap_markdown(control: dict) -> list[str]:
+    """The swapped-instruction control in one short block, after the baselines."""
     return [
         "",
-        f"{head} ({control['episodes']} episodes{excluded}): reached the told object {pct(told)}, reached the "
-        f"scene's true target {pct(true)}; at the end {told['final']['rate']:.1f}%/{true['final']['rate']:.1f}%. "
-        "A policy that follows the instruction reaches the object it is told; one that sweeps reaches both; one "
-        "that ignores the instruction reaches the true target about as often as when told it.",
+        f"Instruction control, the same policy on the same move-to-<object> scenes {swap_sentence(control)}. A "
+        "policy that follows the instruction reaches the object it is told; one that sweeps reaches both; one that "
+        "ignores the instruction reaches the true target about as often as when told it.",
     ]
 
 
@@ -323,9 +331,13 @@ def table1(ppo: dict, grpo: dict | None) -> dict:
         for stage, r in (("ppo", ppo), ("ppo->grpo", grpo))
         if r is not None
     }
+    controls = {
+        stage: r["swap_control"] for stage, r in (("ppo", ppo), ("ppo->grpo", grpo)) if r and r.get("swap_control")
+    }
     return {
         "rows": rows,
         "sources": sources,
+        "swap_control": controls,
         "paper_setting": comparable,
         "paper_move_to_object": list(PAPER_OBJECT_COUNTS) if comparable else None,
     }
@@ -384,6 +396,8 @@ def table1_markdown(table: dict) -> str:
             + (f", initialised from {src['init_from']}" if src.get("init_from") else "")
             + (f"; observation: {src['observation']}" if src.get("observation") else "")
         )
+    for stage, control in table.get("swap_control", {}).items():
+        lines.append(f"- {stage}, instruction control (the same move-to-<object> scenes): {swap_sentence(control)}")
     lines.append(
         "- Rates: first-passage success on held-out test scenes, [95% Wilson interval]; the mean row's "
         "interval pools the directional episodes."
