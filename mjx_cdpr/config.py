@@ -195,7 +195,11 @@ class EnvConfig:
 
         for field in dataclasses.fields(self):  # kinds first: the range checks below compare numbers
             value, default = getattr(self, field.name), field.default
-            if isinstance(default, float):
+            if isinstance(default, bool):
+                check(field.name, isinstance(value, bool), "a bool")
+            elif isinstance(default, int):  # true is an int to Python; the range checks below catch the rest
+                check(field.name, not isinstance(value, bool), "an int")
+            elif isinstance(default, float):
                 check(field.name, _is_number(value), "a finite number")
             elif isinstance(default, tuple):
                 pair = isinstance(value, (tuple, list)) and len(value) == len(default)
@@ -208,7 +212,7 @@ class EnvConfig:
             "False when impl='jax' (the MJX batch renderer needs Warp data: use impl='warp' to render)",
         )
         check("camera_size", isinstance(self.camera_size, int) and 8 <= self.camera_size <= 1024, "an int in [8, 1024]")
-        check("views", self.views in VIEWS, f"one of {tuple(VIEWS)}")
+        check("views", isinstance(self.views, str) and self.views in VIEWS, f"one of {tuple(VIEWS)}")
         check(
             "warp_contacts_per_world",
             isinstance(self.warp_contacts_per_world, int) and 1 <= self.warp_contacts_per_world <= 4096,

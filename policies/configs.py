@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import jax.numpy as jnp
 
@@ -30,6 +31,33 @@ _SIZES = {
     "lora_rank": 0,
     "aux_keypoints": 1,
 }
+
+
+def _is_number(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _check_kinds(owner: str, config) -> None:
+    """Every field of the kind its annotation names (bool, int, float, str, a tuple of numbers), before anything
+    compares or divides them: YAML's `use_film: "false"` or `1` is not a bool, `log_std_init: abc` not a number."""
+    for field in dataclasses.fields(config):
+        value, kind = getattr(config, field.name), field.type
+        if kind == "bool":
+            ok, allowed = isinstance(value, bool), "true or false"
+        elif kind == "int":
+            ok, allowed = isinstance(value, int) and not isinstance(value, bool), "an int"
+        elif kind == "float":
+            ok, allowed = _is_number(value), "a finite number"
+        elif kind == "str":
+            ok, allowed = isinstance(value, str), "a string"
+        elif kind.startswith("tuple[float"):
+            size = kind.count("float")
+            ok = isinstance(value, (tuple, list)) and len(value) == size
+            ok, allowed = ok and all(map(_is_number, value)), f"{size} finite numbers"
+        else:  # a nested config: checked on its own
+            continue
+        if not ok:
+            raise ValueError(f"{owner}.{field.name}={value!r} is invalid: must be {allowed}")
 
 
 def _check_sizes(owner: str, config, sizes: dict) -> None:
@@ -129,6 +157,9 @@ class PolicyConfig:
     remat: bool = False
 
     def __post_init__(self):
+        _check_kinds("PolicyConfig", self)  # kinds first: the checks below compare, divide and look them up
+        for tower in ("dino", "siglip", "llm"):
+            _check_kinds(tower, getattr(self, tower))
         for field in ("dtype", "param_dtype", "base_dtype"):
             if getattr(self, field) not in _DTYPES:
                 raise ValueError(f"PolicyConfig.{field}={getattr(self, field)!r}; valid: {sorted(_DTYPES)}")
@@ -136,6 +167,13 @@ class PolicyConfig:
         for tower in ("dino", "siglip"):
             _check_sizes(tower, getattr(self, tower), _VIT_SIZES)
         _check_sizes("llm", self.llm, _LLM_SIZES)
+        for name in ("bos_id", "eos_id", "pad_id"):  # rows of the token table
+            value = getattr(self, name)
+            if not 0 <= value < self.llm.vocab_size:
+                raise ValueError(
+                    f"PolicyConfig.{name}={value!r} is invalid: must be an int in [0, llm.vocab_size="
+                    f"{self.llm.vocab_size}) (a row of the token table)"
+                )
         if self.tower_size % self.patch_size:
             raise ValueError(f"tower_size {self.tower_size} is not a multiple of patch_size {self.patch_size}")
         for tower in ("dino", "siglip"):

@@ -101,11 +101,13 @@ def test_warm_up_settings_are_checked_in_one_line():
         load_config("cpu_pixels_objects", ["env.render=false", "ppo.aux_warmup_steps=5"])
     with pytest.raises(ConfigError, match=r"^config ppo.aux_direction_weight=-1.0 is invalid: must be a finite"):
         load_config("cpu_pixels_objects", ["ppo.aux_direction_weight=-1.0"])
-    with pytest.raises(ConfigError, match=r"^config policy: PolicyConfig.aux_to_action needs aux_dim > 0"):
+    with pytest.raises(
+        ConfigError, match=r"^config policy.overrides.aux_to_action=True is invalid: .*ppo.aux_coef > 0"
+    ):
         Trainer(
             load_config(
                 "cpu_pixels_objects",
-                ["ppo.aux_coef=0", "ppo.aux_warmup_steps=0", "policy.overrides.aux_to_action=true"],
+                ["ppo.aux_coef=0", "ppo.aux_warmup_steps=0", "ppo.aux_direction_weight=0"],
             )
         )
     with pytest.raises(ConfigError, match=r"ppo.aux_warmup_batch=0"):

@@ -1,7 +1,8 @@
 """Trainer configuration: YAML files in train/configs/ plus dotted command-line overrides.
 
 API:
-    load_config(name_or_path, overrides=()) -> TrainConfig   (validated)
+    load_config(name_or_path, overrides=()) -> TrainConfig   (validated, and check_training)
+    check_training(cfg) -> cfg     refuses settings training would ignore or that would measure nothing
     apply_overrides(tree, ["ppo.lr=3e-4", "num_worlds=64"]) -> dict
     TrainConfig.from_dict(d), .to_dict()   d's env section becomes TrainConfig.env, an mjx_cdpr EnvConfig
     saved_config_tree(tree) -> dict   a run's config.json written by an older version, in today's key names
@@ -530,4 +531,50 @@ def _merge(base: dict, top: dict) -> dict:
 
 def load_config(name_or_path: str, overrides=()) -> TrainConfig:
     tree = read_yaml(resolve_config_path(name_or_path))
-    return TrainConfig.from_dict(apply_overrides(tree, overrides))
+    return check_training(TrainConfig.from_dict(apply_overrides(tree, overrides)))
+
+
+# The warm-up holds every scene's camera images (uint8) in host memory: ppo.aux_warmup_scenes is bounded by this.
+AUX_WARMUP_MAX_BYTES = 16 * 2**30
+
+
+def check_training(cfg: TrainConfig) -> TrainConfig:
+    """Refuses (ConfigError naming the key) settings that training would ignore or that would measure nothing: an
+    auxiliary loss without samples, its direction weight without it, the PPO warm-up in a GRPO stage, a warm-up
+    pool larger than AUX_WARMUP_MAX_BYTES of images. Checked for the settings a run is started or resumed with
+    (load_config, fit), not for a finished run's config.json (evaluation and export read it as it is)."""
+    from mjx_cdpr.config import CAMERAS
+
+    stage, section = cfg.stage, cfg.grpo if cfg.stage == "grpo" else cfg.ppo
+    if stage == "grpo":
+        _check(
+            cfg.ppo.aux_warmup_steps == 0,
+            "ppo.aux_warmup_steps",
+            cfg.ppo.aux_warmup_steps,
+            "0 in a grpo stage (the warm-up runs only in a PPO stage, before its first update)",
+        )
+    _check(
+        section.aux_direction_weight == 0 or section.aux_coef > 0,
+        f"{stage}.aux_direction_weight",
+        section.aux_direction_weight,
+        f"0 unless {stage}.aux_coef > 0 (it weighs the auxiliary loss's direction samples)",
+    )
+    objects = cfg.env.instructions == "all" and cfg.env.object_share != 0
+    _check(
+        section.aux_coef == 0 or objects or section.aux_direction_weight > 0,
+        f"{stage}.aux_coef",
+        section.aux_coef,
+        "0 unless the training scenes hold \"move to <object>\" episodes (env.instructions='all', env.object_share "
+        f"!= 0) or {stage}.aux_direction_weight > 0: the auxiliary loss would have no samples",
+    )
+    if stage == "ppo" and cfg.ppo.aux_warmup_steps:
+        size = cfg.env.camera_size
+        scene = len(CAMERAS) * size * size * 3
+        _check(
+            cfg.ppo.aux_warmup_scenes <= AUX_WARMUP_MAX_BYTES // scene,
+            "ppo.aux_warmup_scenes",
+            cfg.ppo.aux_warmup_scenes,
+            f"at most {AUX_WARMUP_MAX_BYTES // scene} at env.camera_size={size} (the warm-up holds every scene's "
+            f"images in host memory, {scene} bytes a scene: {AUX_WARMUP_MAX_BYTES // 2**30} GiB at most)",
+        )
+    return cfg

@@ -21,7 +21,7 @@ import time
 
 from mjx_cdpr.instructions import INSTRUCTIONS
 from train.run import checkpoint as ckpt
-from train.run.config import ConfigError, saved_config_tree
+from train.run.config import ConfigError, check_training, saved_config_tree
 from train.run.metrics import MetricsLog, read_metrics
 from train.run.rundir import check_run_dir, claim_run_dir, discard_run
 from train.run.sharding import replicate
@@ -249,9 +249,21 @@ def fit(
 
 def _check_run_inputs(cfg, init_from, resume: bool):
     """(run folder, meta of its newest save or None) after the checks that need no model: the --init-from
-    path, the run folder, its metrics, the stage, the newest save's settings. Nothing is moved or written."""
+    path, the settings (check_training, the policy's config and tokenizer), the run folder, its metrics, the stage,
+    the newest save's settings. Nothing is moved or written."""
+    from train.run.trainer import policy_config, policy_tokenizer
+
     if init_from is not None and not pathlib.Path(init_from).exists():
         raise FileNotFoundError(f"--init-from {init_from}: no such directory")
+    if init_from is not None and not pathlib.Path(init_from).is_dir():
+        raise ConfigError(
+            f"--init-from {init_from} is a file, not a folder: give the previous stage's run folder "
+            "(or its checkpoints/ folder)"
+        )
+    check_training(cfg)
+    pcfg = policy_config(cfg, cfg.env, value_head=cfg.stage == "ppo")  # the policy's settings, before it is built
+    if not cfg.policy.pretrained:
+        policy_tokenizer(cfg, pcfg)
     run_dir = pathlib.Path(cfg.out_dir)
     check_run_dir(run_dir, init_from)
     if resume and (run_dir / "metrics.jsonl").exists():

@@ -35,12 +35,23 @@ AUX_WARMUP_SALT = 0x5EED  # the warm-up's scene keys: apart from the updates' (f
 def policy_config(cfg, env_cfg, value_head: bool):
     """The run's PolicyConfig: the named config with policy.overrides, sized to the env (chunk, proprio, the
     cameras' resolution as the towers' input: camera_size = tower_size = env.camera_size) and to the training
-    options (critic, auxiliary head)."""
+    options (stage, critic, auxiliary head). An override of a size the run sets that says otherwise is refused
+    by name, as is every bad policy setting (ConfigError naming policy.overrides.<key>)."""
     from mjx_cdpr.config import CRITIC_OBS_DIM, TARGET_OFFSET_DIM
     from policies import get_config
 
-    overrides = dict(cfg.policy.overrides)
-    overrides["chunk"] = env_cfg.chunk
+    given = cfg.policy.overrides
+    overrides = dict(given)
+    stage, section = ("grpo", cfg.grpo) if cfg.stage == "grpo" else ("ppo", cfg.ppo)
+
+    def run_sets(key, value, by: str):
+        if key in given and given[key] != value:
+            raise ConfigError(
+                f"config policy.overrides.{key}={given[key]!r} is invalid: must be {value!r} or left out ({by})"
+            )
+        overrides[key] = value
+
+    run_sets("chunk", env_cfg.chunk, "env.chunk sets it")
     if env_cfg.render:  # the towers see the camera's pixels as rendered: no resize in the graph
         tower = overrides.get("tower_size", env_cfg.camera_size)
         if tower != env_cfg.camera_size:
@@ -48,39 +59,122 @@ def policy_config(cfg, env_cfg, value_head: bool):
                 f"config policy.overrides.tower_size={tower!r} differs from env.camera_size={env_cfg.camera_size}: "
                 "the towers take the camera's resolution as it is (set both to the same size)"
             )
-        overrides["tower_size"] = overrides["camera_size"] = env_cfg.camera_size
-    if overrides.get("proprio_dim", 1):  # a proprio token reads the env's whole proprio vector
-        overrides["proprio_dim"] = env_cfg.proprio_size
-    if not value_head:
-        overrides["value_head"] = False
-    elif cfg.ppo.critic == "privileged":
-        overrides["critic_dim"] = CRITIC_OBS_DIM
-    if cfg.stage_section.aux_coef > 0:
-        overrides["aux_dim"] = TARGET_OFFSET_DIM
+        patch = overrides.get("patch_size", _named_policy(cfg.policy.name).patch_size)
+        if isinstance(patch, int) and patch > 0 and env_cfg.camera_size % patch:
+            raise ConfigError(
+                f"config env.camera_size={env_cfg.camera_size} is invalid: must be a multiple of the policy's "
+                f"patch_size {patch} (its towers read the camera's pixels as they are)"
+            )
+        run_sets("camera_size", env_cfg.camera_size, "env.camera_size sets it")
+        overrides["tower_size"] = env_cfg.camera_size
+    if given.get("proprio_dim", 1) != 0:  # 0: no proprio token; else the token reads the env's whole proprio vector
+        by = f"the env's proprio size at env.privileged_obs={env_cfg.privileged_obs}; 0: no proprio token"
+        run_sets("proprio_dim", env_cfg.proprio_size, by)
+    run_sets(
+        "value_head", value_head, f"stage={stage!r} sets it: {'PPO has' if value_head else 'GRPO has no'} value head"
+    )
+    privileged = value_head and cfg.ppo.critic == "privileged"
+    run_sets("critic_dim", CRITIC_OBS_DIM if privileged else 0, f"ppo.critic={cfg.ppo.critic!r} sets it")
+    if section.aux_coef > 0:
+        run_sets("aux_dim", TARGET_OFFSET_DIM, f"{stage}.aux_coef > 0 sets it: the target's offset")
+    else:
+        _check_untrained_aux_head(given, stage)
     try:
         return get_config(cfg.policy.name, **overrides)
     except (ValueError, TypeError) as err:
-        raise ConfigError(f"config policy: {err}") from None
+        raise ConfigError(_policy_error(str(err))) from None
+
+
+def _named_policy(name):
+    from policies import get_config
+
+    try:
+        return get_config(name)
+    except ValueError as err:
+        raise ConfigError(f"config policy.name={name!r} is invalid: {err}") from None
+
+
+def _check_untrained_aux_head(given: dict, stage: str) -> None:
+    """With {stage}.aux_coef 0 no loss trains an auxiliary head: in a PPO stage it would stay as initialised (the
+    warm-up too needs ppo.aux_coef > 0), so neither a head nor the action head reading it is taken; a GRPO stage
+    may keep (aux_dim) and read the head its PPO stage trained (--init-from)."""
+    from mjx_cdpr.config import TARGET_OFFSET_DIM
+
+    aux_dim = given.get("aux_dim", 0)
+    if stage == "ppo" and given.get("aux_to_action", False) is True:
+        raise ConfigError(
+            "config policy.overrides.aux_to_action=True is invalid: must be false unless ppo.aux_coef > 0 (the "
+            "action head would read an auxiliary head that is never trained)"
+        )
+    if stage == "ppo" and aux_dim != 0:
+        raise ConfigError(
+            f"config policy.overrides.aux_dim={aux_dim!r} is invalid: must be 0 or left out unless ppo.aux_coef > 0 "
+            "(no loss would train the head)"
+        )
+    if aux_dim not in (0, TARGET_OFFSET_DIM):
+        raise ConfigError(
+            f"config policy.overrides.aux_dim={aux_dim!r} is invalid: must be 0 or {TARGET_OFFSET_DIM} (the "
+            "target's offset)"
+        )
+    if given.get("aux_to_action", False) is True and not aux_dim:
+        raise ConfigError(
+            f"config policy.overrides.aux_to_action=True is invalid: needs an auxiliary head: {stage}.aux_coef > 0, "
+            f"or policy.overrides.aux_dim={TARGET_OFFSET_DIM} to keep the one the --init-from run trained"
+        )
+
+
+def _policy_error(text: str) -> str:
+    """A PolicyConfig error ("PolicyConfig.<field>...", "llm.<field>...", "unknown ...") as the dotted setting."""
+    if text.startswith("PolicyConfig."):
+        return "config policy.overrides." + text.removeprefix("PolicyConfig.")
+    if text.startswith(("dino", "siglip", "llm")):
+        return "config policy.overrides." + text
+    return f"config policy.overrides: {text}"
 
 
 def policy_tokenizer(cfg, pcfg):
     """The tokenizer for a randomly initialised policy: policy.tokenizer's folder, else the built-in one
-    (with policy.random_weights, the built-in word-level tokenizer whatever the config's vocabulary)."""
+    (with policy.random_weights, the built-in word-level tokenizer whatever the config's vocabulary). Its ids
+    must be rows of the policy's token table: an override that breaks that is refused by name."""
     from policies import build_word_tokenizer, tokenizer_for
     from policies.tokenizer import load_tokenizer
 
-    if cfg.policy.tokenizer:
-        return load_tokenizer(cfg.policy.tokenizer)
-    if cfg.policy.random_weights:
-        return build_word_tokenizer()  # its ids (< 64) are rows of every config's embedding table
+    if cfg.policy.tokenizer or cfg.policy.random_weights:
+        tokenizer = load_tokenizer(cfg.policy.tokenizer) if cfg.policy.tokenizer else build_word_tokenizer()
+        if len(tokenizer) > pcfg.llm.vocab_size:
+            raise ConfigError(
+                f"config policy.overrides.llm.vocab_size={pcfg.llm.vocab_size} is invalid: must be at least "
+                f"{len(tokenizer)}, the tokenizer's vocabulary"
+            )
+        return tokenizer
     try:
         return tokenizer_for(pcfg)
+    except ValueError:
+        pass
+    named = _named_policy(cfg.policy.name)
+    try:
+        tokenizer_for(named)
     except ValueError:
         raise ConfigError(
             f"policy.name={cfg.policy.name!r} has no built-in tokenizer: set policy.pretrained=<local "
             "snapshot folder> (weights and tokenizer), or policy.tokenizer=<local tokenizer folder>, or "
             "policy.random_weights=true (random weights and the word-level tokenizer: for measurement only)"
         ) from None
+    # the named config fits the built-in tokenizer: one of its overrides does not
+    key, want, have = next(
+        (key, want, have)
+        for key, want, have in (
+            ("llm.vocab_size", named.llm.vocab_size, pcfg.llm.vocab_size),
+            ("bos_id", named.bos_id, pcfg.bos_id),
+            ("eos_id", named.eos_id, pcfg.eos_id),
+            ("pad_id", named.pad_id, pcfg.pad_id),
+        )
+        if want != have
+    )
+    raise ConfigError(
+        f"config policy.overrides.{key}={have!r} is invalid: must be {want!r} with the built-in word-level "
+        "tokenizer (or give policy.tokenizer=<local tokenizer folder>)"
+    )
 
 
 def build_policy(cfg, env_cfg, value_head: bool = True, make_model=None, tokenizer=None):
