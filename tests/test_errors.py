@@ -259,7 +259,7 @@ def test_eval_bad_run_folders_and_values(tmp_path, run_without_checkpoints, caps
     _one_line(eval_main, ["--run", str(run_without_checkpoints)], "config.json: not valid JSON")
     (run_without_checkpoints / "config.json").write_text('{"stage": "dpo"}')
     _one_line(eval_main, ["--run", str(run_without_checkpoints)], "stage='dpo' is invalid", "'ppo', 'grpo'")
-    _one_line(eval_main, ["--run", "x", "--directions", "-1"], "--directions and --per-object must be >= 0")
+    _argparse_line(eval_main, ["--run", "x", "--directions", "-1"], capsys, "argument --directions: -1 is invalid")
     _one_line(eval_main, ["--table", str(tmp_path / "nope")], "--table", "no eval/test.json")
     _one_line(eval_main, ["--table", "a", "b", "c"], "--table takes PPO_RUN [PPO_GRPO_RUN], got 3")
     _argparse_line(eval_main, ["--split", "train"], capsys, "mjx-cdpr-eval: error:", "invalid choice: 'train'")

@@ -6,7 +6,9 @@ one-line errors: a user's mistake ends in one line naming the input (and what wo
     enable_compile_cache()                  the persistent XLA cache under ~/.cache/mjx_cdpr_jax
     one_line(err) -> str
     run_cli(run, args, errors, *, prog=None) -> run(args)'s return value
+    one_line_warning(...)                   warnings.formatwarning of the commands: `warning: <one line>`
     path_option(flag, value) -> Path | None    a path option, ~ expanded; an empty one is an error
+    at_least(lo)                            an argparse type: an int >= lo
 """
 
 from __future__ import annotations
@@ -38,14 +40,40 @@ def one_line(err: BaseException) -> str:
     return " ".join(text.split()) or type(err).__name__
 
 
+def one_line_warning(message, category, filename, lineno, line=None) -> str:
+    """A warning as the commands print it: `warning: <one line>` (not Python's file, line and source line)."""
+    return f"warning: {one_line(message if isinstance(message, BaseException) else Warning(message))}\n"
+
+
 def run_cli(run, args, errors: tuple, *, prog: str | None = None):
-    """run(args), with `errors` turned into `[prog: ]error: <one line>` and exit status 1."""
+    """run(args), with `errors` turned into `[prog: ]error: <one line>` and exit status 1, and warnings one line
+    each (one_line_warning)."""
+    import warnings
+
     if getattr(args, "debug", False):
         return run(args)
+    formatwarning, warnings.formatwarning = warnings.formatwarning, one_line_warning
     try:
         return run(args)
     except errors as err:
         raise SystemExit(f"{prog + ': ' if prog else ''}error: {one_line(err)}") from None
+    finally:
+        warnings.formatwarning = formatwarning
+
+
+def at_least(lo: int):
+    """An argparse type: an int >= lo (a mistake names the flag, in argparse's one line)."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"invalid int value: {text!r}") from None
+        if value < lo:
+            raise argparse.ArgumentTypeError(f"{value} is invalid: must be an int >= {lo}")
+        return value
+
+    return parse
 
 
 def path_option(flag: str, value) -> pathlib.Path | None:

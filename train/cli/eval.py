@@ -23,7 +23,7 @@ import argparse
 import pathlib
 import sys
 
-from train.cli.common import OneLineParser, enable_compile_cache, path_option, run_cli
+from train.cli.common import OneLineParser, at_least, enable_compile_cache, path_option, run_cli
 from train.eval.validator import SCRIPTED
 
 
@@ -45,9 +45,9 @@ def parse_args(argv):
         help="the learned policy's actions: its mean (the paper's protocol) or samples from its distribution",
     )
     p.add_argument("--no-baselines", action="store_true", help="skip the stay-put and random policies' columns")
-    p.add_argument("--directions", type=int, default=100, help="episodes per directional instruction")
-    p.add_argument("--per-object", type=int, default=50, help="episodes per move-to-<object> instruction")
-    p.add_argument("--videos", type=int, default=2, help="videos per instruction (Warp renderer)")
+    p.add_argument("--directions", type=at_least(0), default=100, help="episodes per directional instruction")
+    p.add_argument("--per-object", type=at_least(0), default=50, help="episodes per move-to-<object> instruction")
+    p.add_argument("--videos", type=at_least(0), default=2, help="videos per instruction (Warp renderer)")
     p.add_argument(
         "--video",
         action="append",
@@ -55,9 +55,9 @@ def parse_args(argv):
         metavar="INSTRUCTION",
         help="only write videos of this instruction (repeatable); see --scenes",
     )
-    p.add_argument("--scenes", type=int, default=2, help="with --video: held-out scenes per instruction")
+    p.add_argument("--scenes", type=at_least(1), default=2, help="with --video: held-out scenes per instruction")
     p.add_argument("--figure", action="store_true", help="the paper's Figure 1: figure1.png, one panel per object")
-    p.add_argument("--batch-size", type=int, default=800)
+    p.add_argument("--batch-size", type=at_least(1), default=800)
     p.add_argument("--table", nargs="+", metavar="RUN", help="PPO_RUN [PPO_GRPO_RUN]: the paper's Table 1")
     p.add_argument("--out", default=None, help="output folder (default: <run>/eval, or . for --table)")
     p.add_argument("--debug", action="store_true", help="show tracebacks instead of one-line errors")
@@ -74,33 +74,47 @@ def _output_folder(out: pathlib.Path) -> pathlib.Path:
     return out
 
 
+def _check_weight_settings(saved, cfg) -> None:
+    """An override of a setting the learned policy's weights depend on (train.run.loop.RUN_SETTINGS: their shapes
+    or what they mean) is refused naming it; the instruction set is not one (evaluation covers all twelve)."""
+    from train.run.loop import RUN_SETTINGS, _run_settings
+
+    before, after = _run_settings(saved), _run_settings(cfg)
+    changed = [(k, key) for k, key in RUN_SETTINGS.items() if k != "instructions" and before[k] != after[k]]
+    if changed:
+        given = ", ".join(f"{key}={after[k]!r}" for k, key in changed)
+        trained = ", ".join(f"{key}={before[k]!r}" for k, key in changed)
+        raise ValueError(
+            f"override {given} is invalid for the learned policy: its weights were trained with {trained} "
+            "(drop the override, or evaluate a scripted --policy)"
+        )
+
+
 def run(args) -> int:
     from mjx_cdpr import tasks
-    from policies.weights import read_json
     from train.eval.evaluate import evaluate_run, write_table1, write_videos
     from train.run.checkpoint import checkpoint_label, load_selected
-    from train.run.config import TrainConfig, apply_overrides, saved_config_tree
     from train.run.metrics import read_metrics
-    from train.run.rundir import newest_run
+    from train.run.rundir import newest_run, run_config
     from train.run.trainer import restore_policy
 
     out = path_option("--out", args.out)
     if args.table:
         if len(args.table) > 2:
             raise ValueError(f"--table takes PPO_RUN [PPO_GRPO_RUN], got {len(args.table)} runs")
+        runs = [path_option("--table", run) for run in args.table]
         out = _output_folder(out or pathlib.Path("."))
-        write_table1(args.table[0], args.table[1] if len(args.table) > 1 else None, out)
+        write_table1(runs[0], runs[1] if len(runs) > 1 else None, out)
         print((out / "table1.md").read_text())
         print(f"eval outputs: {out / 'table1.md'}, {out / 'table1.json'}")
         return 0
     enable_compile_cache()
-    if args.directions < 0 or args.per_object < 0 or args.batch_size < 1 or args.scenes < 1:
-        raise ValueError("--directions and --per-object must be >= 0, --batch-size and --scenes >= 1")
-    run_dir = pathlib.Path(args.run) if args.run else newest_run()
-    config_file = run_dir / "config.json"
-    if not config_file.exists():
-        raise FileNotFoundError(f"--run {run_dir}: no config.json (not a mjx-cdpr-train run directory)")
-    cfg = TrainConfig.from_dict(apply_overrides(saved_config_tree(read_json(config_file)), args.overrides))
+    if not args.video and args.directions == 0 and args.per_object == 0:
+        raise ValueError("--directions 0 --per-object 0: no episodes to evaluate (give either > 0)")
+    run_dir = path_option("--run", args.run) or newest_run()
+    cfg = run_config(run_dir, args.overrides)
+    if args.policy == "learned":
+        _check_weight_settings(run_config(run_dir), cfg)
     out = _output_folder(out or run_dir / "eval")
     # a line that is not a record fails here, not after the evaluation
     records = read_metrics(run_dir) if (run_dir / "metrics.jsonl").exists() else []

@@ -3,7 +3,8 @@
     mjx-cdpr-export --run runs/gpu_ppo [--checkpoint best|latest|STEP] --out exported/gpu_ppo
                     [--max-shard-size 7GB]
 
-Errors (no such run, no checkpoint, a non-empty or unwritable --out) are one line on stderr, exit status 1.
+Errors (no such run, no checkpoint, a non-empty or unwritable --out) are one line on stderr, exit status 1 (a
+usage mistake, e.g. no --out: one line, exit status 2).
 """
 
 from __future__ import annotations
@@ -11,12 +12,12 @@ from __future__ import annotations
 import argparse
 import sys
 
-from train.cli.common import path_option, run_cli
+from train.cli.common import OneLineParser, path_option, run_cli
 from train.run import export
 
 
 def parse_args(argv):
-    p = argparse.ArgumentParser(
+    p = OneLineParser(
         prog="mjx-cdpr-export",
         description=__doc__ + "\n" + export.__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,

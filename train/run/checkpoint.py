@@ -41,10 +41,25 @@ class _ReadOnlyNotices(logging.Filter):
     """orbax's absl notices that a manager opened to read is read-only: said on every read, and not news."""
 
     def filter(self, record):
-        return not record.getMessage().startswith(("Given directory is read only", "Metadata file does not exist"))
+        return not record.getMessage().startswith(
+            (
+                "Given directory is read only",
+                "Metadata file does not exist",
+                "Failed to get item metadata",  # a damaged save: its own one-line warning says so
+            )
+        )
 
 
 logging.getLogger("absl").addFilter(_ReadOnlyNotices())
+
+
+def _warn_unreadable(step_dir: pathlib.Path, err: Exception) -> None:
+    """One line per damaged save: the error's first sentence (TensorStore appends its whole JSON spec)."""
+    text = " ".join(str(err).split("[tensorstore_spec=")[0].split())
+    text = text if len(text) <= 240 else text[:237] + "..."
+    warnings.warn(
+        f"skipping unreadable checkpoint {step_dir}: {type(err).__name__}: {text}", RuntimeWarning, stacklevel=3
+    )
 
 
 def _reader(root) -> ocp.CheckpointManager:
@@ -230,11 +245,7 @@ def restore_latest(directory, trainable_like, opt_state_like):
                     ),
                 )
             except Exception as err:  # noqa: BLE001 - any unreadable save is set aside, newest first
-                warnings.warn(
-                    f"skipping unreadable checkpoint {root / str(step)}: {type(err).__name__}: {str(err)[:300]}",
-                    RuntimeWarning,
-                    stacklevel=2,
-                )
+                _warn_unreadable(root / str(step), err)
                 unreadable.append(step)
                 continue
             state = restored["train_state"]
@@ -280,11 +291,7 @@ def load_params(directory, *, prefer: str = "latest"):
                         step, args=ocp.args.Composite(params=ocp.args.StandardRestore(), meta=ocp.args.JsonRestore())
                     )
                 except Exception as err:  # noqa: BLE001
-                    warnings.warn(
-                        f"skipping unreadable checkpoint {root / str(step)}: {type(err).__name__}: {err}",
-                        RuntimeWarning,
-                        stacklevel=2,
-                    )
+                    _warn_unreadable(root / str(step), err)
                     continue
                 meta = dict(restored["meta"], update=step, selected=root.name)
                 check_instructions(meta, root / str(step))

@@ -7,6 +7,7 @@ API:
     TrainConfig.from_dict(d), .to_dict()   d's env section becomes TrainConfig.env, an mjx_cdpr EnvConfig
     saved_config_tree(tree) -> dict   a run's config.json written by an older version, in today's key names
     is_config_tree(tree) -> bool   a mapping of this trainer's keys and kinds (a run's config.json)
+    is_complete_config(tree) -> bool   a whole config.json of this trainer (every key every version wrote)
     RENAMED                        old dotted key -> its name now; a YAML file or override that uses an old
                                    name is refused in one line naming the new one
 Every bad value raises ConfigError naming the dotted key and what is allowed. out_dir's ~ is expanded.
@@ -436,6 +437,30 @@ def is_config_tree(tree: Any) -> bool:
     return "stage" in tree
 
 
+# The top-level keys of every config.json this trainer has written (later versions added num_worlds, max_minutes).
+WRITTEN_KEYS = (
+    "stage",
+    "seed",
+    "num_updates",
+    "decisions_per_update",
+    "out_dir",
+    "env",
+    "policy",
+    "ppo",
+    "grpo",
+    "checkpoint",
+    "eval",
+    "mesh",
+    "log",
+)
+
+
+def is_complete_config(tree: Any) -> bool:
+    """Whether `tree` is a whole config.json of this trainer (of any version): is_config_tree, a known stage and
+    every one of WRITTEN_KEYS. A few valid keys (e.g. {"stage": "ppo", "seed": 42}) are not a run's config."""
+    return is_config_tree(tree) and tree["stage"] in STAGES and all(key in tree for key in WRITTEN_KEYS)
+
+
 def _coerce(key: str, value: Any, default: Any):
     if isinstance(default, bool):
         _check(isinstance(value, bool), key, value, "true or false")
@@ -479,10 +504,16 @@ def apply_overrides(tree: dict, overrides) -> dict:
     return tree
 
 
-def resolve_config_path(name_or_path: str) -> pathlib.Path:
-    path = pathlib.Path(name_or_path)
-    if path.suffix in (".yaml", ".yml") and path.exists():
-        return path
+def resolve_config_path(name_or_path: str, folder: pathlib.Path | None = None) -> pathlib.Path:
+    """A config name (train/configs/<name>.yaml) or a .yaml path; `folder`: what a relative path is read against
+    (a `base:` against its file's folder), else the working directory."""
+    path = pathlib.Path(name_or_path).expanduser()
+    if folder is not None and not path.is_absolute():
+        path = folder / path
+    if path.suffix in (".yaml", ".yml"):
+        if path.is_file():
+            return path
+        raise ConfigError(f"config {name_or_path!r} not found: no file {path}")
     candidate = CONFIG_DIR / f"{name_or_path}.yaml"
     if candidate.exists():
         return candidate
@@ -498,7 +529,8 @@ def _yaml_problem(err: yaml.YAMLError) -> str:
 
 
 def read_yaml(path: pathlib.Path, _inheriting=()) -> dict:
-    """Read a config YAML; a top-level `base: <name>` key inherits from another config."""
+    """Read a config YAML; a top-level `base: <name or .yaml path>` key inherits from another config (a relative
+    path is read against this file's folder)."""
     try:
         tree = yaml.safe_load(path.read_text()) or {}
     except yaml.YAMLError as err:
@@ -512,7 +544,7 @@ def read_yaml(path: pathlib.Path, _inheriting=()) -> dict:
         _check(isinstance(base, str) and bool(base), f"file {path}: base", base, "a config name or a .yaml path")
         chain = (*_inheriting, path.resolve())
         try:
-            base_path = resolve_config_path(base)
+            base_path = resolve_config_path(base, path.parent)
         except ConfigError as err:
             raise ConfigError(f"config file {path}: base: {err}") from None
         if base_path.resolve() in chain:

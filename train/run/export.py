@@ -337,6 +337,7 @@ def write_export(
             }
         )
         (tmp / MANIFEST).write_text(json.dumps(info, indent=2) + "\n")
+        _plain_file_modes(tmp)
         if out.exists():
             out.rmdir()  # empty (checked above)
         os.replace(tmp, out)
@@ -346,25 +347,30 @@ def write_export(
     return info
 
 
+def _plain_file_modes(folder: pathlib.Path) -> None:
+    """Every file in `folder` readable as open() makes one (0666 less the umask): safetensors writes 0600."""
+    umask = os.umask(0)
+    os.umask(umask)
+    for path in folder.iterdir():
+        if path.is_file():
+            path.chmod(0o666 & ~umask)
+
+
 # ------------------------------------------------------------------------------------------------- runs
 
 
 def load_run_model(run_dir, checkpoint: str = "best"):
     """(model with the checkpoint's trainable params, TrainConfig, meta, tokenizer) of a mjx-cdpr-train run."""
-    from policies.weights import read_json
     from train.run.checkpoint import fingerprint, load_params
-    from train.run.config import TrainConfig, saved_config_tree
+    from train.run.rundir import run_config
     from train.run.trainer import policy_tokenizer, restore_policy
 
     run_dir = pathlib.Path(run_dir)
     if not run_dir.is_dir():
         raise ExportError(f"--run {run_dir}: no such directory")
-    config_file = run_dir / "config.json"
-    if not config_file.exists():
-        raise ExportError(f"--run {run_dir}: no config.json (not a mjx-cdpr-train run directory)")
+    cfg = run_config(run_dir)
     if not (run_dir / "checkpoints").is_dir():
         raise ExportError(f"--run {run_dir}: no checkpoints/ folder (the run has saved no checkpoint)")
-    cfg = TrainConfig.from_dict(saved_config_tree(read_json(config_file)))
     try:
         flat, meta = load_params(run_dir / "checkpoints", prefer=checkpoint)
     except (FileNotFoundError, ValueError) as err:

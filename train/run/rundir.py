@@ -9,12 +9,13 @@ API:
                                                      <name>.old-<timestamp> (returned) and says so.
     cannot_write(path) -> str | None                 why a folder cannot be created or written into (None: it
                                                      can); the commands' output folders are checked with it too.
+    run_config(run_dir, overrides=()) -> TrainConfig  a run's config.json (eval, export), one-line errors naming it.
     newest_run(root="runs") -> Path                  the run under root whose config.json was written last.
 Refused with one line (ConfigError): the filesystem root, the home folder, the working directory and
 its parents, a folder that holds the --init-from run, a file, a path under a file or in a folder that
 cannot be written, and a non-empty folder that is not a run. A run is a folder with the marker, or (made
-before the marker existed) with a checkpoints/ folder and a config.json of this trainer's layout: other
-tools write config.json and checkpoints/ too.
+before the marker existed) with a whole config.json of this trainer and a checkpoints/ folder of its layout:
+other tools write config.json and checkpoints/ too.
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ import json
 import os
 import pathlib
 
-from train.run.config import ConfigError, is_config_tree
+from train.run.config import ConfigError, is_complete_config
 
 MARKER = ".mjx-cdpr-run"
 
@@ -54,15 +55,34 @@ def _protected(path: pathlib.Path) -> str | None:
     return None
 
 
+# What checkpoints/ holds in a run (train.run.checkpoint): orbax managers' step folders, and the saves set aside.
+CHECKPOINT_FOLDERS = ("latest", "best", "superseded", "unreadable")
+
+
 def _is_run(path: pathlib.Path) -> bool:
     if (path / MARKER).exists():
         return True
     if not ((path / "config.json").is_file() and (path / "checkpoints").is_dir()):
         return False
-    try:  # a run made before the marker existed: its config.json is one this trainer wrote
-        return is_config_tree(json.loads((path / "config.json").read_text()))
+    try:  # a run made before the marker existed: its config.json is a whole one this trainer wrote
+        tree = json.loads((path / "config.json").read_text())
     except (OSError, ValueError):
         return False
+    return is_complete_config(tree) and _is_checkpoints_layout(path / "checkpoints")
+
+
+def _is_checkpoints_layout(folder: pathlib.Path) -> bool:
+    """checkpoints/ as this trainer writes it: only CHECKPOINT_FOLDERS, and in latest/ and best/ only orbax saves
+    (a step's folder holding its `meta`) and interrupted ones (*.orbax-checkpoint-tmp*)."""
+    for entry in folder.iterdir():
+        if entry.name not in CHECKPOINT_FOLDERS or not entry.is_dir():
+            return False
+        if entry.name in ("latest", "best"):
+            for save in entry.iterdir():
+                finished = save.name.isdigit() and (save / "meta").is_dir()
+                if not (finished or ".orbax-checkpoint-tmp" in save.name):
+                    return False
+    return True
 
 
 def _check(run_dir, init_from) -> pathlib.Path:
@@ -134,6 +154,24 @@ def discard_run(run_dir, init_from=None) -> pathlib.Path | None:
         raise ConfigError(f"--no-resume: cannot move out_dir={os.fspath(run_dir)!r} aside: {err.strerror}") from None
     print(f"[mjx-cdpr-train] --no-resume: moved the previous run {path} to {target}", flush=True)
     return target
+
+
+def run_config(run_dir, overrides=()):
+    """The TrainConfig of a finished or running run (evaluation, export): its config.json in today's names
+    (saved_config_tree), then dotted `overrides`. A config.json this trainer did not write is refused naming the
+    file; a bad override names the key."""
+    from policies.weights import read_json
+    from train.run.config import TrainConfig, apply_overrides, saved_config_tree
+
+    config_file = pathlib.Path(run_dir) / "config.json"
+    if not config_file.is_file():
+        raise ConfigError(f"--run {run_dir}: no config.json (not a mjx-cdpr-train run directory)")
+    tree = saved_config_tree(read_json(config_file))
+    try:
+        TrainConfig.from_dict(tree)
+    except ConfigError as err:
+        raise ConfigError(f"--run {run_dir}: {config_file} is not a mjx-cdpr-train run's config: {err}") from None
+    return TrainConfig.from_dict(apply_overrides(tree, overrides))
 
 
 def newest_run(root="runs") -> pathlib.Path:
