@@ -484,6 +484,20 @@ def test_nan_stop_is_one_line_from_the_cli(trainer, tmp_path, monkeypatch):
     assert not (tmp_path / "run" / "checkpoints" / "latest").exists() or _steps(tmp_path / "run") == []
 
 
+def test_a_new_run_stopped_at_its_first_update_leaves_nothing_behind(trainer, tmp_path, monkeypatch):
+    """Issue 29, item 4: non-finite values at update 0 of a new run left its folder (marker, config.json, empty
+    metrics and checkpoints), which the next command took for the run; with --no-resume the old run stayed aside."""
+    run = tmp_path / "run"
+    _fit(trainer, run, num_updates=1)
+    old = _tree(run)
+    _nan_at(trainer, monkeypatch, bad_update=0)
+    with pytest.raises(NonFiniteError, match="update 0: non-finite values"):
+        _fit(trainer, tmp_path / "new_run", num_updates=2)
+    with pytest.raises(NonFiniteError, match="update 0: non-finite values"):
+        _fit(trainer, run, num_updates=2, resume=False)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run"] and _tree(run) == old
+
+
 def test_non_finite_loss_or_gradient_stops_the_run(trainer):
     trainer.reinitialize()  # finite parameters (a NaN test before may have left NaN ones)
     with pytest.raises(NonFiniteError, match="update 7: non-finite values \\(loss=nan, grad_norm=inf"):

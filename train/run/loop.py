@@ -16,6 +16,7 @@ validator still in memory. `--init-from RUN` starts from RUN's selected checkpoi
 from __future__ import annotations
 
 import json
+import os
 import pathlib
 import time
 
@@ -150,7 +151,8 @@ def fit(
     checkpoint. `trainer`: an already built (and compiled) Trainer for the same config to reuse; its
     parameters are re-initialised or restored exactly as a fresh one's would be. `on_ready(trainer)`: called
     once the inputs are checked and the model is built (the mesh and the policy's sizes checked by Trainer),
-    before anything in out_dir is moved or written."""
+    before anything in out_dir is moved or written. A new run whose first update fails (e.g. non-finite values)
+    leaves out_dir as it was (_undo_new_run)."""
     from train.run.trainer import Trainer
 
     # Every check comes before anything in out_dir is moved, created or written (config.json included):
@@ -165,10 +167,13 @@ def fit(
     if newest is not None:  # the frozen base, before restore_latest moves anything
         _check_resumable(cfg, trainer, newest, run_dir)
     start, restored = _restore_or_init(cfg, trainer, run_dir, init_from, resume)
+    aside = None
     if resume:  # best saves of the updates this run redoes are not its history
         ckpt.set_aside_best_after(run_dir / "checkpoints", start - 1)
     else:
-        discard_run(run_dir, init_from)
+        aside = discard_run(run_dir, init_from)
+    existed = run_dir.exists()
+    fresh = not existed or not any(run_dir.iterdir())  # this call makes the run: undone if its first update fails
     claim_run_dir(run_dir, init_from)
     (run_dir / "config.json").write_text(json.dumps(cfg.to_dict(), indent=2))
     log = MetricsLog(run_dir, cfg.log.tensorboard, resume_from_update=start if restored is not None else None)
@@ -179,7 +184,7 @@ def fit(
         from tqdm import tqdm
 
         progress = tqdm(total=cfg.num_updates, initial=start, desc=f"{cfg.stage} {run_dir.name}", unit="update")
-    records, eval_cache, test = [], {}, None
+    records, eval_cache, test, finished = [], {}, None, False
     began_run = time.perf_counter()
     if cfg.stage_section.aux_warmup_steps and restored is None:  # a fresh run, or one that starts from --init-from
         curve = trainer.aux_warm_up(log=(lambda line: None) if quiet else (lambda line: print(line, flush=True)))
@@ -239,12 +244,31 @@ def fit(
             test = read_json(run_dir / "eval" / "test.json")
         elif final_eval:
             test = _final_test(trainer, cfg, run_dir, eval_cache, log)
+        finished = True
     finally:
         if progress is not None:
             progress.close()
         saver.close()
         log.close()
+        if fresh and not records and not finished:  # e.g. non-finite values at its first update
+            _undo_new_run(run_dir, existed, aside)
     return {"run_dir": str(run_dir), "records": records, "trainer": trainer, "start": start, "test": test}
+
+
+def _undo_new_run(run_dir: pathlib.Path, keep_folder: bool, aside) -> None:
+    """A run this call made that stopped at its first update: what it wrote goes (the folder too, unless it was
+    there, empty, before) and the run --no-resume moved aside comes back, so the folder is as it was."""
+    import shutil
+
+    for entry in list(run_dir.iterdir()):
+        if entry.is_dir() and not entry.is_symlink():
+            shutil.rmtree(entry)
+        else:
+            entry.unlink()
+    if not keep_folder:
+        run_dir.rmdir()
+    if aside is not None:
+        os.replace(aside, run_dir)
 
 
 def _check_run_inputs(cfg, init_from, resume: bool):
