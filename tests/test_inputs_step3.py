@@ -373,3 +373,20 @@ def test_the_commands_print_a_warning_in_one_line(tmp_path):
     lines = [line for line in out.stderr.splitlines() if line.strip()]
     warned = [line for line in lines if line.startswith("warning: skipping unreadable checkpoint")]
     assert len(warned) == 2 and lines == [*warned, lines[-1]] and "unknown instruction 'nope'" in lines[-1], lines
+
+
+# ------------------------------------------------------------------------------- 2. a metric without samples
+
+
+def test_a_metric_without_samples_is_left_out_not_written_as_zero():
+    import jax.numpy as jnp
+
+    from train.algos.ppo import aux_target_loss
+    from train.run.loop import sampled
+
+    directions = {"critic": jnp.ones((4, 6)), "instruction": jnp.zeros(4, jnp.int32)}  # ids 0-3: the directions
+    _, stats = aux_target_loss(jnp.zeros((4, 3)), directions, direction_weight=0.5)
+    record = sampled({k: float(v) for k, v in stats.items()} | {"obj/episodes": 0.0, "obj/success": 0.0})
+    assert "aux_error_m" not in record and "obj/success" not in record  # no "move to <object>" sample
+    assert record["aux_direction_error_m"] > 0 and record["obj/episodes"] == 0.0
+    assert not any(key.endswith("_samples") for key in record)

@@ -46,12 +46,16 @@ def ppo_loss_terms(log_prob, entropy, values, batch, cfg):
     return loss, dict(stats, policy_loss=policy_loss, value_loss=value_loss, entropy=entropy_mean)
 
 
+# aux_target_loss's errors -> the stat counting their samples (an error of no samples is left out of a record).
+AUX_SAMPLES = {"aux_error_m": "aux_object_samples", "aux_direction_error_m": "aux_direction_samples"}
+
+
 def aux_target_loss(prediction, obs, direction_weight: float = 0.0) -> tuple[jax.Array, dict]:
     """Weighted mean squared error of the auxiliary head's target offset (obs["critic"][:, :3] is target - tool),
     in units of AUX_SCALE: weight 1 on "move to <object>" samples, `direction_weight` on the directions' (their
     goal points). Stats: the loss, and the RMS planar error in metres on the "move to <object>" samples
     (aux_error_m: whether the policy's features locate the named object, whatever the weights) and, with a
-    direction_weight > 0, on the directions' (aux_direction_error_m)."""
+    direction_weight > 0, on the directions' (aux_direction_error_m); and their sample counts (AUX_SAMPLES)."""
     target = obs["critic"][:, :TARGET_OFFSET_DIM] / AUX_SCALE
     is_object = is_object_instruction(obs["instruction"]).astype(jnp.float32)
     weight = is_object + direction_weight * (1.0 - is_object)
@@ -61,9 +65,10 @@ def aux_target_loss(prediction, obs, direction_weight: float = 0.0) -> tuple[jax
     def planar_rms_m(mask):
         return AUX_SCALE * jnp.sqrt(jnp.sum(mask * jnp.sum(squared[:, :2], axis=-1)) / jnp.maximum(jnp.sum(mask), 1.0))
 
-    stats = {"aux_loss": loss, "aux_error_m": planar_rms_m(is_object)}
+    stats = {"aux_loss": loss, "aux_error_m": planar_rms_m(is_object), AUX_SAMPLES["aux_error_m"]: jnp.sum(is_object)}
     if direction_weight > 0:
         stats["aux_direction_error_m"] = planar_rms_m(1.0 - is_object)
+        stats[AUX_SAMPLES["aux_direction_error_m"]] = jnp.sum(1.0 - is_object)
     return loss, stats
 
 

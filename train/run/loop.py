@@ -192,7 +192,7 @@ def fit(
     try:
         for update in range(start, cfg.num_updates):
             began = time.perf_counter()
-            metrics = trainer.step(update)
+            metrics = sampled(trainer.step(update))
             elapsed = time.perf_counter() - began
             _stop_if_not_finite(update, metrics, trainer.trainable)
             record = {
@@ -336,6 +336,19 @@ def _checkpoint_meta(cfg, trainer, init_from, restored) -> dict:
     if restored is not None:
         meta["reference_from"] = restored[3].get("reference_from")
     return meta
+
+
+def sampled(metrics: dict) -> dict:
+    """An update's metrics without those measured on no samples (left out, not written as 0): a family's episode
+    means without its episodes, an auxiliary error without its samples (whose counts are not kept)."""
+    from train.algos.ppo import AUX_SAMPLES
+    from train.algos.rollout import FAMILIES
+
+    empty = {key for key, count in AUX_SAMPLES.items() if metrics.get(count) == 0}
+    for family in FAMILIES:
+        if metrics.get(f"{family}/episodes") == 0:
+            empty |= {key for key in metrics if key.startswith(f"{family}/") and key != f"{family}/episodes"}
+    return {k: v for k, v in metrics.items() if k not in empty and k not in AUX_SAMPLES.values()}
 
 
 def _update_line(cfg, run_dir, record: dict, elapsed: float) -> str:
