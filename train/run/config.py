@@ -566,24 +566,24 @@ def load_config(name_or_path: str, overrides=()) -> TrainConfig:
     return check_training(TrainConfig.from_dict(apply_overrides(tree, overrides)))
 
 
-# The warm-up holds every scene's camera images (uint8) in host memory: ppo.aux_warmup_scenes is bounded by this.
+# The warm-up holds every scene's camera images (uint8) in host memory: <stage>.aux_warmup_scenes is bounded by this.
 AUX_WARMUP_MAX_BYTES = 16 * 2**30
 
 
 def check_training(cfg: TrainConfig) -> TrainConfig:
     """Refuses (ConfigError naming the key) settings that training would ignore or that would measure nothing: an
-    auxiliary loss without samples, its direction weight without it, the PPO warm-up in a GRPO stage, a warm-up
+    auxiliary loss without samples, its direction weight without it, PPO's warm-up in a GRPO stage, a warm-up
     pool larger than AUX_WARMUP_MAX_BYTES of images. Checked for the settings a run is started or resumed with
     (load_config, fit), not for a finished run's config.json (evaluation and export read it as it is)."""
     from mjx_cdpr.config import CAMERAS
 
-    stage, section = cfg.stage, cfg.grpo if cfg.stage == "grpo" else cfg.ppo
+    stage, section = cfg.stage, cfg.stage_section
     if stage == "grpo":
         _check(
             cfg.ppo.aux_warmup_steps == 0,
             "ppo.aux_warmup_steps",
             cfg.ppo.aux_warmup_steps,
-            "0 in a grpo stage (the warm-up runs only in a PPO stage, before its first update)",
+            "0 in a grpo stage (a GRPO stage's warm-up is grpo.aux_warmup_steps)",
         )
     _check(
         section.aux_direction_weight == 0 or section.aux_coef > 0,
@@ -599,13 +599,13 @@ def check_training(cfg: TrainConfig) -> TrainConfig:
         "0 unless the training scenes hold \"move to <object>\" episodes (env.instructions='all', env.object_share "
         f"!= 0) or {stage}.aux_direction_weight > 0: the auxiliary loss would have no samples",
     )
-    if stage == "ppo" and cfg.ppo.aux_warmup_steps:
+    if section.aux_warmup_steps:
         size = cfg.env.camera_size
         scene = len(CAMERAS) * size * size * 3
         _check(
-            cfg.ppo.aux_warmup_scenes <= AUX_WARMUP_MAX_BYTES // scene,
-            "ppo.aux_warmup_scenes",
-            cfg.ppo.aux_warmup_scenes,
+            section.aux_warmup_scenes <= AUX_WARMUP_MAX_BYTES // scene,
+            f"{stage}.aux_warmup_scenes",
+            section.aux_warmup_scenes,
             f"at most {AUX_WARMUP_MAX_BYTES // scene} at env.camera_size={size} (the warm-up holds every scene's "
             f"images in host memory, {scene} bytes a scene: {AUX_WARMUP_MAX_BYTES // 2**30} GiB at most)",
         )
