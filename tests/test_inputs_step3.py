@@ -104,7 +104,7 @@ SETTINGS = {  # case -> (config, overrides, needles of the one line)
     ),
     "aux_warmup_steps in a grpo stage": (
         "cpu_pixels_objects",
-        ["stage=grpo"],
+        ["stage=grpo", "ppo.aux_warmup_steps=3000"],
         ["ppo.aux_warmup_steps=3000 is invalid", "a GRPO stage's warm-up is grpo.aux_warmup_steps"],
     ),
     "aux_warmup_scenes beyond the memory bound": (
