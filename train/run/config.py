@@ -1,11 +1,13 @@
 """Trainer configuration: YAML files in train/configs/ plus dotted command-line overrides.
 
 API:
-    load_config(name_or_path, overrides=()) -> TrainConfig   (validated)
+    load_config(name_or_path, overrides=()) -> TrainConfig   (validated, and check_training)
+    check_training(cfg) -> cfg     refuses settings training would ignore or that would measure nothing
     apply_overrides(tree, ["ppo.lr=3e-4", "num_worlds=64"]) -> dict
     TrainConfig.from_dict(d), .to_dict()   d's env section becomes TrainConfig.env, an mjx_cdpr EnvConfig
     saved_config_tree(tree) -> dict   a run's config.json written by an older version, in today's key names
     is_config_tree(tree) -> bool   a mapping of this trainer's keys and kinds (a run's config.json)
+    is_complete_config(tree) -> bool   a whole config.json of this trainer (every key every version wrote)
     RENAMED                        old dotted key -> its name now; a YAML file or override that uses an old
                                    name is refused in one line naming the new one
 Every bad value raises ConfigError naming the dotted key and what is allowed. out_dir's ~ is expanded.
@@ -435,6 +437,30 @@ def is_config_tree(tree: Any) -> bool:
     return "stage" in tree
 
 
+# The top-level keys of every config.json this trainer has written (later versions added num_worlds, max_minutes).
+WRITTEN_KEYS = (
+    "stage",
+    "seed",
+    "num_updates",
+    "decisions_per_update",
+    "out_dir",
+    "env",
+    "policy",
+    "ppo",
+    "grpo",
+    "checkpoint",
+    "eval",
+    "mesh",
+    "log",
+)
+
+
+def is_complete_config(tree: Any) -> bool:
+    """Whether `tree` is a whole config.json of this trainer (of any version): is_config_tree, a known stage and
+    every one of WRITTEN_KEYS. A few valid keys (e.g. {"stage": "ppo", "seed": 42}) are not a run's config."""
+    return is_config_tree(tree) and tree["stage"] in STAGES and all(key in tree for key in WRITTEN_KEYS)
+
+
 def _coerce(key: str, value: Any, default: Any):
     if isinstance(default, bool):
         _check(isinstance(value, bool), key, value, "true or false")
@@ -478,10 +504,16 @@ def apply_overrides(tree: dict, overrides) -> dict:
     return tree
 
 
-def resolve_config_path(name_or_path: str) -> pathlib.Path:
-    path = pathlib.Path(name_or_path)
-    if path.suffix in (".yaml", ".yml") and path.exists():
-        return path
+def resolve_config_path(name_or_path: str, folder: pathlib.Path | None = None) -> pathlib.Path:
+    """A config name (train/configs/<name>.yaml) or a .yaml path; `folder`: what a relative path is read against
+    (a `base:` against its file's folder), else the working directory."""
+    path = pathlib.Path(name_or_path).expanduser()
+    if folder is not None and not path.is_absolute():
+        path = folder / path
+    if path.suffix in (".yaml", ".yml"):
+        if path.is_file():
+            return path
+        raise ConfigError(f"config {name_or_path!r} not found: no file {path}")
     candidate = CONFIG_DIR / f"{name_or_path}.yaml"
     if candidate.exists():
         return candidate
@@ -497,7 +529,8 @@ def _yaml_problem(err: yaml.YAMLError) -> str:
 
 
 def read_yaml(path: pathlib.Path, _inheriting=()) -> dict:
-    """Read a config YAML; a top-level `base: <name>` key inherits from another config."""
+    """Read a config YAML; a top-level `base: <name or .yaml path>` key inherits from another config (a relative
+    path is read against this file's folder)."""
     try:
         tree = yaml.safe_load(path.read_text()) or {}
     except yaml.YAMLError as err:
@@ -511,7 +544,7 @@ def read_yaml(path: pathlib.Path, _inheriting=()) -> dict:
         _check(isinstance(base, str) and bool(base), f"file {path}: base", base, "a config name or a .yaml path")
         chain = (*_inheriting, path.resolve())
         try:
-            base_path = resolve_config_path(base)
+            base_path = resolve_config_path(base, path.parent)
         except ConfigError as err:
             raise ConfigError(f"config file {path}: base: {err}") from None
         if base_path.resolve() in chain:
@@ -530,4 +563,50 @@ def _merge(base: dict, top: dict) -> dict:
 
 def load_config(name_or_path: str, overrides=()) -> TrainConfig:
     tree = read_yaml(resolve_config_path(name_or_path))
-    return TrainConfig.from_dict(apply_overrides(tree, overrides))
+    return check_training(TrainConfig.from_dict(apply_overrides(tree, overrides)))
+
+
+# The warm-up holds every scene's camera images (uint8) in host memory: <stage>.aux_warmup_scenes is bounded by this.
+AUX_WARMUP_MAX_BYTES = 16 * 2**30
+
+
+def check_training(cfg: TrainConfig) -> TrainConfig:
+    """Refuses (ConfigError naming the key) settings that training would ignore or that would measure nothing: an
+    auxiliary loss without samples, its direction weight without it, PPO's warm-up in a GRPO stage, a warm-up
+    pool larger than AUX_WARMUP_MAX_BYTES of images. Checked for the settings a run is started or resumed with
+    (load_config, fit), not for a finished run's config.json (evaluation and export read it as it is)."""
+    from mjx_cdpr.config import CAMERAS
+
+    stage, section = cfg.stage, cfg.stage_section
+    if stage == "grpo":
+        _check(
+            cfg.ppo.aux_warmup_steps == 0,
+            "ppo.aux_warmup_steps",
+            cfg.ppo.aux_warmup_steps,
+            "0 in a grpo stage (a GRPO stage's warm-up is grpo.aux_warmup_steps)",
+        )
+    _check(
+        section.aux_direction_weight == 0 or section.aux_coef > 0,
+        f"{stage}.aux_direction_weight",
+        section.aux_direction_weight,
+        f"0 unless {stage}.aux_coef > 0 (it weighs the auxiliary loss's direction samples)",
+    )
+    objects = cfg.env.instructions == "all" and cfg.env.object_share != 0
+    _check(
+        section.aux_coef == 0 or objects or section.aux_direction_weight > 0,
+        f"{stage}.aux_coef",
+        section.aux_coef,
+        "0 unless the training scenes hold \"move to <object>\" episodes (env.instructions='all', env.object_share "
+        f"!= 0) or {stage}.aux_direction_weight > 0: the auxiliary loss would have no samples",
+    )
+    if section.aux_warmup_steps:
+        size = cfg.env.camera_size
+        scene = len(CAMERAS) * size * size * 3
+        _check(
+            section.aux_warmup_scenes <= AUX_WARMUP_MAX_BYTES // scene,
+            f"{stage}.aux_warmup_scenes",
+            section.aux_warmup_scenes,
+            f"at most {AUX_WARMUP_MAX_BYTES // scene} at env.camera_size={size} (the warm-up holds every scene's "
+            f"images in host memory, {scene} bytes a scene: {AUX_WARMUP_MAX_BYTES // 2**30} GiB at most)",
+        )
+    return cfg
