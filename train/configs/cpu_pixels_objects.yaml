@@ -4,7 +4,8 @@
 #   env.views: workspace      a top-down overview with the table across the image, a wide-angle wrist camera
 #   env.object_share: 0.6     three in five training episodes are "move to <object>" (evaluation: the paper's)
 #   policy.overrides          every weight trains (the towers' patch and position embeddings too), FiLM, fixed
-#                             sine-cosine patch positions, the auxiliary head on the pooled vision tokens
+#                             sine-cosine patch positions, the auxiliary head on keypoints: per camera, 4
+#                             instruction-queried spatial-softmax points (expected patch centre + attended token)
 #   ppo.critic: privileged    the value head also reads the target's offset and the tool's position (training)
 #   ppo.aux_coef              an auxiliary head learns the target's offset from the policy's features (training)
 #   ppo.aux_warmup_steps      before the first update, supervised steps of that loss alone on reset scenes
@@ -14,8 +15,8 @@
 #                             instruction; stop-gradient): one "move along the predicted offset" for every
 #                             instruction
 base: cpu_pixels
-num_updates: 400
-max_minutes: 40
+num_updates: 111             # the length of the recipe (about 40 min on the 2-core CPU; the wall time is logged)
+max_minutes: 0
 out_dir: runs/cpu_pixels_objects
 env:
   instructions: all
@@ -28,14 +29,14 @@ policy:
     lora_rank: 0
     use_film: true
     pos_embed: sincos
-    aux_source: vision
+    aux_source: keypoints     # the pooled vision tokens (vision) stalled at 0.164 m on seed 7; keypoints 0.094 m
     aux_to_action: true
 ppo:
   lr: 1.0e-4                  # every weight trains: at the cpu demo's 5e-4 approx_kl ran 0.2-0.6 an update
   critic: privileged
   aux_coef: 0.25
   aux_direction_weight: 0.1
-  aux_warmup_steps: 3000
+  aux_warmup_steps: 4000      # keypoints at seed 7: 0.116 m at 2500 steps, 0.094 m at 3000, still falling
   aux_warmup_scenes: 32768    # 8192 were memorised (training batches 0.13 m, held-out 0.20 m after 3000 steps)
 checkpoint:
   every: 10                   # every validated update is a saved one (the best is chosen among them)

@@ -4,8 +4,8 @@
 # cpu_pixels_objects.yaml, not yet on a GPU) are ours, not the paper's:
 #   env.views: workspace      top-down overview with the table across the image, 110 deg wrist camera
 #   env.object_share: 0.6     three in five training episodes are "move to <object>" (evaluation: the paper's)
-#   policy.overrides          FiLM, fixed sine-cosine patch positions, the auxiliary head on the pooled vision
-#                             tokens, and the action head reading its prediction (aux_to_action)
+#   policy.overrides          FiLM, fixed sine-cosine patch positions, the auxiliary head on keypoints (per camera
+#                             4 instruction-queried spatial-softmax points), the action head reading its prediction
 #   ppo.critic: privileged    the value head also reads the target's offset and the tool's position (training)
 #   ppo.aux_coef              an auxiliary head learns the target's offset from the policy's features (training),
 #                             the directions' goal points at aux_direction_weight
@@ -21,14 +21,14 @@ policy:
   overrides:
     use_film: true
     pos_embed: sincos
-    aux_source: vision
+    aux_source: keypoints
     aux_to_action: true
 ppo:
   lr: 1.0e-4                  # every weight trains: on the CPU 5e-4 ran approx_kl 0.04-0.64 an update
   critic: privileged
   aux_coef: 0.25
   aux_direction_weight: 0.1
-  aux_warmup_steps: 3000
+  aux_warmup_steps: 4000
   aux_warmup_scenes: 65536
   aux_warmup_batch: 256
 eval:
