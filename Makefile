@@ -27,8 +27,12 @@ lint: install
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/ruff format --check .
 
+# TEST_WORKERS pytest-xdist processes (0: one process), a fresh JAX compile cache for the run, shared by them.
+TEST_WORKERS ?= 2
 test: install lint
-	XLA_FLAGS="$${XLA_FLAGS:---xla_force_host_platform_device_count=4}" $(PY) -m pytest -q --durations=15 $(PYTEST_ARGS)
+	cache=$$(mktemp -d) && MJX_CDPR_TEST_JAX_CACHE=$$cache \
+	XLA_FLAGS="$${XLA_FLAGS:---xla_force_host_platform_device_count=4}" $(PY) -m pytest -q --durations=15 \
+	  -n $(TEST_WORKERS) --dist loadfile $(PYTEST_ARGS); status=$$?; rm -rf $$cache; exit $$status
 
 train: install
 	$(VENV)/bin/mjx-cdpr-train $(TRAIN_ARGS)

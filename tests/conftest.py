@@ -8,8 +8,12 @@ os.environ.setdefault("MUJOCO_GL", "disable")
 
 import jax  # noqa: E402
 
-jax.config.update("jax_compilation_cache_dir", os.path.expanduser("~/.cache/mjx_cdpr_jax"))
-jax.config.update("jax_persistent_cache_min_compile_time_secs", 2.0)
+# One persistent compile cache for the whole run, shared by pytest-xdist's workers: a program that several tests
+# (or both workers) build compiles once. `make test` gives each run a fresh folder (cold, as CI is).
+jax.config.update(
+    "jax_compilation_cache_dir", os.environ.get("MJX_CDPR_TEST_JAX_CACHE", os.path.expanduser("~/.cache/mjx_cdpr_jax"))
+)
+jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
 
 
 # --- metrics.jsonl records of two runs that must agree (resume, kill/restart): everything but the timings ---
