@@ -37,6 +37,28 @@ def assert_records_match(expected, got, *, rtol, atol):
                 np.testing.assert_allclose(have[key], want[key], rtol=rtol, atol=atol, err_msg=message)
 
 
+# --- a bad input: one line, exit status 1, nothing in the user's folders changed (test_*inputs*.py) ---
+def folder_tree(folder) -> dict:
+    """Every path under `folder` (folders too) with the bytes of the files."""
+    return {str(p.relative_to(folder)): p.read_bytes() if p.is_file() else None for p in sorted(folder.rglob("*"))}
+
+
+def assert_refused(main, argv, root, *needles) -> str:
+    """main(argv) exits with one error line holding every needle and leaves `root` as it was."""
+    import pytest
+
+    before = folder_tree(root)
+    with pytest.raises(SystemExit) as stop:
+        main(argv)
+    message = stop.value.code
+    assert isinstance(message, str), f"exit status {message!r}: expected 1, with the error as its message"
+    assert "\n" not in message.strip() and "error: " in message, message
+    for needle in needles:
+        assert needle in message, (needle, message)
+    assert folder_tree(root) == before  # nothing written, moved or deleted
+    return message
+
+
 # --- mjx_cdpr env fixtures (test_env.py, test_rendering.py): built and compiled once per session ---
 import pytest  # noqa: E402
 

@@ -8,6 +8,7 @@ import json
 import pathlib
 
 import pytest
+from conftest import assert_refused
 
 from train.cli.bench import main as bench_main
 from train.cli.eval import main as eval_main
@@ -18,11 +19,6 @@ from train.run.rundir import MARKER
 
 # Fast to refuse: the pure-JAX physics and eight worlds.
 SMALL = ["env.impl=jax", "num_worlds=8", "decisions_per_update=4", "ppo.minibatches=2"]
-
-
-def _tree(folder: pathlib.Path) -> dict:
-    """Every path under `folder` (folders too) with the bytes of the files."""
-    return {str(p.relative_to(folder)): p.read_bytes() if p.is_file() else None for p in sorted(folder.rglob("*"))}
 
 
 def _run(folder: pathlib.Path, metrics: str | None = None) -> pathlib.Path:
@@ -198,15 +194,7 @@ def test_bad_input_is_one_line_exit_1_and_nothing_written(tmp_path, monkeypatch,
     work.mkdir()
     monkeypatch.chdir(work)
     main, argv, needles = _cases(tmp_path)[case]
-    before = _tree(tmp_path)
-    with pytest.raises(SystemExit) as stop:
-        main(argv)
-    message = stop.value.code
-    assert isinstance(message, str), f"exit status {message!r}: expected 1, with the error as its message"
-    assert "\n" not in message.strip() and "error: " in message, message
-    for needle in needles:
-        assert needle in message, (needle, message)
-    assert _tree(tmp_path) == before  # nothing written, moved or deleted (the working directory included)
+    assert_refused(main, argv, tmp_path, *needles)  # the working directory (under tmp_path) included
 
 
 def test_every_case_is_swept(tmp_path):

@@ -8,6 +8,7 @@ import json
 import pathlib
 
 import pytest
+from conftest import assert_refused
 
 from policies import configs as policy_configs
 from train.cli.train import main as train_main
@@ -15,11 +16,6 @@ from train.run.config import load_config
 
 # Fast to refuse: the pure-JAX physics and eight worlds.
 SMALL = ["env.impl=jax", "num_worlds=8", "decisions_per_update=4", "ppo.minibatches=2"]
-
-
-def _tree(folder: pathlib.Path) -> dict:
-    """Every path under `folder` (folders too) with the bytes of the files."""
-    return {str(p.relative_to(folder)): p.read_bytes() if p.is_file() else None for p in sorted(folder.rglob("*"))}
 
 
 @pytest.fixture
@@ -31,20 +27,6 @@ def no_model(monkeypatch):
         raise AssertionError("the settings were taken: the env and the model were being built")
 
     monkeypatch.setattr(train.run.trainer, "Trainer", built)
-
-
-def _refused(main, argv, tmp_path, *needles) -> str:
-    """main(argv) exits with one line holding every needle and leaves tmp_path as it was."""
-    before = _tree(tmp_path)
-    with pytest.raises(SystemExit) as stop:
-        main(argv)
-    message = stop.value.code
-    assert isinstance(message, str), f"exit status {message!r}: expected 1, with the error as its message"
-    assert "\n" not in message.strip() and "error: " in message, message
-    for needle in needles:
-        assert needle in message, (needle, message)
-    assert _tree(tmp_path) == before
-    return message
 
 
 # ------------------------------------------------------------------------------- 2. settings read wrongly
@@ -151,7 +133,7 @@ def test_a_setting_read_wrongly_is_refused_by_name_before_the_model(tmp_path, mo
     monkeypatch.chdir(tmp_path)
     config, overrides, needles = SETTINGS[case]
     small = SMALL if config == "cpu" else []
-    _refused(train_main, [config, *small, *overrides, f"out_dir={tmp_path / 'run'}"], tmp_path, *needles)
+    assert_refused(train_main, [config, *small, *overrides, f"out_dir={tmp_path / 'run'}"], tmp_path, *needles)
 
 
 def test_the_shipped_configs_pass_the_training_checks():
@@ -167,7 +149,7 @@ def test_init_from_a_plain_file_is_refused_naming_the_flag(tmp_path, monkeypatch
     monkeypatch.chdir(tmp_path)
     (tmp_path / "weights.bin").write_bytes(b"mine")
     argv = ["cpu_grpo", *SMALL, "--init-from", str(tmp_path / "weights.bin"), f"out_dir={tmp_path / 'run'}"]
-    _refused(train_main, argv, tmp_path, f"--init-from {tmp_path / 'weights.bin'} is a file, not a folder")
+    assert_refused(train_main, argv, tmp_path, f"--init-from {tmp_path / 'weights.bin'} is a file, not a folder")
 
 
 # ------------------------------------------------------------------------------- 1. a folder is a run only if ours
@@ -198,7 +180,7 @@ def _foreign(folder: pathlib.Path, config: str, checkpoint_file: str | None = No
 def test_a_folder_this_project_did_not_make_is_refused_untouched(tmp_path, no_model, config, checkpoint_file, flags):
     other = _foreign(tmp_path / "other", config or _whole_config(tmp_path / "other"), checkpoint_file)
     argv = ["cpu", *SMALL, f"out_dir={other}", *flags]
-    _refused(train_main, argv, tmp_path, "not a mjx-cdpr-train run", "left untouched")
+    assert_refused(train_main, argv, tmp_path, "not a mjx-cdpr-train run", "left untouched")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["other"]
 
 
@@ -238,8 +220,8 @@ def test_eval_and_export_of_another_tools_folder_name_its_config_file(tmp_path, 
     monkeypatch.chdir(tmp_path)
     other = _foreign(tmp_path / "hf_model", json.dumps({"model_type": "llama", "hidden_size": 64}), "step_1.bin")
     needles = [f"--run {other}: {other / 'config.json'} is not a mjx-cdpr-train run's config", "model_type"]
-    _refused(eval_main, ["--run", str(other)], tmp_path, *needles)
-    _refused(export_main, ["--run", str(other), "--out", str(tmp_path / "export")], tmp_path, *needles)
+    assert_refused(eval_main, ["--run", str(other)], tmp_path, *needles)
+    assert_refused(export_main, ["--run", str(other), "--out", str(tmp_path / "export")], tmp_path, *needles)
 
 
 @pytest.mark.parametrize(
@@ -260,7 +242,7 @@ def test_eval_override_of_a_setting_the_weights_need_is_refused_by_name(tmp_path
 
     run = _run_folder(tmp_path / "run")
     needles = ["override env.chunk=4 is invalid for the learned policy", "trained with env.chunk=8"]
-    _refused(eval_main, ["--run", str(run), "env.chunk=4"], tmp_path, *needles)
+    assert_refused(eval_main, ["--run", str(run), "env.chunk=4"], tmp_path, *needles)
 
 
 def test_eval_expands_the_home_folder_in_run(tmp_path, monkeypatch, no_model):
@@ -269,7 +251,7 @@ def test_eval_expands_the_home_folder_in_run(tmp_path, monkeypatch, no_model):
     monkeypatch.setenv("HOME", str(tmp_path / "home"))
     monkeypatch.chdir(tmp_path)
     run = _run_folder(tmp_path / "home" / "run", metrics='{"update": 0}\n[1, 2]\n')
-    _refused(eval_main, ["--run", "~/run", "--policy", "oracle"], tmp_path, f"{run / 'metrics.jsonl'}:2")
+    assert_refused(eval_main, ["--run", "~/run", "--policy", "oracle"], tmp_path, f"{run / 'metrics.jsonl'}:2")
 
 
 def test_export_without_out_is_one_line(capsys):
@@ -290,7 +272,7 @@ def test_eval_of_no_episodes_leaves_no_out_folder(tmp_path, no_model):
 
     run = _run_folder(tmp_path / "run")
     argv = ["--run", str(run), "--policy", "oracle", "--directions", "0", "--per-object", "0"]
-    _refused(eval_main, [*argv, "--out", str(tmp_path / "out")], tmp_path, "--directions 0 --per-object 0")
+    assert_refused(eval_main, [*argv, "--out", str(tmp_path / "out")], tmp_path, "--directions 0 --per-object 0")
 
 
 # ------------------------------------------------------------------------------- 5. base, export modes, warnings

@@ -271,12 +271,9 @@ class Validator:
         progress: bool = False,
     ) -> Episodes:
         """The protocol's episodes on `split` ("val" or "test"): same seed and split, same scenes."""
-        if split not in ("val", "test"):
-            raise ValueError(f"split={split!r}: the validator runs held-out scenes, 'val' or 'test'")
-        ids = protocol_instructions(self.instructions, directions, per_object)
+        ids, keys = self._protocol(split, directions, per_object, seed)
         if ids.size == 0:
             raise ValueError("evaluation has no episodes: directions and per_object are both 0")
-        keys = jax.random.split(jax.random.PRNGKey(seed), ids.size)
         out = self._batches(self._run, params, split, keys, ids, seed, EPISODE_FIELDS, f"eval {split}", progress)
         return Episodes(instruction=ids, fields=out)
 
@@ -294,10 +291,7 @@ class Validator:
         as run() with the same arguments (so the same scenes), each told another object present in its scene
         (make_swap_runner). Episodes.instruction: the scene's true instruction; fields: SWAP_FIELDS. Sampled
         actions draw other noise than run()'s (the policy keys follow the batches)."""
-        if split not in ("val", "test"):
-            raise ValueError(f"split={split!r}: the validator runs held-out scenes, 'val' or 'test'")
-        ids = protocol_instructions(self.instructions, directions, per_object)
-        keys = jax.random.split(jax.random.PRNGKey(seed), max(ids.size, 1))[: ids.size]
+        ids, keys = self._protocol(split, directions, per_object, seed)
         objects = np.flatnonzero(np.asarray(tasks.is_object_instruction(ids)))
         if objects.size == 0:
             raise ValueError("the swapped-instruction control needs move-to-<object> episodes: per_object is 0")
@@ -308,6 +302,13 @@ class Validator:
             self._swap_run, params, split, keys, ids, seed, SWAP_FIELDS, f"eval {split}, told another object", progress
         )
         return Episodes(instruction=ids, fields=out)
+
+    def _protocol(self, split, directions, per_object, seed):
+        """The protocol's instruction ids and episode keys on `split` (the same for run() and run_swapped())."""
+        if split not in ("val", "test"):
+            raise ValueError(f"split={split!r}: the validator runs held-out scenes, 'val' or 'test'")
+        ids = protocol_instructions(self.instructions, directions, per_object)
+        return ids, jax.random.split(jax.random.PRNGKey(seed), max(ids.size, 1))[: ids.size]
 
     def _batches(self, runner, params, split, keys, ids, seed, fields, desc, progress) -> dict:
         """`runner` over the episodes (keys, ids) in batches of batch_size -> {field: (E,) numpy}."""
