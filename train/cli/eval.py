@@ -151,10 +151,10 @@ def run(args) -> int:
     )
     print((out / f"{args.split}.md").read_text())
     mean = report.get("direction_mean")
-    objects = report.get("move_to_object", {}).get("rate")
+    objects = report.get("move_to_object")
     print(
         f"[mjx-cdpr-eval] {args.split} scenes: direction mean {mean:.1f}%"
-        + (f", move to <object> {objects:.1f}%" if objects is not None else "")
+        + (f", move to <object> {objects['rate']:.1f}%, at the end {objects['final']['rate']:.1f}%" if objects else "")
         + f"; outputs: {out}"
     )
     return 0

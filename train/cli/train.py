@@ -50,10 +50,13 @@ def _summary(name: str, records: list) -> str | None:
 
 
 def _test_line(report: dict) -> str:
-    """'direction mean 62.5% (move left 50, ...); move to <object> 12.0%' from a test report."""
+    """'direction mean 62.5%; move to <object> 12.0%, at the end 8.0% (move left 50, ...)' from a test report."""
     rates = ", ".join(f"{k} {v['rate']:.0f}" for k, v in report["per_instruction"].items())
     head = f"direction mean {report['direction_mean']:.1f}%" if report.get("direction_mean") is not None else ""
-    objects = f"; move to <object> {report['move_to_object']['rate']:.1f}%" if "move_to_object" in report else ""
+    objects = ""
+    if "move_to_object" in report:
+        rates = report["move_to_object"]
+        objects = f"; move to <object> {rates['rate']:.1f}%, at the end {rates['final']['rate']:.1f}%"
     return f"{head}{objects} ({rates})"
 
 
