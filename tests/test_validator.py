@@ -189,6 +189,34 @@ def test_table1_from_two_reports_with_deltas_and_sources():
     assert "| Move left | 90.00 [85.0, 95.0] (90/100) | 17.00 | +73.00 |" in md
 
 
+def test_table1_says_what_grpo_changed_against_ppo_and_whether_it_stays():
+    """Issue 28: Table 1 gives GRPO minus PPO per row, flags a row that fell below PPO's interval, and both
+    stages' within-0.02 m and at-the-end rates (the paper's late-stage instability is not staying)."""
+
+    def fake(rate, low, tight, final):
+        cell = {
+            "successes": rate,
+            "episodes": 100,
+            "rate": float(rate),
+            "ci95": [low, rate + 5.0],
+            "tight": {"rate": float(tight)},
+            "final": {"rate": float(final)},
+        }
+        per = {name: dict(cell) for name in tasks.DIRECTIONS}
+        return {"per_instruction": per, "direction_mean": float(rate), "move_to_object": dict(cell), "run": "r"}
+
+    table = report.table1(fake(70, 60.0, 30, 40), fake(55, 50.0, 35, 62))
+    rows = {r["instruction"]: r for r in table["rows"]}
+    objects = rows["move to <object>"]
+    assert objects["grpo_minus_ppo_pp"] == pytest.approx(-15.0)
+    assert objects["grpo_below_ppo_interval"]  # 55 < 60, the PPO row's lower bound
+    assert objects["ppo"]["final"] == 40.0 and objects["ppo->grpo"]["tight"] == 35.0
+    assert not report.table1(fake(70, 60.0, 30, 40), fake(61, 50.0, 35, 62))["rows"][0]["grpo_below_ppo_interval"]
+    md = report.table1_markdown(table)
+    assert "| Move to <object> | -15.00 | **yes** | 30.0 / 40.0 | 35.0 / 62.0 |" in md
+    assert "GRPO - PPO" not in report.table1_markdown(report.table1(fake(70, 60.0, 30, 40), None))
+
+
 def test_runs_outside_the_paper_setting_never_stand_beside_its_numbers():
     """Proprio, privileged or blank-image runs (the CPU demo) get no paper columns, in either table."""
     row = {

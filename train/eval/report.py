@@ -323,8 +323,15 @@ def table1(ppo: dict, grpo: dict | None) -> dict:
                 row[stage] = None
                 continue
             row[stage] = {k: cell[k] for k in ("rate", "ci95", "successes", "episodes") if k in cell}
+            for within in ("tight", "final"):  # within 0.02 m at some point; within the radius at the end
+                if isinstance(cell.get(within), dict):
+                    row[stage][within] = cell[within]["rate"]
             if paper[stage] is not None:
                 row[stage]["delta_vs_paper_pp"] = cell["rate"] - paper[stage]
+        if row["ppo"] is not None and row["ppo->grpo"] is not None:
+            row["grpo_minus_ppo_pp"] = row["ppo->grpo"]["rate"] - row["ppo"]["rate"]
+            low = (row["ppo"].get("ci95") or [row["ppo"]["rate"]])[0]
+            row["grpo_below_ppo_interval"] = row["ppo->grpo"]["rate"] < low
         rows.append(row)
     sources = {
         stage: {k: r.get(k) for k in ("run", "checkpoint", "split", "seed", "init_from", "observation")}
@@ -388,6 +395,7 @@ def table1_markdown(table: dict) -> str:
             )
         else:
             lines.append(f"| {name} | {cell(row['ppo'])} | {cell(row['ppo->grpo'])} |" + base_cells)
+    lines += _stage_two_lines(table["rows"])
     lines.append("")
     for stage, src in table["sources"].items():
         lines.append(
@@ -410,6 +418,35 @@ def table1_markdown(table: dict) -> str:
         + (f" Paper move to <object>: {PAPER_OBJECT_COUNTS[0]}/{PAPER_OBJECT_COUNTS[1]}." if comparable else "")
     )
     return "\n".join(lines) + "\n"
+
+
+def _stage_two_lines(rows: list[dict]) -> list[str]:
+    """GRPO against the PPO it started from, per row: the change in first passage, whether it fell below PPO's
+    interval, and how often each stays: within 0.02 m at some point, within the radius at the end."""
+    if not any("grpo_minus_ppo_pp" in row for row in rows):
+        return []
+
+    def pct(x, key):
+        return "-" if x is None or x.get(key) is None else f"{x[key]:.1f}"
+
+    lines = [
+        "",
+        "| Instruction | GRPO - PPO (pp) | below PPO's interval | PPO within 0.02 m / at the end (%) "
+        "| PPO->GRPO within 0.02 m / at the end (%) |",
+        "|---|---|---|---|---|",
+    ]
+    for row in rows:
+        if "grpo_minus_ppo_pp" not in row:
+            continue
+        name = {"mean": f"Mean ({len(DIRECTIONS)} directions)", OBJECT_ROW: "Move to <object>"}.get(
+            row["instruction"], row["instruction"].capitalize()
+        )
+        ppo, grpo = row["ppo"], row["ppo->grpo"]
+        lines.append(
+            f"| {name} | {row['grpo_minus_ppo_pp']:+.2f} | {'**yes**' if row['grpo_below_ppo_interval'] else 'no'} "
+            f"| {pct(ppo, 'tight')} / {pct(ppo, 'final')} | {pct(grpo, 'tight')} / {pct(grpo, 'final')} |"
+        )
+    return lines
 
 
 def plot_learning_curve(records, png_path) -> bool:
