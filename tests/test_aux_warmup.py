@@ -193,8 +193,16 @@ def test_the_tables_say_a_run_was_warmed_up():
     """The "trained with" line of every table names the warm-up (training-time help from simulator labels)."""
     from train.eval.report import training_help
 
-    line = training_help(load_config("cpu_pixels_objects"))
+    line = training_help(load_config("cpu_pixels_objects", ["ppo.aux_warmup_steps=3000"]))
     assert "a perception warm-up first (3000 supervised steps of that loss on 32768 reset scenes)" in line
     assert "warm-up" not in training_help(load_config("cpu_pixels_objects", ["ppo.aux_warmup_steps=0"]))
     assert "(weight 0.25, the directions' goal points too at weight 0.1)" in line
     assert "goal points" not in training_help(load_config("cpu_pixels_objects", ["ppo.aux_direction_weight=0"]))
+    every = training_help(load_config("cpu_pixels_objects", ["ppo.aux_warmup_targets=every_object"]))
+    assert "reset scenes, each present object a target)" in every
+
+
+def test_the_shipped_cpu_recipe_is_a_number_of_updates_not_minutes():
+    """Issue 28: max_minutes made the number of updates depend on the machine; the recipe is its num_updates."""
+    cfg = load_config("cpu_pixels_objects")
+    assert cfg.num_updates == 111 and cfg.max_minutes == 0
