@@ -239,6 +239,28 @@ def test_runs_outside_the_paper_setting_never_stand_beside_its_numbers():
     assert "17.00" not in report.table1_markdown(both)
 
 
+def test_each_split_runs_on_its_own_scene_stream(state_env):
+    """The validator hands its runner the evaluated split's stream, for the plain and the swapped runs alike:
+    a validator that ran "test" on the validation stream would select and report on the same scenes."""
+    import collections
+
+    from train.eval.validator import scripted_policy
+
+    validator = Validator(state_env, scripted_policy(state_env.chunk), N)
+    seen = []
+
+    def runner(params, keys, instructions, stream, policy_key):
+        seen.append(int(stream))
+        return collections.defaultdict(lambda: np.zeros(keys.shape[0]))  # every field: zeros
+
+    validator._run = validator._swap_run = runner
+    for split in ("val", "test"):
+        validator.run(None, split, directions=1, per_object=0)
+        validator.run_swapped(None, split, directions=0, per_object=1)
+    val, test = state_env.stream_of("val"), state_env.stream_of("test")
+    assert val != test and seen == [val, val, test, test], seen
+
+
 @pytest.fixture(scope="module")
 def baselines(state_env):
     from train.eval.validator import baseline_reports
