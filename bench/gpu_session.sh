@@ -1,17 +1,21 @@
 #!/usr/bin/env bash
 # The steps of one GPU lease (the device tool's machine), one per call; figures go to $OUT as they come.
 #   1. carry .gpu/site.part.aa:                       bash bench/gpu_session.sh stage
-#      (also measures the bf16 matmul rate, which needs only the image's JAX)
-#   2. at once, carry .gpu/site.part.ab .gl:          bash bench/gpu_session.sh bench
+#      (also measures the bf16 matmul rate, which needs only the image's JAX); a bundle in more parts than
+#      fit one call beside the tree (64 MiB): at once, carry .gpu/site.part.ab: MATMUL=0 bash bench/gpu_session.sh stage
+#   2. at once, carry the last part and .gl:          bash bench/gpu_session.sh bench
 #   3. on the warm machine:                           bash bench/gpu_session.sh recipe [max_seconds]
 #   4. on the warm machine:                           bash bench/gpu_session.sh all [max_seconds]
 #      or any configs in order, each continuing from the one before: bash bench/gpu_session.sh run SECONDS gpu ...
+#   5. a second stage from runs trained elsewhere (copied under .gpu/init/, carried): the stage, then Table 1 of
+#      each pair on the test scenes:     bash bench/gpu_session.sh from SECONDS CONFIG RUN_NAME ...
+#   6. Table 1 of two runs in /tmp/runs:  bash bench/gpu_session.sh table SECONDS PPO_NAME GRPO_NAME
 # Extra overrides per config: ARGS_gpu="num_updates=30" ARGS_gpu_grpo="..." (names with _ for -).
 # .gpu/ comes from ../shared/tools/gpu-bundle.sh (two parts: one transfer each); .gl holds the EGL
 # loader debs (device README).
 # Runs live in /tmp/runs on the machine, so a stopped recipe resumes there in the next call.
 set -uo pipefail
-step=${1:?stage|bench|recipe|all|run}
+step=${1:?stage|bench|recipe|all|run|from|table}
 limit=${2:-560}
 shift $(( $# < 2 ? $# : 2 ))
 out=${OUT:-/tmp/out}
@@ -19,7 +23,8 @@ mkdir -p "$out"
 
 setup() {
   if [ ! -d /tmp/site ]; then
-    cat /tmp/stage/site.part.aa .gpu/site.part.ab | xz -d -T0 | tar x -C /tmp || exit 3
+    mkdir -p /tmp/stage && cp .gpu/site.part.* /tmp/stage/ 2>/dev/null
+    cat /tmp/stage/site.part.* | xz -d -T0 | tar x -C /tmp || exit 3
     # The image's own flax is built for its newer jax (0.11 renamed the hijax API flax 0.12.8 uses).
     if python3 -c "import flax" 2>/dev/null; then rm -rf /tmp/site/flax /tmp/site/flax-*.dist-info; fi
   fi
@@ -38,7 +43,7 @@ pack_run() {  # what a run leaves worth keeping, without the optimiser state: $1
 
 case $step in
   stage)
-    mkdir -p /tmp/stage && cp .gpu/site.part.aa /tmp/stage/
+    mkdir -p /tmp/stage && cp .gpu/site.part.* /tmp/stage/
     nvidia-smi --query-gpu=name,memory.total,driver_version,clocks.sm,clocks.max.sm --format=csv | tee "$out/gpu.txt"
     python3 -c 'import jax; print(jax.__version__, jax.devices())' | tee -a "$out/gpu.txt"
     # The matmul part needs only the image's JAX: the card's bf16 rate, the denominator of MFU (MATMUL=0 skips it).
@@ -59,7 +64,13 @@ r = Results(Path('$out'), 'gpu', 'matmul'); bench_matmul(r, default_sizes(True))
     ;;
   recipe|all|run)
     setup
-    case $step in recipe) plan=(gpu gpu_grpo) ;; all) plan=(gpu_all) ;; run) plan=("$@") ;; esac
+    case $step in recipe) plan=(gpu gpu_grpo) ;; all) plan=(gpu_all) ;; run) plan=("$@") ;;   table)
+    setup
+    timeout "$limit" python3 -m train.cli.eval --table "/tmp/runs/$1" "/tmp/runs/$2" --out "/tmp/tables/$1-$2" 2>&1 \
+      | tail -40 | tee -a "$out/table.log"
+    cp "/tmp/tables/$1-$2/table1.md" "$out/table1_$1-$2.md" && cp "/tmp/tables/$1-$2/table1.json" "$out/table1_$1-$2.json"
+    ;;
+esac
     prev=""
     for name in "${plan[@]}"; do
       extra=()
@@ -77,5 +88,34 @@ r = Results(Path('$out'), 'gpu', 'matmul'); bench_matmul(r, default_sizes(True))
       [ "$limit" -le 30 ] && break
     done
     [ -f "$out/warp-cache.tar.xz" ] || tar cJf "$out/warp-cache.tar.xz" -C /root/.cache warp 2>/dev/null
+    ;;
+  from)
+    setup
+    config=${1:?from SECONDS CONFIG RUN_NAME ...}
+    shift
+    mkdir -p /tmp/init
+    [ -d .gpu/init ] && cp -r .gpu/init/. /tmp/init/
+    for name in "$@"; do
+      [ -d "/tmp/init/$name" ] || { echo "[gpu_session] no /tmp/init/$name (carry .gpu/init/$name)"; continue; }
+      run=/tmp/runs/${config}_$name
+      start=$(date +%s)
+      timeout "$limit" python3 -m train.cli.train "$config" --init-from "/tmp/init/$name" "out_dir=$run" \
+        log.progress=false 2>&1 | grep -v "Warp CUDA\|absl\|read only" | tee -a "$out/from.log"
+      python3 -m train.cli.eval --table "/tmp/init/$name" "$run" --out "/tmp/tables/$name" 2>&1 | tail -40 \
+        | tee -a "$out/from.log"
+      [ -f "/tmp/tables/$name/table1.md" ] && cp "/tmp/tables/$name/table1.md" "$out/table1_$name.md" \
+        && cp "/tmp/tables/$name/table1.json" "$out/table1_$name.json"
+      echo "[gpu_session] $config from $name: $(( $(date +%s) - start )) s wall" | tee -a "$out/from.log"
+      limit=$(( limit - ($(date +%s) - start) ))
+      pack_run "$run" "$out/${config}_$name.tar.xz"
+      [ "$limit" -le 30 ] && break
+    done
+    [ -f /tmp/warp-cache-saved ] || { tar cJf "$out/warp-cache.tar.xz" -C /root/.cache warp 2>/dev/null && touch /tmp/warp-cache-saved; }
+    ;;
+  table)
+    setup
+    timeout "$limit" python3 -m train.cli.eval --table "/tmp/runs/$1" "/tmp/runs/$2" --out "/tmp/tables/$1-$2" 2>&1 \
+      | tail -40 | tee -a "$out/table.log"
+    cp "/tmp/tables/$1-$2/table1.md" "$out/table1_$1-$2.md" && cp "/tmp/tables/$1-$2/table1.json" "$out/table1_$1-$2.json"
     ;;
 esac
