@@ -24,6 +24,15 @@ def _last_record(path: Path) -> dict:
     return last
 
 
+def _init_seed(init_from: str | None) -> int | None:
+    """The training seed of the run a second stage started from ("<run folder> update N"), when its config is
+    still there: the seed that tells a second stage's runs apart (their own seed is the stage's)."""
+    if not init_from:
+        return None
+    config = Path(init_from.rsplit(" update ", 1)[0]) / "config.json"
+    return json.loads(config.read_text())["seed"] if config.is_file() else None
+
+
 def seed_row(run: Path) -> dict:
     """The figures of one run that the table compares."""
     config = json.loads((run / "config.json").read_text())
@@ -38,6 +47,7 @@ def seed_row(run: Path) -> dict:
         "run": str(run),
         "seed": config["seed"],
         "policy_seed": config["policy"]["seed"],
+        "init_seed": _init_seed(test.get("init_from")),
         "checkpoint": test.get("checkpoint"),
         "directions": {name: test["per_instruction"][name]["rate"] for name in DIRECTIONS},
         "objects": objects["rate"],
@@ -69,7 +79,10 @@ def _pct(value):
 
 def table_markdown(rows: list[dict]) -> str:
     head = [
-        f"seed {r['seed']}" + (f" (policy {r['policy_seed']})" if r["policy_seed"] != r["seed"] else "") for r in rows
+        f"seed {r['seed']}"
+        + (f" (policy {r['policy_seed']})" if r["policy_seed"] != r["seed"] else "")
+        + (f", from seed {r['init_seed']}" if r.get("init_seed") is not None else "")
+        for r in rows
     ]
     lines = ["| | " + " | ".join(head) + " | mean |", "|---" * (len(rows) + 2) + "|"]
 

@@ -90,3 +90,19 @@ def test_scaling_efficiency_compares_per_device_rates(tmp_path):
     targets = {t["target"]: t for t in res.targets}
     assert targets["iteration/scaling_efficiency/small@8"]["achieved"] == pytest.approx(0.9)
     assert targets["iteration/control_steps_per_s/small@128"]["achieved"] == 1000.0  # one device only
+
+
+def test_seed_table_names_the_seed_a_second_stage_started_from(tmp_path):
+    """bench/seed_table.py: GRPO runs share their own stage seed (0); the column must name the PPO seed each
+    started from (test.json's init_from), or three runs from seeds 0, 7 and 1 read as three of seed 0."""
+    import importlib.util
+    import pathlib
+
+    path = pathlib.Path(__file__).parents[1] / "bench" / "seed_table.py"
+    spec = importlib.util.spec_from_file_location("seed_table", path)
+    seed_table = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(seed_table)
+    (tmp_path / "ppo_s7").mkdir()
+    (tmp_path / "ppo_s7" / "config.json").write_text(json.dumps({"seed": 7}))
+    assert seed_table._init_seed(f"{tmp_path / 'ppo_s7'} update 110") == 7
+    assert seed_table._init_seed(f"{tmp_path / 'gone'} update 3") is None and seed_table._init_seed(None) is None
