@@ -64,13 +64,7 @@ r = Results(Path('$out'), 'gpu', 'matmul'); bench_matmul(r, default_sizes(True))
     ;;
   recipe|all|run)
     setup
-    case $step in recipe) plan=(gpu gpu_grpo) ;; all) plan=(gpu_all) ;; run) plan=("$@") ;;   table)
-    setup
-    timeout "$limit" python3 -m train.cli.eval --table "/tmp/runs/$1" "/tmp/runs/$2" --out "/tmp/tables/$1-$2" 2>&1 \
-      | tail -40 | tee -a "$out/table.log"
-    cp "/tmp/tables/$1-$2/table1.md" "$out/table1_$1-$2.md" && cp "/tmp/tables/$1-$2/table1.json" "$out/table1_$1-$2.json"
-    ;;
-esac
+    case $step in recipe) plan=(gpu gpu_grpo) ;; all) plan=(gpu_all) ;; run) plan=("$@") ;; esac
     prev=""
     for name in "${plan[@]}"; do
       extra=()
