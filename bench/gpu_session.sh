@@ -41,6 +41,12 @@ pack_run() {  # what a run leaves worth keeping, without the optimiser state: $1
       "$(basename "$run")/checkpoints/best" 2>/dev/null || true)
 }
 
+table1() {  # Table 1 of PPO run $1, GRPO run $2 (within $limit s) -> $out/table1_$3.md/.json, printout to $out/$4
+  timeout "$limit" python3 -m train.cli.eval --table "$1" "$2" --out "/tmp/tables/$3" 2>&1 | tail -40 | tee -a "$out/$4"
+  [ -f "/tmp/tables/$3/table1.md" ] && cp "/tmp/tables/$3/table1.md" "$out/table1_$3.md" \
+    && cp "/tmp/tables/$3/table1.json" "$out/table1_$3.json"
+}
+
 case $step in
   stage)
     mkdir -p /tmp/stage && cp .gpu/site.part.* /tmp/stage/
@@ -95,10 +101,7 @@ r = Results(Path('$out'), 'gpu', 'matmul'); bench_matmul(r, default_sizes(True))
       start=$(date +%s)
       timeout "$limit" python3 -m train.cli.train "$config" --init-from "/tmp/init/$name" "out_dir=$run" \
         log.progress=false 2>&1 | grep -v "Warp CUDA\|absl\|read only" | tee -a "$out/from.log"
-      python3 -m train.cli.eval --table "/tmp/init/$name" "$run" --out "/tmp/tables/$name" 2>&1 | tail -40 \
-        | tee -a "$out/from.log"
-      [ -f "/tmp/tables/$name/table1.md" ] && cp "/tmp/tables/$name/table1.md" "$out/table1_$name.md" \
-        && cp "/tmp/tables/$name/table1.json" "$out/table1_$name.json"
+      table1 "/tmp/init/$name" "$run" "$name" from.log
       echo "[gpu_session] $config from $name: $(( $(date +%s) - start )) s wall" | tee -a "$out/from.log"
       limit=$(( limit - ($(date +%s) - start) ))
       pack_run "$run" "$out/${config}_$name.tar.xz"
@@ -108,8 +111,6 @@ r = Results(Path('$out'), 'gpu', 'matmul'); bench_matmul(r, default_sizes(True))
     ;;
   table)
     setup
-    timeout "$limit" python3 -m train.cli.eval --table "/tmp/runs/$1" "/tmp/runs/$2" --out "/tmp/tables/$1-$2" 2>&1 \
-      | tail -40 | tee -a "$out/table.log"
-    cp "/tmp/tables/$1-$2/table1.md" "$out/table1_$1-$2.md" && cp "/tmp/tables/$1-$2/table1.json" "$out/table1_$1-$2.json"
+    table1 "/tmp/runs/$1" "/tmp/runs/$2" "$1-$2" table.log
     ;;
 esac
