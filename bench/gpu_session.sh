@@ -11,7 +11,7 @@
 #      each pair on the test scenes:     bash bench/gpu_session.sh from SECONDS CONFIG RUN_NAME ...
 #   6. Table 1 of two runs in /tmp/runs:  bash bench/gpu_session.sh table SECONDS PPO_NAME GRPO_NAME
 # Extra overrides per config: ARGS_gpu="num_updates=30" ARGS_gpu_grpo="..." (names with _ for -).
-# .gpu/ comes from ../shared/tools/gpu-bundle.sh (two parts: one transfer each); .gl holds the EGL
+# .gpu/ comes from ../shared/tools/gpu-bundle.sh (site.part.aa, .ab, ...: one transfer each); .gl holds the EGL
 # loader debs (device README).
 # Runs live in /tmp/runs on the machine, so a stopped recipe resumes there in the next call.
 set -uo pipefail
