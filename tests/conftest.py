@@ -1,15 +1,10 @@
-"""Session-wide test setup: CPU only, 4 forced host devices, unoptimised XLA builds, persistent compile caches."""
+"""Session-wide test setup: CPU only, 4 forced host devices, persistent compile caches."""
 
 import os
 
 os.environ.setdefault("XLA_FLAGS", "--xla_force_host_platform_device_count=4")
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 os.environ.setdefault("MUJOCO_GL", "disable")
-# XLA's LLVM backend at -O0: the suite's programs are tiny, so compiling is most of their cost (measured on the
-# 2-core CPU beside two trainings: tests/test_policy_heads.py 140 s -> 95 s, tests/test_env.py 206 -> 166 s). The
-# environment variable, not jax.config, so the subprocesses the suite starts (soak, CLI) inherit it; =0: off.
-os.environ.setdefault("JAX_DISABLE_MOST_OPTIMIZATIONS", "1")
-
 import jax  # noqa: E402
 
 # One persistent compile cache for the whole run, shared by pytest-xdist's workers: a program that several tests
