@@ -111,7 +111,8 @@ TRAIN_ENV_FACTORY = _train_env_factory()
 
 
 def train_test_config(out_dir, **sections):
-    """A tiny real-env / tiny-policy TrainConfig (impl="jax", render=False); `sections` override keys."""
+    """A tiny real-env / tiny-policy TrainConfig (impl="warp" as every shipped recipe, render=False, one device);
+    `sections` override keys."""
     from train.run.config import TrainConfig, _merge
 
     tree = {
@@ -122,11 +123,14 @@ def train_test_config(out_dir, **sections):
         "decisions_per_update": 4,
         "out_dir": str(out_dir),
         "env": {
-            "impl": "jax",
+            "impl": "warp",
             "render": False,
             "instructions": "directions",
             "domain_randomization": False,
         },
+        # One device: MJX-Warp launches its kernels once per device, so on the forced CPU devices every step of a
+        # 4-device run costs four launches of each (8 s an update instead of 2). The tests of sharding name theirs.
+        "mesh": {"devices": 1},
         "policy": {"name": "tiny", "seed": 0, "overrides": TRAIN_TEST_POLICY},
         "ppo": {"lr": 3e-5, "epochs": 2, "minibatches": 2},
         "grpo": {"lr": 3e-5, "epochs": 1, "minibatches": 2, "group_size": 2},
@@ -146,7 +150,7 @@ def train_test_config(out_dir, **sections):
 
 @pytest.fixture(scope="session")
 def ppo_run(tmp_path_factory):
-    """4 PPO updates on 8 worlds over all 4 forced CPU devices, checkpoint every update, then the test table."""
+    """4 PPO updates on 8 worlds (one device), checkpoint every update, then the test table."""
     from train.run.loop import fit
 
     cfg = train_test_config(tmp_path_factory.mktemp("ppo_run") / "run")

@@ -1,4 +1,4 @@
-"""End-to-end trainer tests on the real env (impl="jax", no rendering) and the tiny policy."""
+"""End-to-end trainer tests on the real env (impl="warp", as every shipped recipe; no rendering) and the tiny policy."""
 
 import json
 import pathlib
@@ -68,9 +68,12 @@ def test_ppo_run_improves_mean_return(ppo_run, tmp_path):
 
 def test_warp_rendering_trainer_smoke(tmp_path):
     """What every shipped GPU config runs: impl="warp" with both cameras rendered. One PPO update, then one
-    GRPO step-group update from its checkpoint, at tiny sizes (16 px, 4 worlds, the tiny policy)."""
-    env = {"impl": "warp", "render": True, "camera_size": 16}
-    ppo_cfg = train_test_config(tmp_path / "ppo", num_updates=1, num_worlds=4, env=env, log={"tensorboard": False})
+    GRPO step-group update from its checkpoint, at tiny sizes (16 px, 4 worlds, the tiny policy), one world on
+    each of the 4 forced devices: the real env's sharded path."""
+    env, mesh = {"impl": "warp", "render": True, "camera_size": 16}, {"devices": 4}
+    ppo_cfg = train_test_config(
+        tmp_path / "ppo", num_updates=1, num_worlds=4, env=env, mesh=mesh, log={"tensorboard": False}
+    )
     (record,) = fit(ppo_cfg, resume=False, quiet=True, final_eval=False)["records"]
     assert np.isfinite(record["loss"]) and record["nan_actions"] == 0, record
     ppo_flat, meta = ckpt.load_params(tmp_path / "ppo")
@@ -82,6 +85,7 @@ def test_warp_rendering_trainer_smoke(tmp_path):
         num_updates=1,
         num_worlds=4,
         env=dict(env, instructions="all"),
+        mesh=mesh,
         grpo={"mode": "step", "group_size": 2, "epochs": 1, "minibatches": 2},
         log={"tensorboard": False},
     )
@@ -165,13 +169,13 @@ def test_a_dropped_save_is_an_error(ppo_run, tmp_path):
 def test_one_and_four_devices_give_the_same_learning_curve(tmp_path):
     """Same global batch on 1 and 4 devices (and 4 with the frozen base FSDP-sharded): the same metrics
     update after update, and the same parameters at the end. On the pure-JAX stand-in env (three more
-    compiles of the real env would dominate the suite's time on 2 CPU cores; the shared real-env run
-    already uses the 4-device mesh)."""
+    compiles of the real env would dominate the suite's time on 2 CPU cores; the rendering smoke test trains
+    the real env on the 4-device mesh)."""
     from train.run.trainer import Trainer
 
     runs = {}
     for name, n, fsdp in (("1 device", 1, False), ("4 devices", 4, False), ("4 devices, fsdp", 4, True)):
-        cfg = train_test_config(tmp_path / name, mesh={"fsdp": fsdp})
+        cfg = train_test_config(tmp_path / name, mesh={"devices": n, "fsdp": fsdp})
         trainer = Trainer(cfg, mesh=make_mesh(n), base_env_factory=PointMassEnv)
         if fsdp:
             sharded = [x for x in jax.tree.leaves(trainer.frozen) if not x.sharding.is_fully_replicated]
@@ -287,13 +291,16 @@ def test_group_resets_and_branches_are_bit_identical(ppo_run):
     keys = jnp.repeat(jax.random.split(jax.random.PRNGKey(5), n // 2), 2, axis=0)
     instructions = jnp.repeat(jnp.arange(n // 2) % 4, 2)
     state = jax.jit(env.reset_with)(keys, instructions)
-    for leaf in jax.tree.leaves(state):
-        np.testing.assert_array_equal(np.asarray(leaf)[0::2], np.asarray(leaf)[1::2])
-    copies = env.branch(state, 3)
-    for leaf, copied in zip(jax.tree.leaves(state), jax.tree.leaves(copies)):
-        grouped = np.asarray(copied).reshape((n, 3) + np.shape(leaf)[1:])
+    leaves = jax.tree.leaves(state)
+    per_world = [i for i, leaf in enumerate(leaves) if np.ndim(leaf) and np.shape(leaf)[0] == n]
+    assert len(per_world) > 0.9 * len(leaves)  # MJX-Warp's few shared buffers (contacts, counters) aside
+    for i in per_world:
+        np.testing.assert_array_equal(np.asarray(leaves[i])[0::2], np.asarray(leaves[i])[1::2])
+    copies = jax.tree.leaves(env.branch(state, 3))
+    for i in per_world:
+        grouped = np.asarray(copies[i]).reshape((n, 3) + np.shape(leaves[i])[1:])
         for g in range(3):
-            np.testing.assert_array_equal(grouped[:, g], np.asarray(leaf))
+            np.testing.assert_array_equal(grouped[:, g], np.asarray(leaves[i]))
 
 
 def test_cli_fails_fast_on_bad_input(tmp_path, capsys):
