@@ -58,8 +58,43 @@ def assert_refused(main, argv, root, *needles) -> str:
     return message
 
 
-# --- mjx_cdpr env fixtures (test_env.py, test_rendering.py): built and compiled once per session ---
 import pytest  # noqa: E402
+
+# --- pytest-xdist's units of work (`make test`: --dist loadgroup --no-loadscope-reorder) ---
+# A unit runs on one worker: a test file, except that every test of the shared PPO run (the `ppo_run` fixture) is
+# one unit, so that run is trained once, not once per worker. Units go out longest first (their durations in
+# `make test --durations`), each worker taking the next as it runs dry, so that the two finish together.
+LONGEST_UNITS_FIRST = (
+    "ppo_run",
+    "test_train_e2e.py",
+    "test_env.py",
+    "test_brax.py",
+    "test_swap_control.py",
+    "test_soak.py",
+    "test_reliability.py",
+    "test_aux_warmup.py",
+    "test_policy_lora.py",
+    "test_policy_heads.py",
+    "test_physics.py",
+    "test_validator.py",
+    "test_controller.py",
+    "test_export.py",
+)
+
+
+def work_unit(item) -> str:
+    return "ppo_run" if "ppo_run" in getattr(item, "fixturenames", ()) else item.path.name
+
+
+@pytest.hookimpl(tryfirst=True)  # before pytest-xdist's own hook reads the groups
+def pytest_collection_modifyitems(config, items):
+    rank = {name: i for i, name in enumerate(LONGEST_UNITS_FIRST)}
+    for item in items:
+        item.add_marker(pytest.mark.xdist_group(work_unit(item)))
+    items.sort(key=lambda item: rank.get(work_unit(item), len(rank)))  # stable: a file's tests keep their order
+
+
+# --- mjx_cdpr env fixtures (test_env.py, test_rendering.py): built and compiled once per session ---
 
 ENV_TEST_WORLDS = 4
 
