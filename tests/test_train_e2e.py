@@ -1,4 +1,7 @@
-"""End-to-end trainer tests on the real env (impl="warp", as every shipped recipe; no rendering) and the tiny policy."""
+"""The shared tiny PPO run (conftest.py `ppo_run`: the real env, impl="warp" as every shipped recipe, no
+rendering) and everything read from it: its outputs and learning, kill and resume, checkpoints, the GRPO
+continuation, and the validator on scripted policies (oracle (privileged state) near 100%, random near chance),
+its CLI, videos and Table 1. One file, so that pytest-xdist runs it on one worker and the run is trained once."""
 
 import json
 import pathlib
@@ -8,16 +11,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from conftest import assert_records_match, train_test_config
+from conftest import TRAIN_ENV_FACTORY, assert_records_match, train_test_config
 from train_pointmass import PointMassEnv
 
-from train.cli.curves import main as metrics_log_main
-from train.cli.train import main
+from train.cli.eval import main as eval_main
+from train.eval.evaluate import evaluate_run
 from train.run import checkpoint as ckpt
-from train.run.config import ConfigError
 from train.run.loop import fit, init_from_checkpoint
-from train.run.metrics import curve_mismatches, largest_differences, read_metrics
-from train.run.sharding import make_mesh
+from train.run.metrics import read_metrics
 
 
 class _OneDirection(PointMassEnv):
@@ -64,38 +65,6 @@ def test_ppo_run_improves_mean_return(ppo_run, tmp_path):
         assert gain[seed, 2e-3] > 1.0, curves  # from ~0 (random pushes) to most of the 2.5 progress reward
     assert abs(gain[0, 1e-12]) < 0.25 * gain[0, 2e-3], curves
     assert curves[0, 1e-12][0] == pytest.approx(curves[0, 2e-3][0])  # same first rollout: only learning differs
-
-
-def test_warp_rendering_trainer_smoke(tmp_path):
-    """What every shipped GPU config runs: impl="warp" with both cameras rendered. One PPO update, then one
-    GRPO step-group update from its checkpoint, at tiny sizes (16 px, 4 worlds, the tiny policy), one world on
-    each of the 4 forced devices: the real env's sharded path."""
-    env, mesh = {"impl": "warp", "render": True, "camera_size": 16}, {"devices": 4}
-    ppo_cfg = train_test_config(
-        tmp_path / "ppo", num_updates=1, num_worlds=4, env=env, mesh=mesh, log={"tensorboard": False}
-    )
-    (record,) = fit(ppo_cfg, resume=False, quiet=True, final_eval=False)["records"]
-    assert np.isfinite(record["loss"]) and record["nan_actions"] == 0, record
-    ppo_flat, meta = ckpt.load_params(tmp_path / "ppo")
-    assert meta["render"] is True and meta["camera_size"] == 16
-
-    grpo_cfg = train_test_config(
-        tmp_path / "grpo",
-        stage="grpo",
-        num_updates=1,
-        num_worlds=4,
-        env=dict(env, instructions="all"),
-        mesh=mesh,
-        grpo={"mode": "step", "group_size": 2, "epochs": 1, "minibatches": 2},
-        log={"tensorboard": False},
-    )
-    result = fit(grpo_cfg, init_from=tmp_path / "ppo", resume=False, quiet=True, final_eval=False)
-    (record,) = result["records"]
-    assert np.isfinite(record["loss"]) and record["nan_actions"] == 0, record
-    assert record["env_steps"] == 4 * ppo_cfg.decisions_per_update * 2  # worlds x decisions x candidates
-    grpo_flat, _ = ckpt.load_params(tmp_path / "grpo")
-    assert set(grpo_flat) <= set(ppo_flat)
-    assert any(not np.array_equal(grpo_flat[k], ppo_flat[k]) for k in grpo_flat)  # the GRPO update moved it
 
 
 def test_kill_and_resume_reproduces_the_uninterrupted_run(ppo_run, tmp_path, monkeypatch):
@@ -166,100 +135,6 @@ def test_a_dropped_save_is_an_error(ppo_run, tmp_path):
     saver.close()
 
 
-def test_one_and_four_devices_give_the_same_learning_curve(tmp_path):
-    """Same global batch on 1 and 4 devices (and 4 with the frozen base FSDP-sharded): the same metrics
-    update after update, and the same parameters at the end. On the pure-JAX stand-in env (three more
-    compiles of the real env would dominate the suite's time on 2 CPU cores; the rendering smoke test trains
-    the real env on the 4-device mesh)."""
-    from train.run.trainer import Trainer
-
-    runs = {}
-    for name, n, fsdp in (("1 device", 1, False), ("4 devices", 4, False), ("4 devices, fsdp", 4, True)):
-        cfg = train_test_config(tmp_path / name, mesh={"devices": n, "fsdp": fsdp})
-        trainer = Trainer(cfg, mesh=make_mesh(n), base_env_factory=PointMassEnv)
-        if fsdp:
-            sharded = [x for x in jax.tree.leaves(trainer.frozen) if not x.sharding.is_fully_replicated]
-            assert sharded, "fsdp left every frozen leaf replicated"
-            big = max(sharded, key=lambda x: x.size)
-            assert {s.data.size for s in big.addressable_shards} == {big.size // 4}
-        fit(cfg, resume=False, quiet=True, trainer=trainer, final_eval=False)
-        runs[name] = jax.device_get(ckpt.flat_params(trainer.trainable))
-    want = runs["1 device"]
-    for name in ("4 devices", "4 devices, fsdp"):
-        assert runs[name].keys() == want.keys()
-        for key in want:
-            np.testing.assert_allclose(runs[name][key], want[key], rtol=5e-4, atol=5e-6, err_msg=f"{name}: {key}")
-    assert (
-        curve_mismatches(
-            tmp_path / "1 device", [tmp_path / "4 devices", tmp_path / "4 devices, fsdp"], rtol=2e-3, atol=1e-6
-        )
-        == []
-    )
-    assert len(read_metrics(tmp_path / "4 devices, fsdp")) == cfg.num_updates
-
-
-def test_trainer_trains_the_pretrained_snapshot(tmp_path):
-    """policy.pretrained (a local HF-layout snapshot): the trainer's base and action head are the snapshot's,
-    its tokenizer tokenises the prompts, the value head is fresh, and the loaded run trains."""
-    from flax import nnx
-    from test_policy_import import write_snapshot
-
-    from policies import OpenVLAOFT
-    from policies.weights import export_state_dict
-    from train.run.trainer import Trainer, policy_config
-
-    plain = train_test_config(tmp_path / "run", num_updates=1)
-    pcfg = policy_config(plain, plain.env, value_head=True)
-    source = OpenVLAOFT(pcfg, rngs=nnx.Rngs(11))
-    write_snapshot(str(tmp_path / "snapshot"), source, pcfg)
-    cfg = train_test_config(tmp_path / "run", num_updates=1, policy={"pretrained": str(tmp_path / "snapshot")})
-    trainer = Trainer(cfg, base_env_factory=PointMassEnv)
-    loaded = export_state_dict(trainer.agent.model((trainer.trainable, trainer.frozen)))
-    want = export_state_dict(source, groups=("base", "action_head", "proprio_projector"))
-    for name, value in want.items():
-        np.testing.assert_array_equal(np.asarray(loaded[name]), value, err_msg=name)
-    fresh = export_state_dict(OpenVLAOFT(pcfg, rngs=nnx.Rngs(0)), groups=("base",))
-    assert any(not np.array_equal(fresh[n], want[n]) for n in want if n in fresh)  # not the random init
-    reference = Trainer(plain, base_env_factory=PointMassEnv)
-    np.testing.assert_array_equal(trainer.agent.token_table, reference.agent.token_table)
-    before = jax.device_get(ckpt.flat_params(trainer.trainable))
-    metrics = trainer.step(0)
-    assert np.isfinite(metrics["loss"])
-    after = jax.device_get(ckpt.flat_params(trainer.trainable))
-    assert any(not np.array_equal(before[n], after[n]) for n in before)
-
-
-def test_policy_folders_fail_fast(tmp_path):
-    from train.run.trainer import Trainer
-
-    with pytest.raises(ConfigError, match="policy.pretrained"):
-        train_test_config(tmp_path / "run", policy={"pretrained": str(tmp_path / "no-such-snapshot")})
-    with pytest.raises(ConfigError, match="policy.tokenizer"):
-        train_test_config(tmp_path / "run", policy={"pretrained": str(tmp_path), "tokenizer": str(tmp_path)})
-    with pytest.raises(ConfigError, match="no built-in tokenizer: set policy.pretrained"):
-        Trainer(
-            train_test_config(tmp_path / "run", policy={"name": "openvla-7b", "overrides": {}}),
-            base_env_factory=PointMassEnv,
-        )
-
-
-def test_curve_comparison_flags_a_differing_run(tmp_path):
-    for name, returns in (("a", [0.1, 0.5]), ("b", [0.1, 0.5 + 1e-7]), ("c", [0.1, 0.6])):
-        (tmp_path / name).mkdir()
-        (tmp_path / name / "metrics.jsonl").write_text(
-            "".join(
-                json.dumps({"update": u, "episode_return": r, "sps": 10.0 * u}) + "\n" for u, r in enumerate(returns)
-            )
-        )
-    assert curve_mismatches(tmp_path / "a", [tmp_path / "b"]) == []
-    (problem,) = curve_mismatches(tmp_path / "a", [tmp_path / "b", tmp_path / "c"])
-    assert "update 1 episode_return" in problem and str(tmp_path / "c") in problem
-    assert largest_differences(tmp_path / "a", tmp_path / "c") == {"episode_return": pytest.approx(0.2)}
-    assert metrics_log_main([str(tmp_path / "a"), str(tmp_path / "c")]) == 1
-    with pytest.raises(SystemExit):
-        metrics_log_main([str(tmp_path / "a"), str(tmp_path / "missing")])
-
-
 def test_grpo_continues_from_the_ppo_checkpoint(ppo_run, tmp_path):
     from train.run.trainer import Trainer
 
@@ -303,12 +178,135 @@ def test_group_resets_and_branches_are_bit_identical(ppo_run):
             np.testing.assert_array_equal(grouped[:, g], np.asarray(leaves[i]))
 
 
-def test_cli_fails_fast_on_bad_input(tmp_path, capsys):
-    with pytest.raises(SystemExit, match="--init-from .*no such directory"):
-        main(["cpu", "--init-from", str(tmp_path / "missing")])
-    with pytest.raises(SystemExit, match="ppo.lr"):
-        main(["cpu", "ppo.lr=-1", f"out_dir={tmp_path / 'x'}"])
-    with pytest.raises(SystemExit, match="unknown config key"):
-        main(["cpu", "ppo.nope=1", f"out_dir={tmp_path / 'x'}"])
-    with pytest.raises(SystemExit, match="--init-from"):
-        main(["gpu_grpo", "env.impl=jax", "env.render=false", "num_worlds=8", f"out_dir={tmp_path / 'g'}"])
+COUNTS = dict(directions=4, per_object=1, batch_size=12)  # 4 x 4 + 8 x 1 = 24 episodes, two batches
+
+
+def test_validator_counts_oracle_and_random(ppo_run, tmp_path):
+    cfg = train_test_config(tmp_path / "unused")
+    records = read_metrics(ppo_run["run_dir"])
+    oracle = evaluate_run(
+        cfg,
+        None,
+        tmp_path / "oracle",
+        policy_kind="oracle",
+        records=records,
+        base_env_factory=TRAIN_ENV_FACTORY,
+        **COUNTS,
+    )
+    table = oracle["per_instruction"]
+    assert len(table) == 12 and table["move left"]["episodes"] == 4 and table["move to apple"]["episodes"] == 1
+    assert oracle["direction_mean"] >= 90.0, table
+    assert oracle["move_to_object"]["rate"] >= 75.0, table
+    rand = evaluate_run(
+        cfg, None, tmp_path / "random", policy_kind="random", base_env_factory=TRAIN_ENV_FACTORY, **COUNTS
+    )
+    assert rand["direction_mean"] <= 30.0, rand["per_instruction"]
+    assert rand["move_to_object"]["rate"] <= 40.0, rand["per_instruction"]
+    for out, report in ((tmp_path / "oracle", oracle), (tmp_path / "random", rand)):
+        assert json.loads((out / "test.json").read_text())["per_instruction"] == report["per_instruction"]
+        lo, hi = report["per_instruction"]["move left"]["ci95"]
+        assert lo <= report["per_instruction"]["move left"]["rate"] <= hi
+        md = (out / "test.md").read_text()
+        assert "| Move left |" in md and "Four-direction mean" in md and "Move to <object>" in md
+    # every table reads its rates against the stay-put and random policies on the same scenes
+    assert set(oracle["baselines"]) == {"stay", "random"} and rand["baselines"] is None
+    assert oracle["baselines"]["random"]["per_instruction"] == rand["per_instruction"]
+    assert "Against baselines on the same scenes" in (tmp_path / "oracle" / "test.md").read_text()
+    assert (tmp_path / "oracle" / "learning_curve.png").stat().st_size > 1000
+
+
+def test_validator_cli_writes_its_outputs(ppo_run, tmp_path):
+    out = tmp_path / "eval"
+    status = eval_main(
+        [
+            "--run",
+            ppo_run["run_dir"],
+            "--policy",
+            "oracle",
+            "--directions",
+            "4",
+            "--per-object",
+            "1",
+            "--videos",
+            "0",
+            "--batch-size",
+            "12",
+            "--no-baselines",  # the baselines' outputs: test_validator_counts_oracle_and_random
+            "--out",
+            str(out),
+        ]
+    )
+    assert status == 0  # console scripts exit with main()'s return value
+    report = json.loads((out / "test.json").read_text())
+    assert sum(v["episodes"] for v in report["per_instruction"].values()) == 24
+    for name in ("test.md", "test.json", "learning_curve.png"):
+        assert (out / name).exists(), name
+
+
+def test_eval_names_the_checkpoint_it_loaded_not_the_one_asked_for(ppo_run, tmp_path):
+    """Catches the report saying "best" when nothing was validated and --checkpoint best fell back to latest."""
+    import shutil
+
+    run = tmp_path / "run"
+    shutil.copytree(ppo_run["run_dir"], run)
+    shutil.rmtree(run / "checkpoints" / "best")
+    (run / "checkpoints" / "best").mkdir()  # what a run with eval.every = 0 leaves
+    args = ["--run", str(run), "--directions", "1", "--per-object", "0", "--videos", "0", "--batch-size", "4"]
+    args.append("--no-baselines")
+    assert eval_main([*args, "--checkpoint", "best", "--out", str(tmp_path / "eval")]) == 0
+    report = json.loads((tmp_path / "eval" / "test.json").read_text())
+    assert report["checkpoint"].startswith("latest (update ")
+
+
+def test_validator_videos_of_the_learned_policy(ppo_run, tmp_path):
+    """write_videos: one mp4 per instruction and episode, both views side by side, one env compile for all."""
+    import imageio.v2 as imageio
+
+    from mjx_cdpr import video
+    from train.eval.evaluate import write_videos
+
+    trainer = ppo_run["trainer"]
+    env_cfg = trainer.env_cfg.replace(camera_size=24, episode_decisions=1)
+    video._one_world_env.cache_clear()
+    written = write_videos(
+        tmp_path,
+        env_cfg,
+        trainer.env.instructions[:2],
+        trainer.agent,
+        (trainer.trainable, trainer.frozen),
+        count=2,
+        seed=0,
+    )
+    assert [pathlib.Path(p).name for p in written] == [
+        "move_left_0.mp4",
+        "move_left_1.mp4",
+        "move_right_0.mp4",
+        "move_right_1.mp4",
+    ]
+    frames = [[frame for frame in imageio.get_reader(p)] for p in written]  # (list() asks len(): inf)
+    assert all(len(f) > 1 and f[0].shape == (24, 48, 3) for f in frames)
+    assert any(not (a[0] == b[0]).all() for a, b in zip(frames, frames[1:]))  # different scenes
+    assert video._one_world_env.cache_info().misses == 1
+
+
+def test_table1_from_a_ppo_run_and_its_grpo_continuation(ppo_run, tmp_path):
+    """Two small real runs: the PPO run's test table and a GRPO run started from it (stand-in env) give one
+    Table 1 whose sources name each checkpoint and what GRPO started from."""
+    from train_pointmass import PointMassEnv
+
+    from train.eval.evaluate import write_table1
+    from train.run.loop import fit
+
+    cfg = train_test_config(tmp_path / "grpo", stage="grpo", num_updates=1, grpo={"mode": "step"})
+    grpo = fit(cfg, resume=False, quiet=True, init_from=ppo_run["run_dir"], base_env_factory=PointMassEnv)
+    assert grpo["test"]["init_from"].startswith(str(pathlib.Path(ppo_run["run_dir"]).absolute()))
+    table = write_table1(ppo_run["run_dir"], grpo["run_dir"], tmp_path / "table")
+    rows = {r["instruction"]: r for r in table["rows"]}
+    for stage in ("ppo", "ppo->grpo"):
+        cell = rows["move left"][stage]
+        assert cell["episodes"] == 2 and cell["ci95"][0] <= cell["rate"] <= cell["ci95"][1]
+    assert table["sources"]["ppo"]["checkpoint"].startswith("latest (update 3")
+    assert table["sources"]["ppo->grpo"]["init_from"] == grpo["test"]["init_from"]
+    assert not table["paper_setting"]  # blank images + proprio: the paper's columns stay out
+    md = (tmp_path / "table" / "table1.md").read_text()
+    assert "| Move left |" in md and "paper PPO" not in md
