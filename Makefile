@@ -28,12 +28,12 @@ lint: install
 	$(VENV)/bin/ruff format --check .
 
 # TEST_WORKERS pytest-xdist processes (0: one process), a fresh JAX compile cache for the run, shared by them; the
-# units of work they share out and their order: tests/conftest.py (LONGEST_UNITS_FIRST).
+# order they take the test files in: tests/conftest.py (LONGEST_FILES_FIRST).
 TEST_WORKERS ?= 2
 test: install lint
 	cache=$$(mktemp -d) && MJX_CDPR_TEST_JAX_CACHE=$$cache \
 	XLA_FLAGS="$${XLA_FLAGS:---xla_force_host_platform_device_count=4}" $(PY) -m pytest -q --durations=15 \
-	  -n $(TEST_WORKERS) --dist loadgroup --no-loadscope-reorder $(PYTEST_ARGS); status=$$?; rm -rf $$cache; exit $$status
+	  -n $(TEST_WORKERS) --dist loadfile --no-loadscope-reorder $(PYTEST_ARGS); status=$$?; rm -rf $$cache; exit $$status
 
 train: install
 	$(VENV)/bin/mjx-cdpr-train $(TRAIN_ARGS)

@@ -60,13 +60,13 @@ def assert_refused(main, argv, root, *needles) -> str:
 
 import pytest  # noqa: E402
 
-# --- pytest-xdist's units of work (`make test`: --dist loadgroup --no-loadscope-reorder) ---
-# A unit runs on one worker: a test file, except that every test of the shared PPO run (the `ppo_run` fixture) is
-# one unit, so that run is trained once, not once per worker. Units go out longest first (their durations in
-# `make test --durations`), each worker taking the next as it runs dry, so that the two finish together.
-LONGEST_UNITS_FIRST = (
-    "ppo_run",
+# --- pytest-xdist's order (`make test`: --dist loadfile --no-loadscope-reorder) ---
+# Each file runs on one worker (its module fixtures, and tests/test_train_e2e.py's shared PPO run, are built once).
+# Files go out longest first (their durations in `make test --durations`), each worker taking the next as it runs
+# dry, so that the two finish together; the files not named follow in their usual order.
+LONGEST_FILES_FIRST = (
     "test_train_e2e.py",
+    "test_train_runs.py",
     "test_env.py",
     "test_brax.py",
     "test_swap_control.py",
@@ -82,16 +82,9 @@ LONGEST_UNITS_FIRST = (
 )
 
 
-def work_unit(item) -> str:
-    return "ppo_run" if "ppo_run" in getattr(item, "fixturenames", ()) else item.path.name
-
-
-@pytest.hookimpl(tryfirst=True)  # before pytest-xdist's own hook reads the groups
 def pytest_collection_modifyitems(config, items):
-    rank = {name: i for i, name in enumerate(LONGEST_UNITS_FIRST)}
-    for item in items:
-        item.add_marker(pytest.mark.xdist_group(work_unit(item)))
-    items.sort(key=lambda item: rank.get(work_unit(item), len(rank)))  # stable: a file's tests keep their order
+    rank = {name: i for i, name in enumerate(LONGEST_FILES_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))  # stable: a file's tests keep their order
 
 
 # --- mjx_cdpr env fixtures (test_env.py, test_rendering.py): built and compiled once per session ---
