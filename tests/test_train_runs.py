@@ -4,6 +4,7 @@ devices, the pretrained snapshot, bad policy folders and CLI input, the curve co
 import json
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 from conftest import train_test_config
@@ -153,3 +154,17 @@ def test_cli_fails_fast_on_bad_input(tmp_path, capsys):
         main(["cpu", "ppo.nope=1", f"out_dir={tmp_path / 'x'}"])
     with pytest.raises(SystemExit, match="--init-from"):
         main(["gpu_grpo", "env.impl=jax", "env.render=false", "num_worlds=8", f"out_dir={tmp_path / 'g'}"])
+
+
+def test_every_seed_runs_the_same_compiled_update(tmp_path):
+    """Catches the training seed compiled into the update program as a constant: each seed of a sweep (and each
+    seed of tests/test_train_e2e.py's learning check) would compile its own, minutes each on a GPU."""
+    from train.run.trainer import Trainer
+
+    programs = []
+    for seed in (0, 1):
+        trainer = Trainer(train_test_config(tmp_path / str(seed), seed=seed), base_env_factory=PointMassEnv)
+        key, update = trainer.update_key(0), jnp.int32(0)
+        args = (trainer.trainable, trainer.opt_state, trainer.frozen, trainer.ref_trainable, key, update)
+        programs.append(trainer._step.lower(*args).as_text())
+    assert programs[0] == programs[1]

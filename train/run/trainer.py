@@ -348,8 +348,9 @@ class Trainer:
 
     def step(self, update: int):
         """Runs update number `update` (0-based) in place; returns its metrics as floats."""
+        # The key is an argument, not a constant of the program: every seed runs the same compiled update.
         self.trainable, self.opt_state, metrics = self._step(
-            self.trainable, self.opt_state, self.frozen, self.ref_trainable, jnp.asarray(update, jnp.int32)
+            self.trainable, self.opt_state, self.frozen, self.ref_trainable, self.update_key(update), jnp.int32(update)
         )
         return {k: float(v) for k, v in jax.device_get(metrics).items()}
 
@@ -384,10 +385,10 @@ class Trainer:
         )
         return sharded(params, jax.random.split(init_key, n), world_keys(sample_key, t, n), world_keys(reset_key, t, n))
 
-    def _ppo_step(self, trainable, opt_state, frozen, ref_trainable, update):
-        del ref_trainable
+    def _ppo_step(self, trainable, opt_state, frozen, ref_trainable, key, update):
+        del ref_trainable, update
         cfg, agent = self.cfg, self.agent
-        init_key, sample_key, reset_key, sgd_key = jax.random.split(self.update_key(update), 4)
+        init_key, sample_key, reset_key, sgd_key = jax.random.split(key, 4)
         transitions, last_value = self.ppo_rollout((trainable, frozen), init_key, sample_key, reset_key)
         batch = ppo_lib.ppo_batch(transitions, last_value, cfg.ppo)
         loss_fn = ppo_lib.make_ppo_loss(agent, frozen, cfg.ppo)
@@ -397,10 +398,10 @@ class Trainer:
         metrics["log_std_mean"] = jnp.mean(flat_params(trainable)["log_std"])
         return trainable, opt_state, metrics
 
-    def _grpo_step(self, trainable, opt_state, frozen, ref_trainable, update):
+    def _grpo_step(self, trainable, opt_state, frozen, ref_trainable, key, update):
         cfg, env, agent, g = self.cfg, self.env, self.agent, self.cfg.grpo.group_size
         n, t = cfg.num_worlds, self.decisions_per_update
-        keys = jax.random.split(self.update_key(update), 5)
+        keys = jax.random.split(key, 5)
         if cfg.grpo.mode == "step":
 
             def local(params, init_keys, cand_keys, choice_keys, reset_keys):
