@@ -66,11 +66,11 @@ import pytest  # noqa: E402
 # dry, so that the two finish together; the files not named follow in their usual order.
 LONGEST_FILES_FIRST = (
     "test_train_e2e.py",
+    "test_soak.py",  # no MJX-Warp: the other worker compiles Warp's kernels meanwhile, once, not both at the start
     "test_train_runs.py",
     "test_env.py",
     "test_brax.py",
     "test_swap_control.py",
-    "test_soak.py",
     "test_reliability.py",
     "test_aux_warmup.py",
     "test_policy_lora.py",
