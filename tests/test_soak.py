@@ -100,14 +100,16 @@ def test_sigkill_at_random_points_then_resume_equals_an_uninterrupted_run(tmp_pa
     rng = random.Random(SEED)
     run, hits = tmp_path / "killed", []
     with open(tmp_path / "reference.log", "w") as ref_log, open(tmp_path / "killed.log", "w") as log:
-        reference = _start(tmp_path / "reference", ref_log)  # alongside: it shares only the compile cache
+        # First, to its end: it fills the compile cache, so the killed processes start in seconds (the kill points
+        # are events, so the order changes none of them).
+        reference = _start(tmp_path / "reference", ref_log)
+        assert reference.wait(timeout=240) == 0, (tmp_path / "reference.log").read_text()[-3000:]
         for kind in KINDS:
             proc = _start(run, log)
             hits.append(_kill_at(proc, run, kind, rng))
             log.write(f"\n=== soak: killed at {hits[-1]}\n")
             log.flush()
         _run_to_end(run, log)
-        assert reference.wait(timeout=240) == 0, (tmp_path / "reference.log").read_text()[-3000:]
     text = (tmp_path / "killed.log").read_text()
     assert "soak: done" in text, text[-3000:]
     print("soak kills:", hits)
