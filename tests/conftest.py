@@ -178,7 +178,8 @@ def train_test_config(out_dir, **sections):
 
 @pytest.fixture(scope="session")
 def ppo_run(tmp_path_factory):
-    """4 PPO updates on 8 worlds (one device), checkpoint every update, then the test table."""
+    """4 PPO updates on 8 worlds (one device), checkpoint every update, then the test table. 60-90 s (2-core CPU):
+    the real env's update program and the test table's, compiled once for every test of tests/test_train_e2e.py."""
     from train.run.loop import fit
 
     cfg = train_test_config(tmp_path_factory.mktemp("ppo_run") / "run")

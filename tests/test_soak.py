@@ -5,7 +5,11 @@ Each process is tests/soak_train.py (the tiny policy on the pure-JAX stand-in en
 update). Kill points are events, not wall-clock times, drawn from a seeded generator: while the process
 starts up (a random delay), a random delay after its k-th new metrics line (between or during an update's
 save), or while its k-th save's `*.orbax-checkpoint-tmp*` folder exists (the save is held open for
---save-delay seconds between writing its files and the rename, so the kill lands inside it)."""
+--save-delay seconds between writing its files and the rename, so the kill lands inside it).
+
+Over 60 s (80-100 s on the 2-core CPU): seven processes one after another (the reference, one per kill, the
+last to the end), each importing JAX and loading its programs (about 5 s) before its first update; a fresh
+process per kill is what the check is about: in start-up, after an update (twice) and mid-save (twice)."""
 
 import json
 import os

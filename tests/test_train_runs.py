@@ -22,7 +22,10 @@ from train.run.sharding import make_mesh
 def test_warp_rendering_trainer_smoke(tmp_path):
     """What every shipped GPU config runs: impl="warp" with both cameras rendered. One PPO update, then one
     GRPO step-group update from its checkpoint, at tiny sizes (16 px, 4 worlds, the tiny policy), one world on
-    each of the 4 forced devices: the real env's sharded path."""
+    each of the 4 forced devices: the real env's sharded path.
+    Over 60 s (2-core CPU, cold caches): two programs of the pixel policy, PPO's update and GRPO's (about 60 s of
+    XLA compile), and where the run is the first to render, MJX-Warp compiles its renderer's kernels (about 30 s,
+    then cached on disk); 16 px, 4 worlds and one update each are the least that renders through every device."""
     env, mesh = {"impl": "warp", "render": True, "camera_size": 16}, {"devices": 4}
     ppo_cfg = train_test_config(
         tmp_path / "ppo", num_updates=1, num_worlds=4, env=env, mesh=mesh, log={"tensorboard": False}
@@ -55,7 +58,7 @@ def test_one_and_four_devices_give_the_same_learning_curve(tmp_path):
     """Same global batch on 1 and 4 devices (and 4 with the frozen base FSDP-sharded): the same metrics
     update after update, and the same parameters at the end. On the pure-JAX stand-in env (three more
     compiles of the real env would dominate the suite's time on 2 CPU cores; the rendering smoke test trains
-    the real env on the 4-device mesh)."""
+    the real env on the 4-device mesh). About 60 s: three trainers, one compile each, are what it compares."""
     from train.run.trainer import Trainer
 
     runs = {}
