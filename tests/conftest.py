@@ -12,7 +12,9 @@ import jax  # noqa: E402
 jax.config.update(
     "jax_compilation_cache_dir", os.environ.get("MJX_CDPR_TEST_JAX_CACHE", os.path.expanduser("~/.cache/mjx_cdpr_jax"))
 )
-jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+# Every program, the sub-second ones too: the workers and the processes the suite starts share thousands of small
+# ones (measured, a fresh clone's make test: 693 s with a 0.5 s threshold, 652 s without).
+jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
 
 
 # --- metrics.jsonl records of two runs that must agree (resume, kill/restart): everything but the timings ---
