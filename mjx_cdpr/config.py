@@ -17,6 +17,8 @@ API:
     WORKSPACE_XY_LIMIT, WORKSPACE_Z_MAX   the workspace box: |x|, |y| <= 0.45 m, z <= 0.60 m.
     DEFAULT_TIMESTEP, DEFAULT_INTEGRATOR, INTEGRATORS   0.01 s, "implicitfast", the MuJoCo integrators by name.
     SPLITS                    ("train", "val", "test").
+    OBJECT_SETS               the objects' asset sets by name (EnvConfig.objects): "scans" (YCB scans, the
+                              default) and "proxies" (the hand-made lathe meshes), each a folder under assets/.
     VIEWS, CameraView         the camera layouts by name: "paper" (the spec's overview and wrist cameras) and
                               "workspace" (a top-down overview framing the table, a wide-angle wrist camera).
     CRITIC_OBS_DIM            6 = target - tool (3) and tool position (3): obs["critic"], training-time only.
@@ -43,6 +45,9 @@ TARGET_OFFSET_DIM = 3  # privileged_obs: target - tool position, appended to pro
 CRITIC_OBS_DIM = 6  # obs["critic"]: target - tool, tool position (an asymmetric critic / auxiliary target)
 SPLITS = ("train", "val", "test")
 IMPLS = ("warp", "jax")
+# The object asset sets robot.build_model can load, by name: the folder (under assets/) of their MJCF files.
+# "scans": YCB scans (assets/objects/make_scans.py); "proxies": the hand-made lathe meshes (make_meshes.py there).
+OBJECT_SETS = {"scans": "objects", "proxies": "objects/proxies"}
 INSTRUCTION_SETS = ("directions", "all")
 
 
@@ -114,6 +119,7 @@ class EnvConfig:
     render: bool = True
     camera_size: int = 224  # camera resolution (px, square); the policy's towers take it as it is
     views: str = "paper"  # camera layout, a key of VIEWS
+    objects: str = "scans"  # the objects' asset set, a key of OBJECT_SETS ("proxies": the hand-made meshes)
     # MJX-Warp preallocates contact/constraint buffers (measured here: 13-41 constraint rows per world).
     warp_contacts_per_world: int = 48
     warp_constraints_per_world: int = 256
@@ -213,6 +219,7 @@ class EnvConfig:
         )
         check("camera_size", isinstance(self.camera_size, int) and 8 <= self.camera_size <= 1024, "an int in [8, 1024]")
         check("views", isinstance(self.views, str) and self.views in VIEWS, f"one of {tuple(VIEWS)}")
+        check("objects", isinstance(self.objects, str) and self.objects in OBJECT_SETS, f"one of {tuple(OBJECT_SETS)}")
         check(
             "warp_contacts_per_world",
             isinstance(self.warp_contacts_per_world, int) and 1 <= self.warp_contacts_per_world <= 4096,

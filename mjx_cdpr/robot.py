@@ -11,11 +11,12 @@ Public API (names are stable; the env builds on them):
   0.05 s control tick.
 - ``build_model(config=None, *, timestep=None, integrator=None, iterations=None, ls_iterations=None,
   object_collisions=None, assets_dir=None) -> (mujoco.MjModel, ModelIndex)``: robot + table + cameras +
-  lights + all eight objects (each a free body, parked). The physics settings are the EnvConfig fields
-  ``config.PHYSICS_FIELDS`` (``timestep``, ``integrator``, ``solver_iterations``, ``ls_iterations``,
-  ``object_collisions``), read from ``config`` (an ``EnvConfig``, or any object with some of them: a
-  missing one keeps EnvConfig's default); a keyword given here wins (``iterations`` sets
-  ``solver_iterations``), and the result is checked by ``config.validate_physics``.
+  lights + all eight objects (each a free body, parked), from the asset set ``config.objects`` ("scans", YCB
+  scans, when ``config`` has none; "proxies", the hand-made meshes; see ``config.OBJECT_SETS``). The physics
+  settings are the EnvConfig fields ``config.PHYSICS_FIELDS`` (``timestep``, ``integrator``,
+  ``solver_iterations``, ``ls_iterations``, ``object_collisions``), read from ``config`` (an ``EnvConfig``,
+  or any object with some of them: a missing one keeps EnvConfig's default); a keyword given here wins
+  (``iterations`` sets ``solver_iterations``), and the result is checked by ``config.validate_physics``.
   ``solver_iterations`` / ``ls_iterations`` None keep MuJoCo's own counts; ``object_collisions=False``
   drops object-object contacts (objects still touch the table, the floor and the gripper).
 - ``ModelIndex``: frozen dataclass of python ints / floats / numpy arrays (ids, qpos/qvel addresses,
@@ -56,6 +57,7 @@ from mjx_cdpr.config import (
     DEFAULT_TIMESTEP,  # noqa: F401 -- robot.DEFAULT_TIMESTEP, the model default
     INTEGRATORS,
     OBJECT_NAMES,
+    OBJECT_SETS,
     PHYSICS_FIELDS,
     VIEWS,
     EnvConfig,
@@ -190,12 +192,17 @@ def _physics(config: Any, given: dict[str, Any]) -> dict[str, Any]:
     return settings
 
 
-def build_spec(assets_dir: os.PathLike | None = None, object_collisions: bool = True) -> mujoco.MjSpec:
-    """The robot spec with all eight objects attached (parked). Raises FileNotFoundError on missing files."""
+def build_spec(
+    assets_dir: os.PathLike | None = None, object_collisions: bool = True, objects: str = "scans"
+) -> mujoco.MjSpec:
+    """The robot spec with all eight objects of the asset set ``objects`` (a key of ``config.OBJECT_SETS``)
+    attached (parked). Raises FileNotFoundError on missing files."""
+    if objects not in OBJECT_SETS:
+        raise ValueError(f"objects={objects!r} is invalid: must be one of {tuple(OBJECT_SETS)}")
     assets = Path(assets_dir) if assets_dir is not None else ASSETS_DIR
     spec = mujoco.MjSpec.from_file(str(_require(assets / ROBOT_XML, "robot MJCF")))
     for name, park in zip(OBJECT_NAMES, PARK_POSITIONS):
-        obj_xml = _require(assets / "objects" / f"{name}.xml", f"object MJCF '{name}'")
+        obj_xml = _require(assets / OBJECT_SETS[objects] / f"{name}.xml", f"object MJCF '{name}'")
         child = mujoco.MjSpec.from_file(str(obj_xml))
         for mesh in child.meshes:  # resolve mesh files against the object's own folder
             mesh_path = obj_xml.parent / (child.meshdir or "") / mesh.file
@@ -242,7 +249,8 @@ def build_model(
         object_collisions=object_collisions,
     )
     physics = _physics(config, given)
-    spec = build_spec(assets_dir, object_collisions=physics["object_collisions"])
+    objects = getattr(config, "objects", EnvConfig.objects)
+    spec = build_spec(assets_dir, object_collisions=physics["object_collisions"], objects=objects)
     spec.option.timestep = physics["timestep"]
     spec.option.integrator = _INTEGRATORS[physics["integrator"]]
     if physics["solver_iterations"] is not None:

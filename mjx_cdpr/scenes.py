@@ -99,10 +99,17 @@ def layout_from_model(mj_model: mujoco.MjModel, index) -> SceneLayout:
 
 
 def footprint_radius(mj_model: mujoco.MjModel, geom: int) -> float:
-    """XY radius about the body origin of a geom's (round-ish) footprint: centre offset + half extent."""
+    """XY radius about the body origin of a geom's (round-ish) footprint: centre offset + half extent; for a mesh,
+    its farthest vertex (MuJoCo turns a mesh's frame to its principal axes, where the turned bounding box of a
+    round footprint would overstate it by up to sqrt(2))."""
     rotation = np.zeros(9)
     mujoco.mju_quat2Mat(rotation, mj_model.geom_quat[geom])
     rotation = rotation.reshape(3, 3)
+    mesh = mj_model.geom_dataid[geom]
+    if mj_model.geom_type[geom] == mujoco.mjtGeom.mjGEOM_MESH and mesh >= 0:
+        start, count = mj_model.mesh_vertadr[mesh], mj_model.mesh_vertnum[mesh]
+        points = mj_model.mesh_vert[start : start + count] @ rotation.T + mj_model.geom_pos[geom]
+        return float(np.max(np.linalg.norm(points[:, :2], axis=1)))
     center = rotation @ mj_model.geom_aabb[geom, :3] + mj_model.geom_pos[geom]
     half = np.abs(rotation) @ mj_model.geom_aabb[geom, 3:]
     return float(np.linalg.norm(center[:2]) + np.max(half[:2]))

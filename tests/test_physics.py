@@ -2,6 +2,7 @@
 timestep stability and asset errors. CPU only."""
 
 import shutil
+from pathlib import Path
 
 import cdpr_scenarios as sc
 import jax.numpy as jnp
@@ -9,7 +10,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from mjx_cdpr import actions, cables, robot
+from mjx_cdpr import actions, cables, robot, scenes
+from mjx_cdpr.config import EnvConfig
 
 MJX_JAX_COLLIDERS = {
     int(t)
@@ -102,6 +104,67 @@ def test_colliding_geoms_are_mjx_jax_pairs(cdpr_model):
         assert m.geom_group[g] == 3 or g in idx.object_geom_ids[k]
 
 
+def _body_frame_aabb(m, g):
+    """(lo, hi) of geom g in its body's frame: a mesh from its vertices, a primitive from its AABB."""
+    rotation = np.zeros(9)
+    mujoco.mju_quat2Mat(rotation, m.geom_quat[g])
+    rotation = rotation.reshape(3, 3)
+    if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_MESH:
+        mesh = m.geom_dataid[g]
+        verts = m.mesh_vert[m.mesh_vertadr[mesh] : m.mesh_vertadr[mesh] + m.mesh_vertnum[mesh]]
+        points = verts @ rotation.T + m.geom_pos[g]
+        return points.min(0), points.max(0)
+    centre = rotation @ m.geom_aabb[g, :3] + m.geom_pos[g]
+    half = np.abs(rotation) @ m.geom_aabb[g, 3:]
+    return centre - half, centre + half
+
+
+def test_objects_are_ycb_scans_with_fitted_collision_primitives(cdpr_model):
+    """The default objects: each one's visual body is a decimated YCB scan (assets/objects/meshes/<name>.obj, at
+    real size), its one collision geom an MJX primitive whose box matches the scan's within 10 % of its extent
+    (+ 2 mm) on every side, and whose bottom is the scan's (so it rests on the table as the scan shows)."""
+    m, idx = cdpr_model
+    spec = robot.build_spec()
+    for k, name in enumerate(idx.object_names):
+        main = idx.object_main_geom_ids[k]
+        assert m.geom_type[main] == mujoco.mjtGeom.mjGEOM_MESH, name
+        mesh_file = Path(spec.mesh(f"{robot.OBJECT_PREFIX}{name}_body").file)
+        assert mesh_file == robot.ASSETS_DIR / "objects" / "meshes" / f"{name}.obj", mesh_file
+        assert "YCB object" in mesh_file.read_text()[:200], name
+        assert 200 <= m.mesh_facenum[m.geom_dataid[main]] <= 2500, name  # decimated for a 32-128 px renderer
+        meshes = [g for g in idx.object_geom_ids[k] if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_MESH]
+        assert meshes == [main], name
+        col = idx.object_collision_geom_ids[k]
+        assert int(m.geom_type[col]) in MJX_JAX_COLLIDERS, name
+        vis_lo, vis_hi = _body_frame_aabb(m, main)
+        col_lo, col_hi = _body_frame_aabb(m, col)
+        tolerance = 0.1 * (vis_hi - vis_lo) + 0.002
+        assert np.all(np.abs(col_lo - vis_lo) <= tolerance), (name, col_lo, vis_lo)
+        assert np.all(np.abs(col_hi - vis_hi) <= tolerance), (name, col_hi, vis_hi)
+        assert abs(col_lo[2] - vis_lo[2]) < 1e-3 and abs(vis_lo[2]) < 1e-3, (name, col_lo[2], vis_lo[2])
+    plate = idx.object_names.index("plate")
+    width = np.subtract(*_body_frame_aabb(m, idx.object_main_geom_ids[plate])[::-1])[:2]
+    np.testing.assert_allclose(width, 0.26, atol=0.01)  # real size: YCB's plate is 26 cm across
+    # the scene sampler's footprints are the meshes' own (MuJoCo's principal-axes frame of a mesh does not widen them)
+    footprint = scenes.layout_from_model(m, idx).footprint_radius
+    assert footprint[plate] == pytest.approx(0.13, abs=0.005)
+    assert footprint[idx.object_names.index("apple")] == pytest.approx(0.038, abs=0.003)
+
+
+def test_proxy_objects_are_an_option():
+    """EnvConfig(objects="proxies") builds the hand-made lathe meshes instead; other names are refused."""
+    m, idx = robot.build_model(EnvConfig(objects="proxies", render=False, impl="jax"))
+    spec = robot.build_spec(objects="proxies")
+    mesh_file = Path(spec.mesh(f"{robot.OBJECT_PREFIX}pear_body").file)
+    assert mesh_file == robot.ASSETS_DIR / "objects" / "proxies" / "meshes" / "pear_body.obj"
+    assert m.ngeom != robot.build_model()[0].ngeom  # the proxies have extra decoration geoms (stems, rims)
+    assert idx.object_rest_z == pytest.approx(idx.table_top + np.zeros(8))
+    with pytest.raises(ValueError, match="objects"):
+        EnvConfig(objects="ycb")
+    with pytest.raises(ValueError, match="objects"):
+        robot.build_spec(objects="ycb")
+
+
 def test_objects_are_distinct_and_sized(cdpr_model):
     m, idx = cdpr_model
     d = mujoco.MjData(m)
@@ -110,11 +173,11 @@ def test_objects_are_distinct_and_sized(cdpr_model):
     for k, name in enumerate(idx.object_names):
         main = idx.object_main_geom_ids[k]
         assert main in idx.object_geom_ids[k] and m.geom_group[main] == 2
-        # 5-12 cm objects: extent of the visual geoms
-        lo = np.min([robot._geom_world_aabb(m, d, g)[0] for g in idx.object_geom_ids[k]], 0)
-        hi = np.max([robot._geom_world_aabb(m, d, g)[1] for g in idx.object_geom_ids[k]], 0)
+        # extent of the visual geoms
+        lo = np.min([_body_frame_aabb(m, g)[0] for g in idx.object_geom_ids[k]], 0)
+        hi = np.max([_body_frame_aabb(m, g)[1] for g in idx.object_geom_ids[k]], 0)
         size = hi - lo
-        assert 0.05 <= np.max(size) <= 0.125, (name, size)
+        assert 0.05 <= np.max(size) <= 0.27, (name, size)  # the scans' real sizes: 6 cm (peach) to 26 cm (plate)
         # what tells them apart: main colour and silhouette (height / width)
         signature.append(np.concatenate([m.geom_rgba[main, :3], [size[2] / max(size[0], size[1])]]))
     signature = np.array(signature)
@@ -314,7 +377,7 @@ def test_config_object_supplies_settings():
     )
 
 
-@pytest.mark.parametrize("victim", ["cdpr.xml", "objects/mug.xml", "objects/meshes/pear_body.obj"])
+@pytest.mark.parametrize("victim", ["cdpr.xml", "objects/mug.xml", "objects/meshes/pear.obj"])
 def test_missing_asset_file_names_it(tmp_path, victim):
     assets = tmp_path / "assets"
     shutil.copytree(robot.ASSETS_DIR, assets)
