@@ -169,8 +169,12 @@ def test_workspace_wrist_camera_sees_objects_a_paper_wrist_camera_misses():
 
 def test_the_table_is_not_burnt_out_in_either_camera(warp_env):
     """Exposure: at nominal and randomised light intensity the wrist camera, which looks straight down at
-    the table, keeps most of it below white (before the fix: a saturated table in most wrist frames)."""
+    the table, keeps most of it below white (before the fix: a saturated table in most wrist frames). The scenes'
+    objects are parked first: YCB's plate is white and 26 cm across, and fills much of a wrist view above it."""
     state = warp_env.reset(warp_env.keys(21))
+    scene = state.pipeline_state.scene
+    park = jnp.broadcast_to(jnp.asarray(warp_env.env.layout.park_pos, jnp.float32), scene.object_pos.shape)
+    state = warp_env.reset_to(scene.replace(object_pos=park), state.pipeline_state.instruction)
     for cam in ("overview", "wrist"):
         images = np.asarray(state.obs[f"pixels/{cam}"])
         saturated = (images.max(-1) >= 250).mean(axis=(1, 2))
