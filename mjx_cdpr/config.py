@@ -133,6 +133,10 @@ class EnvConfig:
     chunk: int = 8
     ctrl_dt: float = 0.05
     episode_decisions: int = 4
+    # False (the paper's): the first sub-action within the success radius ends the episode and earns the success
+    # bonus once. True (ours): the episode runs to its limit and every sub-action within the radius earns the bonus,
+    # so staying at the target pays and leaving it costs (training then sees the states after first passage).
+    hold: bool = False
     instructions: str = "directions"
     # Training scenes' instruction: < 0 uniform over the directions and the present objects' "move to" (the
     # paper's); in [0, 1] the probability of a "move to <object>" (instructions="all"). Evaluation is unaffected.

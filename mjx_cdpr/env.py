@@ -11,9 +11,11 @@ API:
     EnvState   the pipeline state (physics data, controller/target state, scene, task).
 
 One step = one decision = config.chunk sub-actions, each held config.ctrl_dt with the PID run
-every physics substep. Success ends the episode (done = 1); the episode limit, auto-reset and
-batching are mjx_cdpr.batched.BatchedEnv's. Rendering (config.render) needs impl="warp" (see
-rendering.py) and renders a batch of exactly `num_worlds` worlds (call observe under vmap).
+every physics substep. Success ends the episode (done = 1), unless config.hold (then only the episode limit
+does); the episode limit, auto-reset and batching are mjx_cdpr.batched.BatchedEnv's.
+metrics["subaction_distance"] (chunk,): the distance to the target after each sub-action of the decision.
+Rendering (config.render) needs impl="warp" (see rendering.py) and renders a batch of exactly `num_worlds`
+worlds (call observe under vmap).
 `stream` is the scene seed stream folded into the key (EnvConfig.stream_of(split); default train).
 """
 
@@ -141,7 +143,12 @@ class CDPREnv(Env):
         ps = state.pipeline_state.replace(instruction=instruction)
         ps = ps.replace(distance=self._measure(ps)[0])
         obs = dict(state.obs, **self._state_obs(ps))
-        metrics = dict(state.metrics, distance=ps.distance, closest_distance=ps.distance)
+        metrics = dict(
+            state.metrics,
+            distance=ps.distance,
+            closest_distance=ps.distance,
+            subaction_distance=jnp.full(self.config.chunk, ps.distance),
+        )
         info = dict(state.info, privileged=self._privileged(ps))
         return state.replace(pipeline_state=ps, obs=obs, metrics=metrics, info=info)
 
@@ -170,14 +177,14 @@ class CDPREnv(Env):
             )
             ps = ps.replace(data=data, controller=ctrl, target=target)
             distance, ok, tight = self._measure(ps)
-            live = 1.0 - succeeded  # no reward after success: the episode is over
+            live = 1.0 if self.config.hold else 1.0 - succeeded  # no reward after success: the episode is over
             terms = rewards.reward_terms(ps.distance, distance, ok, sub, self.config.reward)
             terms = {name: value * live for name, value in terms.items()}
             ps = ps.replace(distance=distance)
-            return (ps, jnp.maximum(succeeded, ok), jnp.minimum(closest, distance)), (terms, tight)
+            return (ps, jnp.maximum(succeeded, ok), jnp.minimum(closest, distance)), (terms, tight, distance)
 
         start = (state.pipeline_state, jnp.zeros(()), state.pipeline_state.distance)
-        (ps, succeeded, closest), (terms, tight) = jax.lax.scan(sub_action, start, clean)
+        (ps, succeeded, closest), (terms, tight, distances) = jax.lax.scan(sub_action, start, clean)
         terms = {name: jnp.sum(value) for name, value in terms.items()}
         reward = rewards.total_reward(terms)
         metrics = dict(  # entries a wrapper added to the incoming metrics (e.g. brax's EvalWrapper) are kept
@@ -188,10 +195,12 @@ class CDPREnv(Env):
             closest_distance=closest,
             nan_actions=nan_count.astype(jnp.float32),
             success_tight=jnp.max(tight),
+            subaction_distance=distances,
         )
         obs = dict(state.obs, **self._state_obs(ps))
         info = dict(state.info, success=succeeded, privileged=self._privileged(ps))
-        return state.replace(pipeline_state=ps, obs=obs, reward=reward, done=succeeded, metrics=metrics, info=info)
+        done = jnp.zeros_like(succeeded) if self.config.hold else succeeded  # hold: the episode limit ends it
+        return state.replace(pipeline_state=ps, obs=obs, reward=reward, done=done, metrics=metrics, info=info)
 
     def observe(self, state: State) -> State:
         """state with both camera images rendered from its physics (call under vmap over num_worlds)."""
@@ -274,7 +283,12 @@ class CDPREnv(Env):
         zero = jnp.zeros(())
         metrics = {name: zero for name in rewards.TERM_NAMES}
         metrics.update(
-            success=zero, distance=ps.distance, closest_distance=ps.distance, nan_actions=zero, success_tight=zero
+            success=zero,
+            distance=ps.distance,
+            closest_distance=ps.distance,
+            nan_actions=zero,
+            success_tight=zero,
+            subaction_distance=jnp.full(self.config.chunk, ps.distance),
         )
         info = {"success": zero, "privileged": self._privileged(ps)}
         state = State(pipeline_state=ps, obs=obs, reward=zero, done=zero, metrics=metrics, info=info)

@@ -213,3 +213,35 @@ def test_warp_linesearch_notice_off_overflow_warnings_on(warp_env):
     assert OverflowType.LS_ITERATIONS not in flags
     for kept in (OverflowType.NEFC, OverflowType.NARROWPHASE, OverflowType.BROADPHASE):
         assert kept in flags
+
+
+def _object_oracle_episode(compiled, seed):
+    """Three decisions of the privileged oracle (straight at the target) on move-to-<object> scenes."""
+    from train.eval.validator import oracle_actions
+
+    state = compiled.reset_with(compiled.keys(seed), 4 + np.array([0, 2, 5, 7]))
+    steps = []
+    for _ in range(3):
+        state = compiled.step(state, oracle_actions(state, compiled.env.config.chunk))
+        steps.append(state)
+    return steps
+
+
+def test_hold_runs_past_first_passage_and_pays_every_subaction_inside(warp_env):
+    """env.hold (ours): a training episode that reaches the object must go on to its limit, and each sub-action
+    within the radius earns the success bonus; the paper's (warp_env) ends it there, paying the bonus once. Without
+    hold's two changes nothing in training pays for stopping at the object."""
+    from conftest import CompiledEnv
+
+    radius = warp_env.env.config.object_success_radius
+    hold = CompiledEnv(warp_env.env.config.replace(render=False, hold=True), N)
+    for step_no, state in enumerate(_object_oracle_episode(hold, seed=5)):
+        inside = np.asarray(state.metrics["subaction_distance"]) <= radius
+        np.testing.assert_allclose(np.asarray(state.metrics["reward/success"]), inside.sum(axis=1), rtol=1e-6)
+        expected_done = step_no == 2  # the limit, not success, ends a held episode
+        assert np.all((np.asarray(state.done) > 0) == expected_done)
+    assert np.sum(inside.sum(axis=1) > 1) >= 2, "the oracle must hold the tool inside the radius in most worlds"
+    for state in _object_oracle_episode(warp_env, seed=5):
+        assert np.all(np.asarray(state.metrics["reward/success"]) <= 1.0 + 1e-6)
+        success = np.asarray(state.info["success"]) > 0
+        assert np.all(np.asarray(state.done)[success] > 0)  # the paper's: first passage ends the episode
