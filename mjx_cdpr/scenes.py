@@ -133,15 +133,14 @@ def _placement_ok(xy, ee_xy, radius, active, config: EnvConfig) -> jax.Array:
     return per_object & _pairwise_ok(xy, radius, active, config.min_object_gap)
 
 
-def _draw_candidate(key, config: EnvConfig, required_object):
-    k_perm, k_count, k_xy, k_ee = jax.random.split(key, 4)
+def _draw_candidate(key, config: EnvConfig, required_object, count):
+    k_perm, k_xy, k_ee = jax.random.split(key, 3)
     order = jax.random.permutation(k_perm, NUM_OBJECTS)
     # Move the required category (if any) to slot 0 so it is always in the scene.
     slot_of_required = jnp.argmax(order == required_object)
     swapped = order.at[slot_of_required].set(order[0]).at[0].set(required_object)
     order = jnp.where(required_object >= 0, swapped, order)
     ids = order[: config.max_objects]
-    count = jax.random.randint(k_count, (), config.min_objects, config.max_objects + 1)
     active = jnp.arange(config.max_objects) < count
     xy = jax.random.uniform(
         k_xy, (config.max_objects, 2), minval=-config.object_xy_bound, maxval=config.object_xy_bound
@@ -204,9 +203,12 @@ def _sample_visuals(key, config: EnvConfig, layout: SceneLayout) -> Visuals:
 def sample_scene(key, config: EnvConfig, layout: SceneLayout, required_object=-1) -> Scene:
     """required_object: category id that must be in the scene (traced int), -1 for none."""
     required_object = jnp.asarray(required_object, jnp.int32)
-    k_candidates, k_visuals = jax.random.split(key)
+    k_candidates, k_visuals, k_count = jax.random.split(key, 3)
     radius_all = jnp.asarray(layout.footprint_radius, jnp.float32)
-    ids, active, xy, ee_xy = jax.vmap(lambda k: _draw_candidate(k, config, required_object))(
+    # The object count is the scene's, drawn once: were each candidate to draw its own, the first placeable one
+    # would favour the fewer objects that fit more easily.
+    count = jax.random.randint(k_count, (), config.min_objects, config.max_objects + 1)
+    ids, active, xy, ee_xy = jax.vmap(lambda k: _draw_candidate(k, config, required_object, count))(
         jax.random.split(k_candidates, config.scene_candidates)
     )
     valid = jax.vmap(lambda i, a, p, e: _placement_ok(p, e, radius_all[i], a, config))(ids, active, xy, ee_xy)

@@ -61,6 +61,13 @@ def test_bounds_gaps_distance_distinct(sampled):
     assert len(set(sampled.object_ids[:, 0].tolist())) == 8  # every category gets used
 
 
+def test_two_and_three_objects_equally_often(sampled):
+    """The count is drawn once per scene: when each placement candidate drew its own, the first placeable one was
+    a two-object candidate more often (247 of 400 test object scenes had 2 objects)."""
+    three = float(np.mean((sampled.object_ids >= 0).sum(1) == 3))
+    assert 0.42 <= three <= 0.58, three  # N = 256: +-2 standard errors of 0.5 is +-0.0625
+
+
 def test_required_object_always_present():
     keys = jax.random.split(jax.random.key(1), 64)
     sample = jax.jit(jax.vmap(lambda k, obj: scenes.sample_scene(k, CFG, LAYOUT, obj), in_axes=(0, None)))
