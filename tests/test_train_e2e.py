@@ -213,6 +213,20 @@ def test_validator_counts_oracle_and_random(ppo_run, tmp_path):
     assert oracle["baselines"]["random"]["per_instruction"] == rand["per_instruction"]
     assert "Against baselines on the same scenes" in (tmp_path / "oracle" / "test.md").read_text()
     assert (tmp_path / "oracle" / "learning_curve.png").stat().st_size > 1000
+    # per-episode outcomes beside each table, the same counts, paired by scene across policies
+    from train.eval.paired import compare, read_episodes
+
+    episodes = {name: read_episodes(tmp_path / name / "test_episodes.csv") for name in ("oracle", "random")}
+    for name, report in (("oracle", oracle), ("random", rand)):
+        rows = episodes[name]
+        for instruction, row in report["per_instruction"].items():
+            mine = rows["instruction"] == instruction
+            assert int(rows["first_passage"][mine].sum()) == row["successes"], (name, instruction)
+            assert int(rows["at_end"][mine].sum()) == row["final"]["successes"], (name, instruction)
+    paired = compare(episodes["oracle"], episodes["random"], "first_passage")
+    assert paired["episodes"] == 8 and paired["only_a"] - paired["only_b"] == round(
+        (oracle["move_to_object"]["rate"] - rand["move_to_object"]["rate"]) * 8 / 100
+    )
 
 
 def test_validator_cli_writes_its_outputs(ppo_run, tmp_path):

@@ -6,6 +6,7 @@ the paper's Figure 1, the paper's Table 1 from two runs' test reports.
     evaluate_run(cfg, learned, out_dir, *, policy_kind="learned", ...) -> report
     write_videos(out_dir, env_cfg, instructions, agent, params, count, seed, split="test") -> [mp4 paths]
     write_table1(ppo_run, grpo_run, out_dir) -> Table 1
+    write_run_figure1(run_dir, png_path) -> Figure 1's panels, of a run's selected checkpoint
     one_world_policy(agent, params, use_pixels=True)      the learned policy as mjx_cdpr.video calls it
 
 A report is <out_dir>/<split>.md and <split>.json (per instruction: first-passage success with its 95% Wilson
@@ -26,6 +27,7 @@ import jax.numpy as jnp
 
 from mjx_cdpr import tasks
 from train.eval import report as report_lib
+from train.eval.paired import write_episodes
 from train.eval.validator import (
     BASELINES,
     SCRIPTED,
@@ -60,7 +62,8 @@ def write_evaluation(
     baselines=False the stay-put and random policies on the same scenes and, when there are move-to-<object>
     episodes (per_object > 0), the swapped-instruction control (validator.swap_control_report: the policy told
     another object present in the same scenes), the learning curve of `records` (a run's metrics, when given) and
-    `extra` (figure, videos) -> <out_dir>/<split>.json and .md; returns the report. `scripted`: `validator` runs
+    `extra` (figure, videos) -> <out_dir>/<split>.json and .md, the policy's per-episode outcomes ->
+    <out_dir>/<split>_episodes.csv (train.eval.paired); returns the report. `scripted`: `validator` runs
     scripted_policy, so the baselines reuse its compiled runner. A base env without relabel (a test stand-in)
     gets no control."""
     out_dir = pathlib.Path(out_dir)
@@ -82,6 +85,7 @@ def write_evaluation(
     has_objects = per_object > 0 and any(name not in tasks.DIRECTIONS for name in validator.instructions)
     if baselines and has_objects and hasattr(validator.env.base, "relabel"):
         swap = swap_control_report(validator, params, split, progress=progress, **protocol)
+    write_episodes(out_dir / f"{split}_episodes.csv", episodes, validator.instructions)
     report = report_lib.run_report(evaluation_summary(episodes, validator.instructions), meta, base, swap)
     if records is not None:
         png = out_dir / "learning_curve.png"
@@ -189,6 +193,20 @@ def evaluate_run(
         records=records,
         extra=extra,
     )
+
+
+def write_run_figure1(run_dir, png_path, checkpoint: str = "best") -> list[dict]:
+    """The paper's Figure 1 of a run's selected checkpoint (its config's test scenes and eval seed)."""
+    from train.eval.figure import object_figure
+    from train.run.checkpoint import load_selected
+    from train.run.rundir import run_config
+    from train.run.trainer import restore_policy
+
+    cfg = run_config(pathlib.Path(run_dir))
+    flat, _ = load_selected(pathlib.Path(run_dir), checkpoint)
+    agent, params, _ = restore_policy(cfg, flat)
+    env_cfg = cfg.env.replace(instructions="all")
+    return object_figure(png_path, env_cfg, one_world_policy(agent, params, env_cfg.render), cfg.eval.seed)
 
 
 def write_table1(ppo_run, grpo_run, out_dir) -> dict:

@@ -219,9 +219,9 @@ def run_markdown(report: dict) -> str:
         + ("" if paper else " Not the paper's setting, so the paper's numbers are not shown beside these."),
         *([f"Trained with (training only): {report['trained_with']}."] if report.get("trained_with") else []),
         "",
-        "| Instruction | success (%) | n | tight 0.02 m (%) | at end (%) | closest (m, median) | final (m, median) "
-        + header,
-        "|---|---|---|---|---|---|---|---|" + "---|" * len(base_names) + ("---|---|" if paper else ""),
+        "| Instruction | first passage (%) | n | at the end, 5 cm (%) | at the end, 0.02 m (%) | 0.02 m, first passage "
+        "(%) | closest (m, median) | final (m, median) " + header,
+        "|---|---|---|---|---|---|---|---|---|" + "---|" * len(base_names) + ("---|---|" if paper else ""),
     ]
 
     def base_cells(name):
@@ -241,21 +241,22 @@ def run_markdown(report: dict) -> str:
     for name, row in report["per_instruction"].items():
         ppo, grpo = PAPER["ppo"].get(name, ""), PAPER["ppo->grpo"].get(name, "")
         lines.append(
-            f"| {name.capitalize()} | {_ci(row)} | {row['successes']}/{row['episodes']} | {row['tight']['rate']:.1f} "
-            f"| {row['final']['rate']:.1f} | {row['closest_median_m']:.3f} | {row['final_distance_median_m']:.3f} "
+            f"| {name.capitalize()} | {_ci(row)} | {row['successes']}/{row['episodes']} | {row['final']['rate']:.1f} "
+            f"| {row['final_tight']['rate']:.1f} | {row['tight']['rate']:.1f} | {row['closest_median_m']:.3f} "
+            f"| {row['final_distance_median_m']:.3f} "
             f"| {row['pushed_over_2cm']} |" + base_cells(name) + paper_cells(ppo, grpo)
         )
     if report.get("direction_mean") is not None:
         lines.append(
-            f"| **Four-direction mean** | {report['direction_mean']:.2f} | | | | | | |"
+            f"| **Four-direction mean** | {report['direction_mean']:.2f} | | | | | | | |"
             + base_pooled("direction_mean")
             + paper_cells(PAPER_MEANS["ppo"], PAPER_MEANS["ppo->grpo"])
         )
     if "move_to_object" in report:
         m = report["move_to_object"]
         lines.append(
-            f"| **Move to <object>** | {_ci(m)} | {m['successes']}/{m['episodes']} | {m['tight']['rate']:.1f} "
-            f"| {m['final']['rate']:.1f} | | | |"
+            f"| **Move to <object>** | {_ci(m)} | {m['successes']}/{m['episodes']} | {_ci(m['final'])} "
+            f"| {m['final_tight']['rate']:.1f} | {m['tight']['rate']:.1f} | | | |"
             + base_pooled("objects")
             + paper_cells("", PAPER["ppo->grpo"][OBJECT_ROW])
         )

@@ -398,9 +398,15 @@ def summarize(table: dict) -> dict:
         s, n = sum(v["successes"] for v in objects), sum(v["episodes"] for v in objects)
         lo, hi = wilson_interval(s, n)
         summary["move_to_object"] = {"successes": s, "episodes": n, "rate": 100.0 * s / n, "ci95": [100 * lo, 100 * hi]}
-        for key in ("tight", "final", "nearest_is_target"):
+        for key in ("tight", "final", "final_tight", "nearest_is_target"):
             ks = sum(v[key]["successes"] for v in objects)
-            summary["move_to_object"][key] = {"successes": ks, "episodes": n, "rate": 100.0 * ks / n}
+            lo, hi = wilson_interval(ks, n)
+            summary["move_to_object"][key] = {
+                "successes": ks,
+                "episodes": n,
+                "rate": 100.0 * ks / n,
+                "ci95": [100 * lo, 100 * hi],
+            }
     return summary
 
 
