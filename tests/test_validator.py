@@ -312,3 +312,18 @@ def test_sampled_actions_differ_from_the_mean_and_repeat_with_the_key():
     sampled = learned_policy(agent, sample=True)(None, state, key)
     np.testing.assert_array_equal(sampled, learned_policy(agent, sample=True)(None, state, key))
     assert float(jnp.abs(sampled - learned_policy(agent)(None, state, key)).max()) > 0.1
+
+
+def test_baselines_on_unrendered_scenes_equal_the_rendered_ones(state_env):
+    """baseline_reports runs the scripted policies without the cameras (they read no image): catches a renderer
+    that changes the physics state it is handed, which would make those baselines differ from the rendered scenes'."""
+    from train.eval.validator import SCRIPTED, scripted_policy
+
+    cfg = state_env.replace(episode_decisions=2)
+    outcomes = []
+    for render in (True, False):
+        validator = Validator(cfg.replace(render=render, camera_size=16), scripted_policy(cfg.chunk), N)
+        random = jnp.float32(SCRIPTED["random"])
+        outcomes.append(validator.run(random, "test", directions=1, per_object=1, seed=5).fields)
+    for name, rendered in outcomes[0].items():
+        np.testing.assert_array_equal(rendered, outcomes[1][name], err_msg=name)

@@ -452,8 +452,10 @@ def baseline_reports(
 ) -> dict:
     """The stay-put and the random policy on the protocol's scenes of `split` (the same scenes as a learned
     policy's run with the same seed), each summarised by evaluation_summary. `scripted`: a Validator of
-    scripted_policy to reuse (its compiled runner), else one is built."""
-    validator = scripted or Validator(env_cfg, scripted_policy(env_cfg.chunk), batch_size, base_env_factory)
+    scripted_policy to reuse (its compiled runner), else one is built on unrendered scenes: a scripted policy reads
+    no image, and the physics (so every outcome) is the same with and without the cameras."""
+    unrendered = env_cfg.replace(render=False)
+    validator = scripted or Validator(unrendered, scripted_policy(env_cfg.chunk), batch_size, base_env_factory)
     out = {}
     for name in BASELINES:
         episodes = validator.run(
