@@ -14,14 +14,18 @@
 #   aux_to_action             the action head reads its prediction (computed from the cameras and the
 #                             instruction; stop-gradient): one "move along the predicted offset" for every
 #                             instruction
+#   env.hold                  a training episode runs past first passage to its limit and every sub-action
+#                             within the success radius earns the success bonus: stopping at the target pays
+#                             (the paper's configs gpu and gpu_grpo keep its reward and termination)
 base: cpu_pixels
-num_updates: 111             # the length of the recipe (about 40 min on the 2-core CPU; the wall time is logged)
+num_updates: 111             # the length of the recipe (the wall time is logged)
 max_minutes: 0
 out_dir: runs/cpu_pixels_objects
 env:
   instructions: all
   views: workspace
   object_share: 0.6
+  hold: true
 policy:
   overrides:
     proprio_dim: 0
