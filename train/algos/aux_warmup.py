@@ -126,12 +126,13 @@ def warm_up(
                 row["held_out_direction_error_m"] = held["aux_direction_error_m"]
                 directions = f", directions {held['aux_direction_error_m']:.3f} m"
             row["seconds"] = round(time.perf_counter() - start, 1)
+            left = f", about {row['seconds'] / i * (steps - i):.0f} s left" if 0 < i < steps else ""
             curve.append(row)
             recent = []
             trained = "" if row["error_m"] is None else f"training batches {row['error_m']:.3f} m, "
             log(
                 f"[aux warm-up] step {i}/{steps}: {trained}held-out scenes {row['held_out_error_m']:.3f} m"
-                f"{directions} ({row['seconds']:.0f} s)"
+                f"{directions} ({row['seconds']:.0f} s{left})"
             )
         if i < steps:
             data = _draw(rng, scenes, batch, targets)

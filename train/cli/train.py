@@ -1,7 +1,9 @@
 """mjx-cdpr-train: PPO / GRPO training from YAML configs with dotted overrides.
 
-    mjx-cdpr-train                           # CPU: configs/cpu.yaml (tiny policy, PPO on directions)
-                                             # GPU: configs/gpu.yaml PPO, then gpu_grpo.yaml from it
+    mjx-cdpr-train                           # the paper's two stages, PPO then GRPO from its selected checkpoint,
+                                             # then Table 1 and Figure 1 of the pair (in the second's eval/):
+                                             # CPU: cpu_pixels_objects, then cpu_pixels_objects_grpo
+                                             # GPU: gpu, then gpu_grpo
     mjx-cdpr-train cpu ppo.lr=1e-4 num_worlds=64
     mjx-cdpr-train gpu_grpo --init-from runs/gpu_ppo
     mjx-cdpr-train cpu --no-resume           # start over: the old run is moved to <out_dir>.old-<time>
@@ -77,6 +79,7 @@ def run(args) -> int:
     enable_compile_cache()
     plan = names or default_plan()
     init_from = args.init_from
+    stages = []
     for name in plan:
         extra = list(overrides)
         if args.stage:
@@ -107,8 +110,22 @@ def run(args) -> int:
             f"(metrics.jsonl, tensorboard/, checkpoints/, eval/)",
             flush=True,
         )
+        stages.append(cfg)
         init_from = cfg.out_dir
+    if not args.no_eval and [c.stage for c in stages] == ["ppo", "grpo"]:
+        _write_pair(*stages)
     return 0
+
+
+def _write_pair(ppo_cfg, grpo_cfg) -> None:
+    """The paper's Table 1 of the two stages and Figure 1 of the second -> <second stage>/eval/."""
+    from train.eval.evaluate import write_run_figure1, write_table1
+
+    out = pathlib.Path(grpo_cfg.out_dir) / "eval"
+    write_table1(ppo_cfg.out_dir, grpo_cfg.out_dir, out)
+    print((out / "table1.md").read_text())
+    write_run_figure1(grpo_cfg.out_dir, out / "figure1.png")
+    print(f"[mjx-cdpr-train] Table 1 and Figure 1: {out / 'table1.md'}, {out / 'figure1.png'}", flush=True)
 
 
 def main(argv=None):

@@ -41,7 +41,8 @@ def check_backend(allow_cpu: bool) -> str:
 
 
 def default_plan():
-    """The configs a bare `mjx-cdpr-train` runs: the GPU recipe, or on a CPU the recipe that learns all twelve
-    instructions from the paper's observation (two cameras and the instruction) in 40 minutes."""
+    """The configs a bare `mjx-cdpr-train` runs, the paper's two stages (PPO, then GRPO from its selected
+    checkpoint): the GPU recipe, or on a CPU the recipe that learns all twelve instructions from two 32 px cameras
+    and the instruction."""
     on_gpu = any(d.platform == "gpu" for d in jax.devices())
-    return ["gpu", "gpu_grpo"] if on_gpu else ["cpu_pixels_objects"]
+    return ["gpu", "gpu_grpo"] if on_gpu else ["cpu_pixels_objects", "cpu_pixels_objects_grpo"]

@@ -189,6 +189,7 @@ def fit(
     if cfg.stage_section.aux_warmup_steps and restored is None:  # a fresh run, or one that starts from --init-from
         curve = trainer.aux_warm_up(log=(lambda line: None) if quiet else (lambda line: print(line, flush=True)))
         (run_dir / "aux_warmup.json").write_text(json.dumps({"curve": curve}, indent=1) + "\n")
+    began_updates = time.perf_counter()
     try:
         for update in range(start, cfg.num_updates):
             began = time.perf_counter()
@@ -232,7 +233,8 @@ def fit(
                 )
                 progress.update(1)
             elif not quiet:  # a log file instead of a terminal: one line per update
-                print(_update_line(cfg, run_dir, record, elapsed), flush=True)
+                pace = (time.perf_counter() - began_updates) / (update + 1 - start)
+                print(_update_line(cfg, run_dir, record, elapsed, pace * (cfg.num_updates - update - 1)), flush=True)
             if on_update is not None:
                 on_update(update)
             if out_of_time:
@@ -320,7 +322,7 @@ def _restore_or_init(cfg, trainer, run_dir, init_from, resume: bool):
         return update + 1, restored
     if init_from is not None:
         init_meta = init_from_checkpoint(trainer, init_from)
-        trainer.init_from = f"{pathlib.Path(init_from).absolute()} update {init_meta.get('update')}"
+        trainer.init_from = f"{pathlib.Path(init_from)} update {init_meta.get('update')}"  # as given: tables travel
     return 0, None
 
 
@@ -351,8 +353,9 @@ def sampled(metrics: dict) -> dict:
     return {k: v for k, v in metrics.items() if k not in empty and k not in AUX_SAMPLES.values()}
 
 
-def _update_line(cfg, run_dir, record: dict, elapsed: float) -> str:
-    """One update's line in a log file (no terminal: no progress bar)."""
+def _update_line(cfg, run_dir, record: dict, elapsed: float, left_s: float) -> str:
+    """One update's line in a log file (no terminal: no progress bar); `left_s`: the stage's time left, at the pace
+    of its updates so far (validation and saves included)."""
     val = f" val_success {record['val_success']:.3f}" if "val_success" in record else ""
     families = "".join(
         f" {family} {record[family + '/success']:.2f}/{record[family + '/net_progress']:+.3f} m"
@@ -363,7 +366,7 @@ def _update_line(cfg, run_dir, record: dict, elapsed: float) -> str:
     return (
         f"[{cfg.stage} {run_dir.name}] update {record['update'] + 1}/{cfg.num_updates}: success "
         f"{record['success']:.3f} return {record['episode_return']:.3f}{families}{aux} "
-        f"sps {record['sps']:.0f} ({elapsed:.2f} s){val}"
+        f"sps {record['sps']:.0f} ({elapsed:.2f} s){val}, {left_s / 60:.1f} min left"
     )
 
 
