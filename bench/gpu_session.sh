@@ -15,7 +15,7 @@
 # loader debs (device README).
 # Runs live in /tmp/runs on the machine, so a stopped recipe resumes there in the next call.
 set -uo pipefail
-step=${1:?stage|bench|recipe|all|run|from|table}
+step=${1:?stage|bench|recipe|all|run|from|seeds|table}
 limit=${2:-560}
 shift $(( $# < 2 ? $# : 2 ))
 out=${OUT:-/tmp/out}
@@ -108,6 +108,10 @@ r = Results(Path('$out'), 'gpu', 'matmul'); bench_matmul(r, default_sizes(True))
       [ "$limit" -le 30 ] && break
     done
     [ -f /tmp/warp-cache-saved ] || { tar cJf "$out/warp-cache.tar.xz" -C /root/.cache warp 2>/dev/null && touch /tmp/warp-cache-saved; }
+    ;;
+  seeds)  # the CPU recipe's stages and its PPO-continued control at several seeds: bench/gpu_seeds.sh
+    setup
+    bash bench/gpu_seeds.sh "$limit" "$@"
     ;;
   table)
     setup
