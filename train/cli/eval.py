@@ -12,9 +12,10 @@ with its 95% Wilson interval, success at 0.02 m, success at the end of the episo
 final distance, pushing of other objects, and the object the tool ended nearest; beside them the
 stay-put and random policies on the same scenes), the learning curve,
 videos/<instruction>_<k>.mp4 (overview | wrist), and with --figure the paper's Figure 1 (figure1.png).
-`--table` reads each run's eval/test.json (the test table its training run wrote) and writes
-table1.md / table1.json. Checkpoints are chosen on validation scenes; the test split is for the final
-tables only.
+A scripted --policy writes into <run>/eval/<policy>/ (the run's own eval/ keeps the learned policy's table);
+--out must be a new or empty folder, or one mjx-cdpr-eval wrote. `--table` reads each run's eval/test.json (the
+test table its training run wrote) and writes table1.md / table1.json. Checkpoints are chosen on validation
+scenes; the test split is for the final tables only.
 """
 
 from __future__ import annotations
@@ -65,12 +66,52 @@ def parse_args(argv):
     return p.parse_intermixed_args(argv)
 
 
-def _output_folder(out: pathlib.Path) -> pathlib.Path:
+# Marks a folder mjx-cdpr-eval writes into: a later evaluation may replace what is in it, nothing else may.
+EVAL_MARKER = ".mjx-cdpr-eval"
+
+
+def default_out(run_dir: pathlib.Path, policy: str) -> pathlib.Path:
+    """<run>/eval for the learned policy (its test table, as training writes it); <run>/eval/<policy> for a
+    scripted one, so that it never replaces the learned policy's table."""
+    return run_dir / "eval" if policy == "learned" else run_dir / "eval" / policy
+
+
+def _output_folder(out: pathlib.Path, ours=()) -> pathlib.Path:
+    """`out` if this evaluation may write into it: a folder it can write, new, empty, marked EVAL_MARKER or one of
+    `ours` (a run's eval/ folder, which its training wrote); a non-empty folder of the user's is left untouched."""
     from train.run.rundir import cannot_write
 
     why = cannot_write(out)
     if why:
         raise ValueError(f"--out {out} {why}")
+    mine = (out / EVAL_MARKER).exists() or out.resolve() in {pathlib.Path(p).resolve() for p in ours}
+    if out.is_dir() and any(out.iterdir()) and not mine:
+        raise ValueError(
+            f"--out {out} is a non-empty folder that mjx-cdpr-eval did not write (it is left untouched): "
+            "give a new or empty folder"
+        )
+    return out
+
+
+def _keep_other_policys_table(out: pathlib.Path, split: str, policy: str) -> None:
+    """Refuses to replace <out>/<split>.json of another policy (e.g. the learned one's test table by a scripted
+    policy's), naming both."""
+    import json
+
+    try:
+        held = json.loads((out / f"{split}.json").read_text()).get("policy")
+    except (OSError, ValueError, AttributeError):
+        return
+    if held is not None and held != policy:
+        raise ValueError(
+            f"--out {out} holds the {held} policy's {split} table ({out / f'{split}.json'}), which a {policy} "
+            "policy's would replace (it is left untouched): give another --out"
+        )
+
+
+def _claim(out: pathlib.Path) -> pathlib.Path:
+    out.mkdir(parents=True, exist_ok=True)
+    (out / EVAL_MARKER).touch()
     return out
 
 
@@ -95,7 +136,7 @@ def run(args) -> int:
     from train.eval.evaluate import evaluate_run, write_table1, write_videos
     from train.run.checkpoint import checkpoint_label, load_selected
     from train.run.metrics import read_metrics
-    from train.run.rundir import newest_run, run_config
+    from train.run.rundir import cannot_write, newest_run, run_config
     from train.run.trainer import restore_policy
 
     out = path_option("--out", args.out)
@@ -103,7 +144,10 @@ def run(args) -> int:
         if len(args.table) > 2:
             raise ValueError(f"--table takes PPO_RUN [PPO_GRPO_RUN], got {len(args.table)} runs")
         runs = [path_option("--table", run) for run in args.table]
-        out = _output_folder(out or pathlib.Path("."))
+        out = out or pathlib.Path(".")
+        why = cannot_write(out)
+        if why:
+            raise ValueError(f"--out {out} {why}")
         write_table1(runs[0], runs[1] if len(runs) > 1 else None, out)
         print((out / "table1.md").read_text())
         print(f"eval outputs: {out / 'table1.md'}, {out / 'table1.json'}")
@@ -115,7 +159,9 @@ def run(args) -> int:
     cfg = run_config(run_dir, args.overrides)
     if args.policy == "learned":
         _check_weight_settings(run_config(run_dir), cfg)
-    out = _output_folder(out or run_dir / "eval")
+    out = _output_folder(out or default_out(run_dir, args.policy), ours=[run_dir / "eval"])
+    if not args.video:
+        _keep_other_policys_table(out, args.split, args.policy)
     # a line that is not a record fails here, not after the evaluation
     records = read_metrics(run_dir) if (run_dir / "metrics.jsonl").exists() else []
     learned, label = None, None
@@ -130,13 +176,13 @@ def run(args) -> int:
             raise ValueError("--video shows the learned policy (drop --policy)")
         agent, params, _ = learned
         env_cfg = cfg.env.replace(instructions="all")
-        written = write_videos(out / "videos", env_cfg, args.video, agent, params, args.scenes, cfg.eval.seed)
+        written = write_videos(_claim(out) / "videos", env_cfg, args.video, agent, params, args.scenes, cfg.eval.seed)
         print("\n".join(f"video: {p}" for p in written))
         return 0
     report = evaluate_run(
         cfg,
         learned,
-        out,
+        _claim(out),
         policy_kind=args.policy,
         split=args.split,
         directions=args.directions,

@@ -1,0 +1,89 @@
+"""Issue 39 ("nothing lost, step four"): eval and bench outputs, one writer per run folder, the settings a resume
+changes, seeds and YAML read wrongly. A bad input gives one line naming the key, flag or file, a non-zero exit and
+nothing changed in the user's folders."""
+
+import json
+import pathlib
+
+import pytest
+from conftest import assert_refused, folder_tree
+
+from train.run.config import load_config
+
+# Fast to refuse: the pure-JAX physics and eight worlds.
+SMALL = ["env.impl=jax", "num_worlds=8", "decisions_per_update=4", "ppo.minibatches=2"]
+
+
+def _run_folder(folder: pathlib.Path) -> pathlib.Path:
+    """A mjx-cdpr-train run folder (marker, config.json, checkpoints/) with the learned policy's test table."""
+    from train.run.rundir import MARKER
+
+    (folder / "checkpoints").mkdir(parents=True)
+    (folder / MARKER).touch()
+    (folder / "config.json").write_text(json.dumps(load_config("cpu", [*SMALL, f"out_dir={folder}"]).to_dict()))
+    (folder / "eval").mkdir()
+    (folder / "eval" / "test.json").write_text(json.dumps({"policy": "learned", "label": "PPO tiny (learned)"}))
+    (folder / "eval" / "test.md").write_text("the learned policy's table\n")
+    return folder
+
+
+@pytest.fixture
+def fake_evaluation(monkeypatch):
+    """evaluate_run replaced by one that writes a report of the asked policy into its folder (no env, no model)."""
+    import train.eval.evaluate
+    from train.eval import report as report_lib
+
+    written = []
+
+    def evaluate_run(cfg, learned, out_dir, *, policy_kind="learned", split="test", **kwargs):
+        report = {"policy": policy_kind, "direction_mean": 0.0, "per_instruction": {}, "baselines": None}
+        (pathlib.Path(out_dir) / f"{split}.json").write_text(json.dumps(report))
+        (pathlib.Path(out_dir) / f"{split}.md").write_text(f"{policy_kind}\n")
+        written.append(pathlib.Path(out_dir))
+        return report
+
+    monkeypatch.setattr(train.eval.evaluate, "evaluate_run", evaluate_run)
+    monkeypatch.setattr(report_lib, "run_markdown", lambda report: "")
+    return written
+
+
+# ------------------------------------------------------------------------------- 1, 2. eval keeps the user's files
+
+
+@pytest.mark.parametrize("policy", ["stay", "random", "oracle"])
+def test_scripted_eval_leaves_the_runs_test_table_as_it_was(tmp_path, fake_evaluation, policy):
+    """Catches a scripted policy's eval writing the run's own eval/test.json (then printed by --table as ours)."""
+    from train.cli.eval import main as eval_main
+
+    run = _run_folder(tmp_path / "run")
+    learned_table = folder_tree(run / "eval")
+    assert eval_main(["--run", str(run), "--policy", policy]) == 0
+    assert fake_evaluation == [run / "eval" / policy]
+    assert json.loads((run / "eval" / policy / "test.json").read_text())["policy"] == policy
+    assert {k: v for k, v in folder_tree(run / "eval").items() if not k.startswith(policy)} == learned_table
+
+
+def test_scripted_eval_into_the_runs_eval_folder_is_refused(tmp_path, fake_evaluation):
+    """Catches `--out RUN/eval --policy stay` replacing the learned policy's test table."""
+    from train.cli.eval import main as eval_main
+
+    run = _run_folder(tmp_path / "run")
+    needles = [f"--out {run / 'eval'} holds the learned policy's test table", "a stay policy's would replace"]
+    assert_refused(eval_main, ["--run", str(run), "--policy", "stay", "--out", str(run / "eval")], tmp_path, *needles)
+
+
+def test_eval_into_a_non_empty_folder_of_the_users_keeps_its_files(tmp_path, fake_evaluation):
+    """Catches eval overwriting test.md and the rest in a folder it did not make."""
+    from train.cli.eval import main as eval_main
+
+    run = _run_folder(tmp_path / "run")
+    mine = tmp_path / "notes"
+    mine.mkdir()
+    (mine / "test.md").write_text("my notes\n")
+    needles = [f"--out {mine} is a non-empty folder that mjx-cdpr-eval did not write", "left untouched"]
+    assert_refused(eval_main, ["--run", str(run), "--policy", "oracle", "--out", str(mine)], tmp_path, *needles)
+    # a new folder is taken, and the same evaluation may write it again
+    out = tmp_path / "out"
+    for _ in range(2):
+        assert eval_main(["--run", str(run), "--policy", "oracle", "--out", str(out)]) == 0
+    assert json.loads((out / "test.json").read_text())["policy"] == "oracle"
