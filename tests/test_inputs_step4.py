@@ -87,3 +87,45 @@ def test_eval_into_a_non_empty_folder_of_the_users_keeps_its_files(tmp_path, fak
     for _ in range(2):
         assert eval_main(["--run", str(run), "--policy", "oracle", "--out", str(out)]) == 0
     assert json.loads((out / "test.json").read_text())["policy"] == "oracle"
+
+
+# ------------------------------------------------------------------------------- 4. one writer per run folder
+
+
+@pytest.fixture
+def no_model(monkeypatch):
+    """Building the run's Trainer (env and model) fails the test: the refusal must come before it."""
+    import train.run.trainer
+
+    def built(*args, **kwargs):
+        raise AssertionError("the settings were taken: the env and the model were being built")
+
+    monkeypatch.setattr(train.run.trainer, "Trainer", built)
+
+
+def test_a_second_trainer_on_a_running_out_dir_is_refused_and_a_killed_ones_lock_goes(tmp_path, no_model):
+    """Catches two trainers writing one out_dir (metrics rows 0, 0, 1, 1; one's checkpoints replacing the other's),
+    and a lock that outlives the process holding it."""
+    import subprocess
+    import sys
+
+    from train.cli.train import main as train_main
+    from train.run.rundir import RunLock
+
+    run = _run_folder(tmp_path / "run")
+    script = (
+        "import sys, time\nfrom train.run.rundir import RunLock\n"
+        f"lock = RunLock()\nlock.hold({str(run)!r})\nprint('held', flush=True)\ntime.sleep(120)\n"
+    )
+    holder = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        needles = [f"out_dir={str(run)!r} is being written by another mjx-cdpr-train process", "another out_dir"]
+        for extra in ([], ["--no-resume"]):  # --no-resume must not move a running run aside either
+            assert_refused(train_main, ["cpu", *SMALL, f"out_dir={run}", *extra], tmp_path, *needles)
+    finally:
+        holder.kill()  # SIGKILL: no cleanup of its own
+        holder.wait()
+    lock = RunLock()
+    lock.hold(run)  # the kernel dropped the killed process's lock
+    lock.release()

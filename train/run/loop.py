@@ -24,7 +24,7 @@ from mjx_cdpr.instructions import INSTRUCTIONS
 from train.run import checkpoint as ckpt
 from train.run.config import ConfigError, check_training, saved_config_tree
 from train.run.metrics import MetricsLog, read_metrics
-from train.run.rundir import check_run_dir, claim_run_dir, discard_run
+from train.run.rundir import RunLock, check_run_dir, claim_run_dir, discard_run
 from train.run.sharding import replicate
 
 
@@ -152,12 +152,34 @@ def fit(
     parameters are re-initialised or restored exactly as a fresh one's would be. `on_ready(trainer)`: called
     once the inputs are checked and the model is built (the mesh and the policy's sizes checked by Trainer),
     before anything in out_dir is moved or written. A new run whose first update fails (e.g. non-finite values)
-    leaves out_dir as it was (_undo_new_run)."""
+    leaves out_dir as it was (_undo_new_run). The run folder is locked while fit runs (rundir.RunLock): a second
+    trainer on it is refused."""
+    lock = RunLock()
+    try:
+        return _fit(
+            cfg,
+            lock,
+            init_from=init_from,
+            resume=resume,
+            mesh=mesh,
+            base_env_factory=base_env_factory,
+            on_update=on_update,
+            quiet=quiet,
+            trainer=trainer,
+            final_eval=final_eval,
+            on_ready=on_ready,
+        )
+    finally:
+        lock.release()
+
+
+def _fit(cfg, lock, *, init_from, resume, mesh, base_env_factory, on_update, quiet, trainer, final_eval, on_ready):
     from train.run.trainer import Trainer
 
     # Every check comes before anything in out_dir is moved, created or written (config.json included):
-    # paths, the stage, the mesh, the model (Trainer), then the checkpoint to resume.
+    # paths, the stage, the run folder's lock, the mesh, the model (Trainer), then the checkpoint to resume.
     run_dir, newest = _check_run_inputs(cfg, init_from, resume)
+    lock.hold(run_dir)
     if trainer is None:  # Trainer checks that the mesh divides the worlds and that the policy fits the env
         trainer = Trainer(cfg, mesh=mesh, base_env_factory=base_env_factory)
     else:
@@ -175,6 +197,7 @@ def fit(
     existed = run_dir.exists()
     fresh = not existed or not any(run_dir.iterdir())  # this call makes the run: undone if its first update fails
     claim_run_dir(run_dir, init_from)
+    lock.hold(run_dir)  # a new folder's marker, or the one that replaced a run --no-resume moved aside
     (run_dir / "config.json").write_text(json.dumps(cfg.to_dict(), indent=2))
     log = MetricsLog(run_dir, cfg.log.tensorboard, resume_from_update=start if restored is not None else None)
     saver = ckpt.Checkpointer(run_dir / "checkpoints", keep=cfg.checkpoint.keep)

@@ -9,6 +9,8 @@ API:
                                                      <name>.old-<timestamp> (returned) and says so.
     cannot_write(path) -> str | None                 why a folder cannot be created or written into (None: it
                                                      can); the commands' output folders are checked with it too.
+    RunLock().hold(run_dir) / .release()             one writer per run folder: its marker locked (fcntl.flock)
+                                                     while a trainer writes it; a killed process leaves no lock.
     run_config(run_dir, overrides=()) -> TrainConfig  a run's config.json (eval, export), one-line errors naming it.
     newest_run(root="runs") -> Path                  the run under root whose config.json was written last.
 Refused with one line (ConfigError): the filesystem root, the home folder, the working directory and
@@ -154,6 +156,42 @@ def discard_run(run_dir, init_from=None) -> pathlib.Path | None:
         raise ConfigError(f"--no-resume: cannot move out_dir={os.fspath(run_dir)!r} aside: {err.strerror}") from None
     print(f"[mjx-cdpr-train] --no-resume: moved the previous run {path} to {target}", flush=True)
     return target
+
+
+class RunLock:
+    """The run folders this process writes, each one's MARKER held under an exclusive fcntl.flock: a second trainer
+    on the same out_dir is refused in one line. The kernel drops the lock with the process, however it ends."""
+
+    def __init__(self):
+        self._held = {}  # (st_dev, st_ino) of a marker -> its open file descriptor
+
+    def hold(self, run_dir) -> None:
+        """Locks run_dir's marker (nothing to lock: no marker yet); refused while another process holds it."""
+        import fcntl
+
+        marker = pathlib.Path(run_dir) / MARKER
+        try:
+            fd = os.open(marker, os.O_RDONLY)
+        except FileNotFoundError:
+            return
+        key = (os.fstat(fd).st_dev, os.fstat(fd).st_ino)
+        if key in self._held:
+            os.close(fd)
+            return
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            os.close(fd)
+            raise ConfigError(
+                f"out_dir={os.fspath(run_dir)!r} is being written by another mjx-cdpr-train process (one trainer "
+                "per run folder): wait for it to end, or give another out_dir"
+            ) from None
+        self._held[key] = fd
+
+    def release(self) -> None:
+        for fd in self._held.values():
+            os.close(fd)
+        self._held.clear()
 
 
 def run_config(run_dir, overrides=()):
