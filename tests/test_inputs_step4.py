@@ -4,6 +4,7 @@ nothing changed in the user's folders."""
 
 import json
 import pathlib
+import re
 
 import pytest
 from conftest import assert_refused, folder_tree
@@ -129,3 +130,51 @@ def test_a_second_trainer_on_a_running_out_dir_is_refused_and_a_killed_ones_lock
     lock = RunLock()
     lock.hold(run)  # the kernel dropped the killed process's lock
     lock.release()
+
+
+# ------------------------------------------------------------------------------- 5. the settings a resume changes
+
+RESUME = [*SMALL, "ppo.epochs=1", "eval.every=0", "log.progress=false", "log.tensorboard=false"]
+RESUME += ["policy.overrides={llm: {layers: 1}, dino: {depth: 2}, siglip: {depth: 2}}"]
+
+
+@pytest.fixture(scope="module")
+def trainer(tmp_path_factory):
+    from train_pointmass import PointMassEnv
+
+    from train.run.trainer import Trainer
+
+    return Trainer(
+        load_config("cpu", [*RESUME, f"out_dir={tmp_path_factory.mktemp('unused')}"]), base_env_factory=PointMassEnv
+    )
+
+
+@pytest.mark.parametrize(
+    "setting,named",
+    [
+        ("seed=1", "seed: checkpoint 0, config 1"),
+        ("ppo.lr=0.001", "ppo.lr: checkpoint 0.0005, config 0.001"),
+    ],
+)
+def test_a_resume_with_a_changed_setting_is_refused_by_name(trainer, tmp_path, setting, named):
+    """Catches a resume with another seed or ppo.lr running on and rewriting config.json, so that the earlier
+    updates' settings were recorded nowhere. A resume may still change how long the run goes on."""
+    from train.run.config import ConfigError
+    from train.run.loop import fit
+
+    run = tmp_path / "run"
+
+    def cfg(*extra):
+        return load_config("cpu", [*RESUME, f"out_dir={run}", *extra])
+
+    fit(cfg("num_updates=1"), quiet=True, trainer=trainer, final_eval=False)
+    before = folder_tree(run)
+    with pytest.raises(ConfigError, match=re.escape(named) + ".*--no-resume"):
+        fit(cfg("num_updates=2", setting), quiet=True, trainer=trainer, final_eval=False)
+    assert folder_tree(run) == before
+    assert (
+        fit(cfg("num_updates=2", "max_minutes=5", "checkpoint.keep=2"), quiet=True, trainer=trainer, final_eval=False)[
+            "start"
+        ]
+        == 1
+    )

@@ -373,7 +373,8 @@ def test_a_ppo_checkpoint_is_not_resumed_or_set_aside_by_a_grpo_run(trainer, tmp
     "extra,error,match,resumes",
     [
         (["mesh.devices=99"], ValueError, "mesh.devices=99 is invalid: must be an int from 0", (True, False)),
-        (["num_worlds=6"], ValueError, "num_worlds=6 is invalid: must be a multiple of", (True, False)),
+        # a resume refuses another num_worlds by name first (_changed_settings), --no-resume at the mesh
+        (["num_worlds=6"], ValueError, "num_worlds: checkpoint 8, config 6|num_worlds=6 is invalid", (True, False)),
         (["policy.seed=3"], ConfigError, "policy.seed: checkpoint 0, config 3", (True,)),
     ],
 )

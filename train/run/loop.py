@@ -355,6 +355,7 @@ def _checkpoint_meta(cfg, trainer, init_from, restored) -> dict:
         "frozen_fingerprint": ckpt.fingerprint(trainer.frozen),
         "reference_from": str(pathlib.Path(init_from).absolute()) if init_from else None,
         "init_from_checkpoint": trainer.init_from,
+        "config": json.loads(json.dumps(cfg.to_dict())),  # every setting, for _changed_settings
     }
     if restored is not None:
         meta["reference_from"] = restored[3].get("reference_from")
@@ -447,6 +448,57 @@ RUN_SETTINGS = {
 }
 
 
+# The settings a resume may change (a dotted key, or a section: every key under it): how long the run goes on,
+# where and how it is written, logged and laid out on the devices, and the final test's protocol; none changes what
+# an update computes. Any other setting of the checkpoint's recorded config must be the same (_changed_settings),
+# so that a run's config.json holds the settings of every update it made.
+RESUME_MAY_CHANGE = (
+    "num_updates",
+    "max_minutes",
+    "out_dir",
+    "log",
+    "checkpoint",
+    "mesh",
+    "eval.every",
+    "eval.test_directions",
+    "eval.test_per_object",
+    "eval.batch_size",
+    "eval.baselines",
+)
+
+
+def _flat(tree: dict, prefix: str = "") -> dict:
+    """A nested mapping as dotted key -> value."""
+    out = {}
+    for key, value in tree.items():
+        if isinstance(value, dict) and value:
+            out.update(_flat(value, f"{prefix}{key}."))
+        else:
+            out[prefix + key] = value
+    return out
+
+
+def _under(key: str, sections) -> bool:
+    return any(key == s or key.startswith(s + ".") for s in sections)
+
+
+def _changed_settings(saved_config, cfg) -> list[str]:
+    """'<key>: checkpoint <old>, config <new>' for each setting of the checkpoint's config (its meta's "config"; an
+    older checkpoint has none) that differs in `cfg`, but for RESUME_MAY_CHANGE, RUN_SETTINGS (compared by name in
+    _check_resumable) and the section of the stage this run does not train."""
+    if not isinstance(saved_config, dict):
+        return []
+    before = _flat(saved_config_tree(saved_config))
+    after = _flat(json.loads(json.dumps(cfg.to_dict())))
+    skip = (*RESUME_MAY_CHANGE, *RUN_SETTINGS.values(), "grpo" if cfg.stage == "ppo" else "ppo")
+    unset = "<unset>"
+    return [
+        f"{key}: checkpoint {before.get(key, unset)!r}, config {after.get(key, unset)!r}"
+        for key in sorted(before.keys() | after.keys())
+        if not _under(key, skip) and before.get(key, unset) != after.get(key, unset)
+    ]
+
+
 # RUN_SETTINGS keys older checkpoints wrote under another name: old -> new.
 RENAMED_SETTINGS = {"image_size": "camera_size"}
 
@@ -472,8 +524,8 @@ def _run_settings(cfg) -> dict:
 
 
 def _check_resumable(cfg, trainer, meta: dict, run_dir) -> None:
-    """Refuses a checkpoint of another instruction set, of other RUN_SETTINGS or (given the trainer) of another
-    frozen base, naming them."""
+    """Refuses a checkpoint of another instruction set, of other RUN_SETTINGS, of other settings than a resume may
+    change (_changed_settings) or (given the trainer) of another frozen base, naming them."""
     import numpy as np
 
     ckpt.check_instructions(meta, run_dir)
@@ -484,6 +536,7 @@ def _check_resumable(cfg, trainer, meta: dict, run_dir) -> None:
         for k, v in want.items()
         if k in meta and meta[k] != v
     ]
+    differ += _changed_settings(meta.get("config"), cfg)
     saved = meta.get("frozen_fingerprint")
     if trainer is not None and saved is not None:
         have = ckpt.fingerprint(trainer.frozen)
