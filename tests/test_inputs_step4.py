@@ -178,3 +178,19 @@ def test_a_resume_with_a_changed_setting_is_refused_by_name(trainer, tmp_path, s
         ]
         == 1
     )
+
+
+# ------------------------------------------------------------------------------- 6. seeds
+
+
+@pytest.mark.parametrize("key", ["seed", "policy.seed", "eval.seed"])
+def test_a_seed_of_more_than_32_bits_is_refused_not_cut(key):
+    """Catches seed=2**40 training seed 0's run (the PRNG key keeps the low 32 bits)."""
+    from train.run.config import ConfigError
+
+    for bad in (2**40, 2**32, -1):
+        with pytest.raises(
+            ConfigError, match=re.escape(f"config {key}={bad} is invalid: must be an int in [0, 2**32)")
+        ):
+            load_config("cpu", [*SMALL, f"{key}={bad}"])
+    assert load_config("cpu", [*SMALL, f"{key}={2**32 - 1}"]) is not None

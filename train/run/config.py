@@ -61,6 +61,15 @@ def _non_negative_int(key, value):
     _check(isinstance(value, int) and not isinstance(value, bool) and value >= 0, key, value, "an int >= 0")
 
 
+# JAX's PRNG keys take a seed of 32 bits: a larger one would be cut to its low bits (2**40 gives seed 0's run).
+SEED_LIMIT = 2**32
+
+
+def _seed(key, value):
+    ok = isinstance(value, int) and not isinstance(value, bool) and 0 <= value < SEED_LIMIT
+    _check(ok, key, value, f"an int in [0, 2**32) (a {SEED_LIMIT.bit_length() - 1}-bit PRNG seed)")
+
+
 def _number(key, value, lo=-math.inf, hi=math.inf, lo_open=False):
     ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
     ok = ok and (value > lo if lo_open else value >= lo) and value <= hi
@@ -217,7 +226,7 @@ class TrainConfig:
 
     def validate(self) -> TrainConfig:
         _check(self.stage in STAGES, "stage", self.stage, f"one of {STAGES}")
-        _non_negative_int("seed", self.seed)
+        _seed("seed", self.seed)
         _positive_int("num_updates", self.num_updates)
         _number("max_minutes", self.max_minutes, 0)
         _positive_int("num_worlds", self.num_worlds)
@@ -225,7 +234,7 @@ class TrainConfig:
         _check(isinstance(self.out_dir, str) and self.out_dir, "out_dir", self.out_dir, "a non-empty path")
         _check(isinstance(self.env, EnvConfig), "env", self.env, "an EnvConfig (a mapping of its fields in YAML)")
         _check(isinstance(self.policy.name, str), "policy.name", self.policy.name, "a policy config name")
-        _non_negative_int("policy.seed", self.policy.seed)
+        _seed("policy.seed", self.policy.seed)
         _positive_int("policy.max_prompt_len", self.policy.max_prompt_len)
         _check(isinstance(self.policy.overrides, dict), "policy.overrides", self.policy.overrides, "a mapping")
         for key in ("pretrained", "tokenizer"):
@@ -321,6 +330,7 @@ class TrainConfig:
             "> 0 or eval.test_per_object > 0 (the final table needs episodes)",
         )
         _positive_int("eval.batch_size", self.eval.batch_size)
+        _seed("eval.seed", self.eval.seed)
         _non_negative_int("mesh.devices", self.mesh.devices)
         self._check_batch_divisibility()
         return self
