@@ -44,6 +44,9 @@ CRITIC_OBS_DIM = 6  # obs["critic"]: target - tool, tool position (an asymmetric
 SPLITS = ("train", "val", "test")
 IMPLS = ("warp", "jax")
 INSTRUCTION_SETS = ("directions", "all")
+# episode_decisions at most: 1000 decisions of 0.05 s x chunk 8 is 400 s of robot time; an episode of millions never
+# ends its evaluation.
+MAX_EPISODE_DECISIONS = 1000
 
 
 @dataclasses.dataclass(frozen=True)
@@ -231,7 +234,9 @@ class EnvConfig:
         except ValueError:
             check("ctrl_dt", False, f"an integer multiple of timestep={self.timestep}")
         check(
-            "episode_decisions", isinstance(self.episode_decisions, int) and self.episode_decisions >= 1, "an int >= 1"
+            "episode_decisions",
+            isinstance(self.episode_decisions, int) and 1 <= self.episode_decisions <= MAX_EPISODE_DECISIONS,
+            f"an int in [1, {MAX_EPISODE_DECISIONS}]",
         )
         check("instructions", self.instructions in INSTRUCTION_SETS, f"one of {INSTRUCTION_SETS}")
         share = self.object_share

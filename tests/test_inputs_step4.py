@@ -194,3 +194,39 @@ def test_a_seed_of_more_than_32_bits_is_refused_not_cut(key):
         ):
             load_config("cpu", [*SMALL, f"{key}={bad}"])
     assert load_config("cpu", [*SMALL, f"{key}={2**32 - 1}"]) is not None
+
+
+# ------------------------------------------------------------------------------- 10. YAML read as written
+
+
+def test_a_number_in_exponent_form_without_a_dot_is_a_number(tmp_path):
+    """Catches `env.reward.progress_weight=1e2` refused as "must be a finite number" (PyYAML reads 1e2 as a string),
+    in an override and in a config file."""
+    assert load_config("cpu", [*SMALL, "env.reward.progress_weight=1e2"]).env.reward.progress_weight == 100.0
+    config = tmp_path / "exp.yaml"
+    config.write_text("base: cpu\nppo:\n  lr: 3e-4\nenv:\n  reward:\n    progress_weight: 1E+2\n")
+    cfg = load_config(str(config), SMALL)
+    assert cfg.ppo.lr == 3e-4 and cfg.env.reward.progress_weight == 100.0
+
+
+def test_a_key_given_twice_in_a_yaml_file_is_refused_naming_it_and_the_file(tmp_path):
+    """Catches the last of two `lr:` winning silently."""
+    from train.run.config import ConfigError
+
+    config = tmp_path / "exp.yaml"
+    config.write_text("base: cpu\nppo:\n  lr: 1e-4\n  epochs: 2\n  lr: 2e-4\n")
+    with pytest.raises(
+        ConfigError, match=re.escape(f"config file {config} is not valid YAML: key 'lr' is given twice")
+    ):
+        load_config(str(config))
+
+
+def test_an_episode_of_millions_of_decisions_is_refused():
+    """Catches env.episode_decisions=100000000 accepted (its evaluation never ends)."""
+    from train.run.config import ConfigError
+
+    with pytest.raises(
+        ConfigError, match=re.escape("episode_decisions=100000000 is invalid: must be an int in [1, 1000]")
+    ):
+        load_config("cpu", [*SMALL, "env.episode_decisions=100000000"])
+    assert load_config("cpu", [*SMALL, "env.episode_decisions=1000"]).env.episode_decisions == 1000

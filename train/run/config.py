@@ -19,6 +19,7 @@ import dataclasses
 import math
 import os
 import pathlib
+import re
 from typing import Any
 
 import yaml
@@ -502,7 +503,7 @@ def apply_overrides(tree: dict, overrides) -> dict:
         if not all(parts):
             raise ConfigError(f"override key {key!r} is malformed")
         try:
-            value = yaml.safe_load(raw)
+            value = _yaml(raw)
         except yaml.YAMLError as err:
             raise ConfigError(f"override {item!r}: value is not valid YAML ({_yaml_problem(err)})") from None
         node = tree
@@ -531,6 +532,37 @@ def resolve_config_path(name_or_path: str, folder: pathlib.Path | None = None) -
     raise ConfigError(f"config {name_or_path!r} not found: give a .yaml path or one of {known}")
 
 
+class _Loader(yaml.SafeLoader):
+    """PyYAML's safe loader with two of YAML 1.2's rules: a number in exponent form without a dot (1e2, 3e-4) is a
+    float, not a string; a key given twice in one mapping is an error, not the last one silently."""
+
+    def construct_mapping(self, node, deep=False):
+        if isinstance(node, yaml.MappingNode):
+            self.flatten_mapping(node)
+            seen = set()
+            for key_node, _ in node.value:
+                key = self.construct_object(key_node, deep=deep)
+                if not isinstance(key, (str, int, float, bool)):
+                    continue  # an unhashable key is SafeLoader's to refuse
+                if key in seen:
+                    raise yaml.constructor.ConstructorError(
+                        problem=f"key {key!r} is given twice", problem_mark=key_node.start_mark
+                    )
+                seen.add(key)
+        return super().construct_mapping(node, deep=deep)
+
+
+_Loader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?[0-9][0-9_]*[eE][-+]?[0-9]+$"),
+    list("-+0123456789"),
+)
+
+
+def _yaml(text: str):
+    return yaml.load(text, Loader=_Loader)  # a SafeLoader: plain data only
+
+
 def _yaml_problem(err: yaml.YAMLError) -> str:
     """What the YAML parser found wrong, and where, on one line."""
     mark = getattr(err, "problem_mark", None)
@@ -542,7 +574,7 @@ def read_yaml(path: pathlib.Path, _inheriting=()) -> dict:
     """Read a config YAML; a top-level `base: <name or .yaml path>` key inherits from another config (a relative
     path is read against this file's folder)."""
     try:
-        tree = yaml.safe_load(path.read_text()) or {}
+        tree = _yaml(path.read_text()) or {}
     except yaml.YAMLError as err:
         raise ConfigError(f"config file {path} is not valid YAML: {_yaml_problem(err)}") from None
     except OSError as err:
