@@ -230,3 +230,21 @@ def test_an_episode_of_millions_of_decisions_is_refused():
     ):
         load_config("cpu", [*SMALL, "env.episode_decisions=100000000"])
     assert load_config("cpu", [*SMALL, "env.episode_decisions=1000"]).env.episode_decisions == 1000
+
+
+# ------------------------------------------------------------------------------- 3. bench keeps earlier results
+
+
+def test_a_second_bench_on_the_same_day_keeps_the_first_ones_results(tmp_path, capsys):
+    """Catches the second run's <device>-<date>.json / .md replacing the first's."""
+    from train.bench.results import Results
+
+    first = Results(tmp_path, "cpu", "")
+    first.finalize()  # its .json and .md
+    before = folder_tree(tmp_path)
+    second = Results(tmp_path, "cpu", "")
+    assert second.json_path.name == first.json_path.stem + "-2.json" and second.md_path.suffix == ".md"
+    assert f"{first.json_path} exists (kept)" in capsys.readouterr().out
+    second.flush()
+    assert Results(tmp_path, "cpu", "").json_path.name == first.json_path.stem + "-3.json"
+    assert {k: v for k, v in folder_tree(tmp_path).items() if k in before} == before

@@ -27,7 +27,7 @@ class Results:
 
     def __init__(self, out_dir: Path, device: str, tag: str):
         stamp = datetime.date.today().isoformat()
-        stem = f"{device}-{stamp}" + (f"-{tag}" if tag else "")
+        stem = _free_stem(out_dir, f"{device}-{stamp}" + (f"-{tag}" if tag else ""))
         out_dir.mkdir(parents=True, exist_ok=True)
         self.json_path = out_dir / f"{stem}.json"
         self.md_path = out_dir / f"{stem}.md"
@@ -187,6 +187,22 @@ class Results:
         if self.notes:
             lines += ["", "## Notes", ""] + [f"- {n}" for n in self.notes]
         self.md_path.write_text("\n".join(lines) + "\n")
+
+
+def _free_stem(out_dir: Path, stem: str) -> str:
+    """`stem`, or `stem`-2, -3, ...: the first that names no result file in out_dir yet, so that a second run on a
+    day (with the same tag) keeps the first one's results; says so when it is not `stem`."""
+
+    def taken(name):
+        return any((out_dir / f"{name}{ext}").exists() for ext in (".json", ".md"))
+
+    free, n = stem, 1
+    while taken(free):
+        n += 1
+        free = f"{stem}-{n}"
+    if free != stem:
+        print(f"[bench] {out_dir / stem}.json exists (kept): writing {out_dir / free}.json and .md", flush=True)
+    return free
 
 
 def add_scaling_efficiency(rows: list[dict]) -> None:
