@@ -248,3 +248,23 @@ def test_a_second_bench_on_the_same_day_keeps_the_first_ones_results(tmp_path, c
     second.flush()
     assert Results(tmp_path, "cpu", "").json_path.name == first.json_path.stem + "-3.json"
     assert {k: v for k, v in folder_tree(tmp_path).items() if k in before} == before
+
+
+# ------------------------------------------------------------------------------- 9. train's --out is a path
+
+
+@pytest.mark.parametrize("name", ["exp #2", "123", "2026-12-24"])
+def test_train_out_is_the_path_as_given(tmp_path, monkeypatch, name):
+    """Catches `--out "exp #2"` training into exp/ (read as YAML: a comment) and `--out 123` or `--out 2026-12-24`
+    refused as "must be a string"."""
+    import train.cli.train
+    import train.run.loop
+
+    taken = []
+    monkeypatch.setattr(train.cli.train, "check_backend", lambda cpu: "cpu")
+    monkeypatch.setattr(
+        train.run.loop, "fit", lambda cfg, **kw: taken.append(cfg.out_dir) or {"records": [], "test": None}
+    )
+    monkeypatch.chdir(tmp_path)
+    assert train.cli.train.main(["cpu", *SMALL, "--out", name]) == 0
+    assert taken == [name]

@@ -81,9 +81,9 @@ def run(args) -> int:
         extra = list(overrides)
         if args.stage:
             extra.append(f"stage={args.stage}")
-        if out is not None:
-            extra.append(f"out_dir={out}" if len(plan) == 1 else f"out_dir={out / name}")
         cfg = load_config(name, extra)
+        if out is not None:  # the path as given, not read as YAML ("exp #2", 123, 2026-12-24)
+            cfg = cfg.replace(out_dir=str(out if len(plan) == 1 else out / name))
 
         def announce(trainer, name=name, cfg=cfg):  # once fit has checked the inputs, the mesh and the policy
             print(
