@@ -268,3 +268,34 @@ def test_train_out_is_the_path_as_given(tmp_path, monkeypatch, name):
     monkeypatch.chdir(tmp_path)
     assert train.cli.train.main(["cpu", *SMALL, "--out", name]) == 0
     assert taken == [name]
+
+
+# ------------------------------------------------------------------------------- 12. one line, naming the input
+
+
+def test_a_config_file_that_is_not_utf8_is_named(tmp_path):
+    """Catches the decoding error's one line not naming the file."""
+    from train.run.config import ConfigError
+
+    config = tmp_path / "exp.yaml"
+    config.write_bytes(b"base: cpu\nseed: \xff\n")
+    with pytest.raises(ConfigError, match=re.escape(f"config file {config} is not UTF-8 text (byte 16)")):
+        load_config(str(config))
+
+
+def test_curves_bad_inputs_are_one_line(tmp_path, capsys):
+    """Catches tracebacks on a metrics.jsonl line that is not a record, and negative tolerances taken."""
+    from train.cli.curves import main as curves_main
+
+    for name in ("a", "b"):
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "metrics.jsonl").write_text('{"update": 0, "episode_return": 0.5}\n')
+    (tmp_path / "b" / "metrics.jsonl").write_text('{"update": 0}\n[1, 2]\n')
+    argv = [str(tmp_path / "a"), str(tmp_path / "b")]
+    assert_refused(curves_main, argv, tmp_path, f"{tmp_path / 'b' / 'metrics.jsonl'}:2: holds a JSON list")
+    (tmp_path / "b" / "metrics.jsonl").write_text('{"loss": 1.0}\n')
+    assert_refused(curves_main, argv, tmp_path, "mjx-cdpr-curves: error: update")
+    with pytest.raises(SystemExit) as stop:
+        curves_main([*argv, "--rtol", "-1"])
+    assert stop.value.code == 2
+    assert "argument --rtol: -1 is invalid: must be a finite number >= 0" in capsys.readouterr().err

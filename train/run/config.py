@@ -579,6 +579,8 @@ def read_yaml(path: pathlib.Path, _inheriting=()) -> dict:
         raise ConfigError(f"config file {path} is not valid YAML: {_yaml_problem(err)}") from None
     except OSError as err:
         raise ConfigError(f"config file {path} cannot be read: {err.strerror or err}") from None
+    except UnicodeDecodeError as err:
+        raise ConfigError(f"config file {path} is not UTF-8 text (byte {err.start}): save it as UTF-8") from None
     if not isinstance(tree, dict):
         raise ConfigError(f"config file {path} must hold a mapping")
     base = tree.pop("base", None)
