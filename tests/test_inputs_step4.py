@@ -299,3 +299,60 @@ def test_curves_bad_inputs_are_one_line(tmp_path, capsys):
         curves_main([*argv, "--rtol", "-1"])
     assert stop.value.code == 2
     assert "argument --rtol: -1 is invalid: must be a finite number >= 0" in capsys.readouterr().err
+
+
+# ------------------------------------------------------------------------------- 7. --init-from drops no weight
+
+
+def _saved_policy(run: pathlib.Path, **sections):
+    """A run folder holding one save of a freshly built tiny policy of train_test_config(**sections)."""
+    import numpy as np
+    from conftest import train_test_config
+
+    from train.run import checkpoint as ckpt
+    from train.run.trainer import build_policy
+
+    cfg = train_test_config(run, **sections)
+    _, trainable, frozen, _ = build_policy(cfg, cfg.env, value_head=cfg.stage == "ppo")
+    saver = ckpt.Checkpointer(run / "checkpoints")
+    saver.save(0, trainable, {"m": np.zeros(1)}, {"frozen_fingerprint": ckpt.fingerprint(frozen)})
+    saver.close()
+    return run
+
+
+class _Stage:
+    """What init_from_checkpoint needs of a Trainer: the model's trainable and frozen parameters."""
+
+    def __init__(self, out_dir, **sections):
+        from conftest import train_test_config
+
+        from train.run.trainer import build_policy
+
+        cfg = train_test_config(out_dir, **sections)
+        _, self.trainable, self.frozen, _ = build_policy(cfg, cfg.env, value_head=cfg.stage == "ppo")
+
+    def set_trainable(self, trainable, opt_state=None, as_reference=False):
+        self.trainable = trainable
+
+
+def test_init_from_a_run_with_weights_this_model_lacks_is_refused_naming_them(tmp_path):
+    """Catches --init-from a proprio run into proprio_dim=0 dropping the four proprio_projector weights unseen;
+    GRPO from PPO still drops the value head."""
+    from conftest import TRAIN_TEST_POLICY
+
+    from train.run import checkpoint as ckpt
+    from train.run.config import ConfigError
+    from train.run.loop import init_from_checkpoint
+
+    ppo = _saved_policy(tmp_path / "ppo")  # proprio on (the env's proprio vector)
+    grpo = _Stage(tmp_path / "grpo", stage="grpo")
+    init_from_checkpoint(grpo, ppo)  # the value head goes: GRPO has none
+    saved, _ = ckpt.load_params(ppo)
+    assert set(ckpt.flat_params(grpo.trainable)) == {k for k in saved if not k.startswith("value_head")}
+    blind = _Stage(tmp_path / "blind", stage="grpo", policy={"overrides": {**TRAIN_TEST_POLICY, "proprio_dim": 0}})
+    with pytest.raises(ConfigError) as refused:
+        init_from_checkpoint(blind, ppo)
+    message = str(refused.value)
+    assert "\n" not in message and "policy.overrides.proprio_dim" in message, message
+    dropped = sorted(k for k in saved if k.startswith("proprio_projector"))
+    assert len(dropped) == 4 and all(name in message for name in dropped), message

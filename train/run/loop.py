@@ -33,6 +33,7 @@ def init_from_checkpoint(trainer, init_from):
     import numpy as np
 
     flat, meta = ckpt.load_params(pathlib.Path(init_from), prefer="best")
+    _refuse_dropped_weights(init_from, flat, ckpt.flat_params(trainer.trainable))
     # An auxiliary head the previous stage did not have starts fresh (it only shapes training).
     trainable = ckpt.unflat_params(trainer.trainable, flat, allow_missing=("aux_head",))
     want = meta.get("frozen_fingerprint")
@@ -44,6 +45,28 @@ def init_from_checkpoint(trainer, init_from):
         )
     trainer.set_trainable(trainable, as_reference=True)
     return meta
+
+
+# Weights of the --init-from run this run's model may leave out: what only trains (PPO's value head, for a GRPO
+# stage; an auxiliary head a GRPO stage does not keep). Any other weight it lacks would be dropped unseen.
+DROPPABLE = ("value_head", "aux_head")
+
+# The setting that gives a model each group of weights (the first part of their dotted name).
+WEIGHT_SETTINGS = {"proprio_projector": "policy.overrides.proprio_dim"}
+
+
+def _refuse_dropped_weights(init_from, saved: dict, model: dict) -> None:
+    """Refuses (ConfigError, one line) an --init-from run holding weights this run's model has no place for, but
+    DROPPABLE, naming them and the setting that makes them."""
+    dropped = sorted(name for name in set(saved) - set(model) if name.split(".")[0] not in DROPPABLE)
+    if not dropped:
+        return
+    groups = sorted({name.split(".")[0] for name in dropped})
+    settings = ", ".join(sorted({WEIGHT_SETTINGS.get(g, "policy.name / policy.overrides") for g in groups}))
+    raise ConfigError(
+        f"--init-from {init_from}: this run's model has no place for {len(dropped)} of its trained weights "
+        f"({', '.join(dropped)}): set {settings} as that run did"
+    )
 
 
 def evaluation(trainer, cache: dict):
