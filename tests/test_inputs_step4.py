@@ -356,3 +356,62 @@ def test_init_from_a_run_with_weights_this_model_lacks_is_refused_naming_them(tm
     assert "\n" not in message and "policy.overrides.proprio_dim" in message, message
     dropped = sorted(k for k in saved if k.startswith("proprio_projector"))
     assert len(dropped) == 4 and all(name in message for name in dropped), message
+
+
+# ------------------------------------------------------------------------------- 8. Table 1 of a PPO and a GRPO run
+
+
+def _tested_run(folder: pathlib.Path, stage: str, per_direction: int = 100, per_object: int = 50) -> pathlib.Path:
+    """A run folder whose eval/test.json is a `stage` run's test table of the given episodes per instruction."""
+    from mjx_cdpr.instructions import INSTRUCTIONS, MOVE_TO
+
+    def cell(n):
+        return {"successes": n // 2, "episodes": n, "rate": 50.0, "ci95": [40.0, 60.0]}
+
+    rows = {name: cell(per_object if name.startswith(MOVE_TO) else per_direction) for name in INSTRUCTIONS}
+    objects = sum(row["episodes"] for name, row in rows.items() if name.startswith(MOVE_TO))
+    report = {
+        "policy": "learned",
+        "stage": stage,
+        "run": str(folder),
+        "split": "test",
+        "per_instruction": rows,
+        "direction_mean": 50.0,
+        "move_to_object": cell(objects),
+    }
+    (folder / "eval").mkdir(parents=True)
+    (folder / "eval" / "test.json").write_text(json.dumps(report))
+    return folder
+
+
+@pytest.mark.parametrize(
+    "order, needles",
+    [
+        (("grpo", "grpo"), ["is of a GRPO run", "PPO column"]),
+        (("ppo", "ppo"), ["is of a PPO run", "PPO->GRPO column"]),
+        (("grpo", "ppo"), ["is a GRPO run and", "a PPO run: give the PPO run first"]),
+        (("ppo", "same"), ["both are the test table of run"]),
+    ],
+)
+def test_table1_of_runs_of_the_wrong_stages_is_refused(tmp_path, order, needles):
+    """Catches a GRPO run as the PPO column, the two swapped or one run twice printing a Table 1."""
+    from train.cli.eval import main as eval_main
+
+    first = _tested_run(tmp_path / "a", order[0])
+    second = first if order[1] == "same" else _tested_run(tmp_path / "b", order[1])
+    out = tmp_path / "table"
+    assert_refused(eval_main, ["--table", str(first), str(second), "--out", str(out)], tmp_path, *needles)
+
+
+def test_table1_says_when_its_episodes_are_not_the_papers_protocol(tmp_path):
+    """Catches a table of one episode per instruction standing as Table 1 with no word of it."""
+    from train.eval.evaluate import write_table1
+
+    write_table1(_tested_run(tmp_path / "ppo", "ppo"), _tested_run(tmp_path / "grpo", "grpo"), tmp_path / "paper")
+    assert "Not the paper's protocol" not in (tmp_path / "paper" / "table1.md").read_text()
+    small = _tested_run(tmp_path / "small", "grpo", per_direction=1, per_object=1)
+    write_table1(tmp_path / "ppo", small, tmp_path / "small_table")
+    md = (tmp_path / "small_table" / "table1.md").read_text()
+    line = next(line for line in md.splitlines() if line.startswith("Not the paper's protocol"))
+    assert "100 test episodes per direction, 50 per object, 400 in all" in line, line
+    assert "ppo->grpo: 1 per direction, 1 per object (8 in all)" in line and "ppo:" not in line, line

@@ -191,8 +191,34 @@ def evaluate_run(
     )
 
 
+def _check_table_runs(runs, reports) -> None:
+    """Refuses (one line) a Table 1 whose PPO column is not a PPO run's test table or whose PPO->GRPO column is
+    not a GRPO run's (the two given the other way round, too), or one run given twice (its report's "stage" and
+    "run": the training run that wrote it)."""
+    given = [(run, report) for run, report in zip(runs, reports) if report is not None]
+    if len(given) == 2:
+        (a, ra), (b, rb) = given
+        same_folder = pathlib.Path(a).resolve() == pathlib.Path(b).resolve()
+        if same_folder or (ra.get("run") is not None and ra.get("run") == rb.get("run")):
+            raise ValueError(
+                f"--table {a} {b}: both are the test table of run {ra.get('run') or a}: give a PPO run, then the "
+                "GRPO run started from it"
+            )
+        if ra.get("stage") == "grpo" and rb.get("stage") == "ppo":
+            raise ValueError(f"--table {a} {b}: {a} is a GRPO run and {b} a PPO run: give the PPO run first")
+    for (run, report), want in zip(given, ("ppo", "grpo")):
+        stage = report.get("stage")
+        if stage is not None and stage != want:
+            column = "PPO" if want == "ppo" else "PPO->GRPO"
+            raise ValueError(
+                f"--table {run}: its eval/test.json is of a {stage.upper()} run ({report.get('run')}), not the "
+                f"{column} column's: give PPO_RUN [GRPO_RUN]"
+            )
+
+
 def write_table1(ppo_run, grpo_run, out_dir) -> dict:
-    """The paper's Table 1 from the test reports of a PPO run and a PPO->GRPO run."""
+    """The paper's Table 1 from the test reports of a PPO run and a PPO->GRPO run (_check_table_runs: their stages);
+    its markdown says so when their episodes are not the paper's protocol (report.protocol_episodes)."""
     from policies.weights import read_json
 
     reports = []
@@ -206,6 +232,7 @@ def write_table1(ppo_run, grpo_run, out_dir) -> dict:
                 f"--table {run}: no eval/test.json (its training run writes it; or run `mjx-cdpr-eval --run {run}`)"
             )
         reports.append(read_json(path))
+    _check_table_runs((ppo_run, grpo_run), reports)
     table = report_lib.table1(*reports)
     out_dir = pathlib.Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)

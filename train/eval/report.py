@@ -303,6 +303,44 @@ def _baseline_rates(report: dict | None, name: str) -> dict:
     return out
 
 
+PAPER_PROTOCOL = (100, 50)  # test episodes per direction, per object (4 x 100, 8 x 50 = 400)
+
+
+def protocol_episodes(report: dict) -> dict:
+    """A report's test episodes: {"per_direction": [...], "per_object": [...], "objects": pooled} (the distinct
+    counts of its rows), and "paper": whether they are the paper's PAPER_PROTOCOL (its 400 object episodes too)."""
+    rows = report.get("per_instruction") or {}
+    directions = sorted({(rows.get(name) or {}).get("episodes", 0) for name in DIRECTIONS})
+    objects = sorted(
+        {row.get("episodes", 0) for name, row in rows.items() if name.startswith(MOVE_TO) and name != OBJECT_ROW}
+    )
+    pooled = (report.get("move_to_object") or {}).get("episodes", 0)
+    paper = directions == [PAPER_PROTOCOL[0]] and objects in ([], [PAPER_PROTOCOL[1]])
+    paper = paper and pooled == PAPER_OBJECT_COUNTS[1]
+    return {"per_direction": directions, "per_object": objects, "objects": pooled, "paper": paper}
+
+
+def _protocol_line(table: dict) -> list[str]:
+    """Table 1's line when a column's episodes are not the paper's protocol (none when both are)."""
+    counts = table.get("protocol") or {}
+    if all(c["paper"] for c in counts.values()):
+        return []
+
+    def said(values):
+        return " or ".join(str(v) for v in values) or "0"
+
+    told = "; ".join(
+        f"{stage}: {said(c['per_direction'])} per direction, {said(c['per_object'])} per object ({c['objects']} in all)"
+        for stage, c in counts.items()
+        if not c["paper"]
+    )
+    return [
+        f"Not the paper's protocol ({PAPER_PROTOCOL[0]} test episodes per direction, {PAPER_PROTOCOL[1]} per object, "
+        f"{PAPER_OBJECT_COUNTS[1]} in all): {told}.",
+        "",
+    ]
+
+
 def table1(ppo: dict, grpo: dict | None) -> dict:
     """The paper's Table 1 rows (four directions, their mean, move to <object> n/400) for our PPO and
     PPO->GRPO reports beside the paper's, with the change in points of each against the paper. The paper's
@@ -341,9 +379,11 @@ def table1(ppo: dict, grpo: dict | None) -> dict:
     controls = {
         stage: r["swap_control"] for stage, r in (("ppo", ppo), ("ppo->grpo", grpo)) if r and r.get("swap_control")
     }
+    protocol = {stage: protocol_episodes(r) for stage, r in (("ppo", ppo), ("ppo->grpo", grpo)) if r is not None}
     return {
         "rows": rows,
         "sources": sources,
+        "protocol": protocol,
         "swap_control": controls,
         "paper_setting": comparable,
         "paper_move_to_object": list(PAPER_OBJECT_COUNTS) if comparable else None,
@@ -367,14 +407,15 @@ def table1_markdown(table: dict) -> str:
     comparable = table.get("paper_setting", True)
     baselines = [b for b in ("stay", "random") if any(b in row.get("baselines", {}) for row in table["rows"])]
     base_header = "".join(f" {b} (%) |" for b in baselines)
+    lines = _protocol_line(table)
     if comparable:
-        lines = [
+        lines += [
             "| Instruction | ours PPO (%) | paper PPO (%) | Δ (pp) | ours PPO->GRPO (%) | paper PPO->GRPO (%) "
             "| Δ (pp) |" + base_header,
             "|---|---|---|---|---|---|---|" + "---|" * len(baselines),
         ]
     else:
-        lines = [
+        lines += [
             "Not the paper's setting (the policies did not see only the paper's two cameras and the instruction): "
             "the paper's columns are left out.",
             "",
