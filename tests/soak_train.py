@@ -6,7 +6,7 @@ Trains (or resumes) the soak's fixed run in RUN_DIR: the tiny policy on the pure
 (tests/train_pointmass.py), a checkpoint after every update, TensorBoard on, no final test table.
 `--save-delay` holds each save for that long after its files are written and before orbax renames its
 `*.orbax-checkpoint-tmp*` folder into place, so that a kill lands mid-save reliably. Prints
-`soak: done` on a finished run.
+`soak: done` on a finished run; Ctrl-C stops it as mjx-cdpr-train stops (train.cli.common.run_cli).
 """
 
 from __future__ import annotations
@@ -62,10 +62,14 @@ def main(argv=None):
     cache_every_compile()
     if args.save_delay > 0:
         hold_saves(args.save_delay)
+    from train.cli.common import run_cli
     from train.run.loop import fit
 
-    fit(soak_config(args.run_dir), resume=True, quiet=True, base_env_factory=PointMassEnv, final_eval=False)
-    print("soak: done", flush=True)
+    def train(args):
+        fit(soak_config(args.run_dir), resume=True, quiet=True, base_env_factory=PointMassEnv, final_eval=False)
+        print("soak: done", flush=True)
+
+    run_cli(train, args, (), prog="soak")  # as the commands run (Ctrl-C: one line, exit status 130)
 
 
 if __name__ == "__main__":

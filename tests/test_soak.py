@@ -132,3 +132,42 @@ def test_sigkill_at_random_points_then_resume_equals_an_uninterrupted_run(tmp_pa
     assert_records_match(read_metrics(tmp_path / "reference"), got, rtol=1e-5, atol=1e-7)
     config, reference_config = (json.loads((d / "config.json").read_text()) for d in (run, tmp_path / "reference"))
     assert dict(config, out_dir=None) == dict(reference_config, out_dir=None)
+
+
+def test_ctrl_c_mid_run_is_one_line_exit_130_and_resumes_exactly(tmp_path):
+    """Issue 39, item 11: SIGINT (Ctrl-C) after a few updates ends the process in seconds with one line naming the
+    run and the update it resumes after, exit status 130, no traceback; the same command then runs to the end and
+    matches an uninterrupted run. 40-60 s on the 2-core CPU (three processes: the reference, the interrupted one,
+    the resume)."""
+    with open(tmp_path / "reference.log", "w") as ref_log:
+        _run_to_end(tmp_path / "reference", ref_log)
+    run = tmp_path / "interrupted"
+    with open(tmp_path / "interrupted.log", "w") as log:
+        proc = _start(run, log)
+        while proc.poll() is None and _lines(run) < 3:
+            time.sleep(0.01)
+        assert proc.poll() is None, (tmp_path / "interrupted.log").read_text()[-3000:]
+        os.killpg(proc.pid, signal.SIGINT)  # as a terminal's Ctrl-C: the whole process group
+        began = time.monotonic()
+        rc = proc.wait(timeout=60)
+        took = time.monotonic() - began
+    out = (tmp_path / "interrupted.log").read_text()
+    assert rc == 130, (rc, out[-3000:])
+    assert took < 30, took
+    assert "Traceback" not in out and "KeyboardInterrupt" not in out, out[-3000:]
+    last = out.strip().splitlines()[-1]
+    assert last.startswith(f"soak: interrupted (Ctrl-C): {run} keeps its checkpoint of update "), last
+    assert last.endswith("; the same command resumes after it"), last
+    saved = int(last.split("checkpoint of update ")[1].split("/")[0])
+    assert saved >= 3 and load_params(run)[1]["update"] == saved - 1, last  # the 3rd line's save finished too
+    assert _lines(run) == saved, (_lines(run), last)
+    with open(tmp_path / "resumed.log", "w") as log:
+        _run_to_end(run, log)
+    want, _ = load_params(tmp_path / "reference")
+    have, have_meta = load_params(run)
+    assert have_meta["update"] == NUM_UPDATES - 1
+    for name in want:
+        np.testing.assert_allclose(np.asarray(have[name]), np.asarray(want[name]), rtol=1e-5, atol=1e-7, err_msg=name)
+    got = read_metrics(run)
+    assert [r["update"] for r in got] == list(range(NUM_UPDATES))
+    assert_records_match(read_metrics(tmp_path / "reference"), got, rtol=1e-5, atol=1e-7)

@@ -1,6 +1,6 @@
 """What the command lines share: a parser whose usage mistakes are one line, the persistent compile cache, and
 one-line errors: a user's mistake ends in one line naming the input (and what would be valid), not a traceback;
-`--debug` shows the traceback instead. Exit status 1 (argparse's usage mistakes: 2).
+`--debug` shows the traceback instead. Exit status 1 (argparse's usage mistakes: 2; Ctrl-C: one line, 130).
 
     OneLineParser(...)                      argparse with a usage mistake told in one line
     enable_compile_cache()                  the persistent XLA cache under ~/.cache/mjx_cdpr_jax
@@ -16,6 +16,9 @@ from __future__ import annotations
 import argparse
 import os
 import pathlib
+import sys
+
+INTERRUPTED = 130  # the exit status of a command stopped by Ctrl-C (128 + SIGINT)
 
 
 class OneLineParser(argparse.ArgumentParser):
@@ -57,6 +60,13 @@ def run_cli(run, args, errors: tuple, *, prog: str | None = None):
         return run(args)
     except errors as err:
         raise SystemExit(f"{prog + ': ' if prog else ''}error: {one_line(err)}") from None
+    except KeyboardInterrupt as err:  # Ctrl-C: one line, exit status 130 (128 + SIGINT), as a shell reports it
+        print(f"{prog + ': ' if prog else ''}{one_line(err) if str(err) else 'interrupted (Ctrl-C)'}", file=sys.stderr)
+        sys.stdout.flush()
+        sys.stderr.flush()
+        # The command's files are closed (its finally blocks ran); exiting now does not wait for device work still
+        # in flight, which a normal interpreter exit does (until a second Ctrl-C).
+        os._exit(INTERRUPTED)
     finally:
         warnings.formatwarning = formatwarning
 

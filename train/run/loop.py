@@ -15,6 +15,7 @@ validator still in memory. `--init-from RUN` starts from RUN's selected checkpoi
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import pathlib
@@ -177,26 +178,91 @@ def fit(
     before anything in out_dir is moved or written. A new run whose first update fails (e.g. non-finite values)
     leaves out_dir as it was (_undo_new_run). The run folder is locked while fit runs (rundir.RunLock): a second
     trainer on it is refused."""
-    lock = RunLock()
+    lock, interrupts = RunLock(), _Interrupts()
     try:
-        return _fit(
-            cfg,
-            lock,
-            init_from=init_from,
-            resume=resume,
-            mesh=mesh,
-            base_env_factory=base_env_factory,
-            on_update=on_update,
-            quiet=quiet,
-            trainer=trainer,
-            final_eval=final_eval,
-            on_ready=on_ready,
-        )
+        with interrupts:
+            return _fit(
+                cfg,
+                lock,
+                interrupts,
+                init_from=init_from,
+                resume=resume,
+                mesh=mesh,
+                base_env_factory=base_env_factory,
+                on_update=on_update,
+                quiet=quiet,
+                trainer=trainer,
+                final_eval=final_eval,
+                on_ready=on_ready,
+            )
+    except KeyboardInterrupt as err:  # every file of the run is closed (_fit's finally): say where it stands
+        raise Interrupted(_interrupted_line(cfg)) from err
     finally:
         lock.release()
 
 
-def _fit(cfg, lock, *, init_from, resume, mesh, base_env_factory, on_update, quiet, trainer, final_eval, on_ready):
+class Interrupted(KeyboardInterrupt):
+    """Ctrl-C (SIGINT) stopped fit: the run keeps its checkpoints, as a kill (SIGTERM) leaves them; the message says
+    which update the same command resumes after."""
+
+
+def _interrupted_line(cfg) -> str:
+    run_dir = pathlib.Path(cfg.out_dir)
+    root = run_dir / "checkpoints" / "latest"
+    steps = sorted(int(p.name) for p in root.iterdir() if p.name.isdigit()) if root.is_dir() else []
+    if not steps:
+        return f"interrupted (Ctrl-C): {run_dir} has no checkpoint yet; the same command starts it again"
+    return (
+        f"interrupted (Ctrl-C): {run_dir} keeps its checkpoint of update {steps[-1] + 1}/{cfg.num_updates}; "
+        "the same command resumes after it"
+    )
+
+
+class _Interrupts:
+    """While fit runs (in the main thread), Ctrl-C raises KeyboardInterrupt as usual (but inside deferred(): at its
+    end) and is also remembered, so that one a library swallows still stops the run at the next update (check)."""
+
+    def __init__(self):
+        self.hit, self.previous, self.holding = False, None, False
+
+    def _handler(self, signum, frame):
+        self.hit = True
+        if not self.holding:
+            raise KeyboardInterrupt
+
+    def check(self) -> None:
+        if self.hit:
+            raise KeyboardInterrupt
+
+    @contextlib.contextmanager
+    def deferred(self):
+        """A Ctrl-C inside is raised at its end (check), once what it writes is written."""
+        self.holding = True
+        try:
+            yield
+        finally:
+            self.holding = False
+        self.check()
+
+    def __enter__(self):
+        import signal
+        import threading
+
+        if threading.current_thread() is threading.main_thread():
+            self.previous = signal.signal(signal.SIGINT, self._handler)
+        return self
+
+    def __exit__(self, *exc):
+        import signal
+
+        if self.previous is not None:
+            signal.signal(signal.SIGINT, self.previous)
+        return False
+
+
+def _fit(
+    cfg, lock, interrupts, *, init_from, resume, mesh, base_env_factory, on_update, quiet, trainer, final_eval, on_ready
+):
     from train.run.trainer import Trainer
 
     # Every check comes before anything in out_dir is moved, created or written (config.json included):
@@ -232,11 +298,12 @@ def _fit(cfg, lock, *, init_from, resume, mesh, base_env_factory, on_update, qui
         progress = tqdm(total=cfg.num_updates, initial=start, desc=f"{cfg.stage} {run_dir.name}", unit="update")
     records, eval_cache, test, finished = [], {}, None, False
     began_run = time.perf_counter()
-    if cfg.stage_section.aux_warmup_steps and restored is None:  # a fresh run, or one that starts from --init-from
-        curve = trainer.aux_warm_up(log=(lambda line: None) if quiet else (lambda line: print(line, flush=True)))
-        (run_dir / "aux_warmup.json").write_text(json.dumps({"curve": curve}, indent=1) + "\n")
     try:
+        if cfg.stage_section.aux_warmup_steps and restored is None:  # a fresh run, or one from --init-from
+            curve = trainer.aux_warm_up(log=(lambda line: None) if quiet else (lambda line: print(line, flush=True)))
+            (run_dir / "aux_warmup.json").write_text(json.dumps({"curve": curve}, indent=1) + "\n")
         for update in range(start, cfg.num_updates):
+            interrupts.check()  # a Ctrl-C swallowed in the warm-up or the last update stops the run here
             began = time.perf_counter()
             metrics = sampled(trainer.step(update))
             elapsed = time.perf_counter() - began
@@ -260,16 +327,17 @@ def _fit(cfg, lock, *, init_from, resume, mesh, base_env_factory, on_update, qui
                 )
             if cfg.eval.every and ((update + 1) % cfg.eval.every == 0 or last):
                 record.update(validate(trainer, eval_cache))
-            log.write(record)
-            records.append(record)
-            if (update + 1) % cfg.checkpoint.every == 0 or last:
-                saver.save(
-                    update,
-                    trainer.trainable,
-                    trainer.opt_state,
-                    dict(meta, update=update, metrics=_jsonable(record)),
-                    val_success=record.get("val_success"),
-                )
+            with interrupts.deferred():  # a finished update's line and its checkpoint are written both, or neither
+                log.write(record)
+                records.append(record)
+                if (update + 1) % cfg.checkpoint.every == 0 or last:
+                    saver.save(
+                        update,
+                        trainer.trainable,
+                        trainer.opt_state,
+                        dict(meta, update=update, metrics=_jsonable(record)),
+                        val_success=record.get("val_success"),
+                    )
             if progress is not None:
                 progress.set_postfix(
                     success=f"{record['success']:.2f}",
@@ -283,6 +351,7 @@ def _fit(cfg, lock, *, init_from, resume, mesh, base_env_factory, on_update, qui
                 on_update(update)
             if out_of_time:
                 break
+        interrupts.check()
         done_before = start >= cfg.num_updates and (run_dir / "eval" / "test.json").exists()
         if final_eval and done_before:  # a finished run resumed: its table stands
             from policies.weights import read_json
