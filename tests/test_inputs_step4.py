@@ -284,7 +284,8 @@ def test_a_config_file_that_is_not_utf8_is_named(tmp_path):
 
 
 def test_curves_bad_inputs_are_one_line(tmp_path, capsys):
-    """Catches tracebacks on a metrics.jsonl line that is not a record, and negative tolerances taken."""
+    """Catches tracebacks on a metrics.jsonl line that is not a record, `error: update` for one without its update
+    (not naming the file or line), and negative tolerances taken."""
     from train.cli.curves import main as curves_main
 
     for name in ("a", "b"):
@@ -294,7 +295,10 @@ def test_curves_bad_inputs_are_one_line(tmp_path, capsys):
     argv = [str(tmp_path / "a"), str(tmp_path / "b")]
     assert_refused(curves_main, argv, tmp_path, f"{tmp_path / 'b' / 'metrics.jsonl'}:2: holds a JSON list")
     (tmp_path / "b" / "metrics.jsonl").write_text('{"loss": 1.0}\n')
-    assert_refused(curves_main, argv, tmp_path, "mjx-cdpr-curves: error: update")
+    needles = [f'{tmp_path / "b" / "metrics.jsonl"}:1: has no "update" key', "move the file aside or fix the line"]
+    assert_refused(curves_main, argv, tmp_path, *needles)
+    (tmp_path / "b" / "metrics.jsonl").write_text('{"update": 0}\n{"update": "3"}\n')
+    assert_refused(curves_main, argv, tmp_path, f"{tmp_path / 'b' / 'metrics.jsonl'}:2: has \"update\": '3'")
     with pytest.raises(SystemExit) as stop:
         curves_main([*argv, "--rtol", "-1"])
     assert stop.value.code == 2

@@ -62,8 +62,8 @@ class MetricsLog:
 
 def read_metrics(path) -> list[dict]:
     """The records of a metrics.jsonl (or a run folder); a torn line (a kill mid-write) is skipped with a
-    warning. A whole JSON value that is not an object is no record of ours, nor a torn one: a ValueError naming
-    the line (the file is left as it is)."""
+    warning. A whole JSON value that is not an object, or one without an int "update", is no record of ours, nor a
+    torn one: a ValueError naming the line (the file is left as it is)."""
     path = pathlib.Path(path)
     if path.is_dir():
         path = path / "metrics.jsonl"
@@ -82,6 +82,13 @@ def read_metrics(path) -> list[dict]:
             raise ValueError(
                 f"{path}:{number}: holds a JSON {type(record).__name__}, not a record (a JSON object): "
                 "move the file aside or fix the line"
+            )
+        update = record.get("update")
+        if not isinstance(update, int) or isinstance(update, bool) or update < 0:
+            what = 'has no "update" key' if "update" not in record else f'has "update": {update!r}'
+            raise ValueError(
+                f"{path}:{number}: {what} (every record of a metrics.jsonl holds the update, an int >= 0, it was "
+                "written at): move the file aside or fix the line"
             )
         records.append(record)
     return records
