@@ -419,3 +419,44 @@ def test_table1_says_when_its_episodes_are_not_the_papers_protocol(tmp_path):
     line = next(line for line in md.splitlines() if line.startswith("Not the paper's protocol"))
     assert "100 test episodes per direction, 50 per object, 400 in all" in line, line
     assert "ppo->grpo: 1 per direction, 1 per object (8 in all)" in line and "ppo:" not in line, line
+
+
+# ------------------------------------------------------------------------------- 12. a damaged checkpoint: one line
+
+DAMAGED_READS = """
+import pathlib, sys, warnings
+import jax.numpy as jnp
+from train.cli.common import one_line_warning
+from train.run import checkpoint as ckpt
+
+warnings.formatwarning = one_line_warning  # as the commands print warnings
+run = pathlib.Path(sys.argv[1])
+like = {"w": jnp.ones(2), "v": jnp.ones((3, 4))}
+saver = ckpt.Checkpointer(run / "checkpoints", keep=3)
+for update in range(2):
+    saver.save(update, like, {"m": jnp.zeros(1)}, {"update": update})
+saver.close()
+for file in (run / "checkpoints" / "latest" / "1" / "params" / "array_metadatas").rglob("*"):
+    file.write_bytes(b"garbage")  # each array's read fails after orbax started reading the others
+print("load", ckpt.load_params(run)[1]["update"])
+print("resume", ckpt.restore_latest(run / "checkpoints", like, {"m": jnp.zeros(1)})[0])
+"""
+
+
+def test_a_damaged_checkpoint_is_one_line_not_orbaxs_tracebacks(tmp_path):
+    """Catches the tracebacks of orbax's aborted array reads (each with its TensorStore spec: thousands of lines for
+    a model) and its absl errors around a damaged save, printed by evaluation and by a resume."""
+    import os
+    import subprocess
+    import sys
+
+    env = dict(os.environ, PYTHONPATH=str(pathlib.Path(__file__).parents[1]))
+    done = subprocess.run(
+        [sys.executable, "-c", DAMAGED_READS, str(tmp_path / "run")], capture_output=True, text=True, env=env
+    )
+    assert done.returncode == 0 and done.stdout.split() == ["load", "0", "resume", "0"], done.stderr[-3000:]
+    lines = done.stderr.strip().splitlines()
+    damaged = tmp_path / "run" / "checkpoints" / "latest" / "1"
+    skipped = f"warning: skipping unreadable checkpoint {damaged}: JSONDecodeError: Expecting value: line 1 column 1"
+    assert lines == [f"{skipped} (char 0)", f"{skipped} (char 0)", lines[2]], done.stderr[-3000:]
+    assert lines[2].startswith(f"warning: moved the unreadable checkpoint {damaged} to "), lines

@@ -20,10 +20,13 @@ run would have used.
 
 from __future__ import annotations
 
+import contextlib
 import datetime
+import gc
 import logging
 import os
 import pathlib
+import sys
 import warnings
 
 import jax
@@ -51,6 +54,36 @@ class _ReadOnlyNotices(logging.Filter):
 
 
 logging.getLogger("absl").addFilter(_ReadOnlyNotices())
+
+
+def _orbax_leftover(unraisable) -> bool:
+    """An error Python could not raise that a failed orbax read leaves behind: its pending array reads (coroutines
+    with each array's whole TensorStore spec in their message), and their callbacks into its closed event loop."""
+    code = getattr(unraisable.object, "cr_code", None)
+    return "orbax" in getattr(code, "co_filename", "") or "Event loop is closed" in str(unraisable.exc_value)
+
+
+@contextlib.contextmanager
+def _quiet_read():
+    """Around one restore: what orbax prints of a damaged save (its absl errors, and a traceback per array its
+    aborted reads leave: thousands of lines for a model) is dropped; the caller's one-line warning says it."""
+    absl, hook = logging.getLogger("absl"), sys.unraisablehook
+    level = absl.level
+
+    def drop_leftovers(unraisable):
+        if not _orbax_leftover(unraisable):
+            hook(unraisable)
+
+    absl.setLevel(logging.CRITICAL)
+    sys.unraisablehook = drop_leftovers
+    try:
+        yield
+    except BaseException:
+        gc.collect()  # the aborted reads' coroutines go now, while their tracebacks are dropped
+        raise
+    finally:
+        sys.unraisablehook = hook
+        absl.setLevel(level)
 
 
 def _warn_unreadable(step_dir: pathlib.Path, err: Exception) -> None:
@@ -201,7 +234,7 @@ def _other_shapes(step_dir: pathlib.Path, params: dict) -> str | None:
     """How a save's parameters differ in name or shape from `params` (None: they agree, or its metadata is
     unreadable: then it is a damaged save, not one of another configuration)."""
     try:
-        with ocp.StandardCheckpointer() as reader:
+        with _quiet_read(), ocp.StandardCheckpointer() as reader:
             saved = {name: tuple(m.shape) for name, m in reader.metadata(step_dir / "params").item_metadata.items()}
     except Exception:  # noqa: BLE001 - unreadable metadata: the caller treats the save as unreadable
         return None
@@ -236,14 +269,15 @@ def restore_latest(directory, trainable_like, opt_state_like):
                 raise ConfigError(f"{root / str(step)} belongs to another configuration ({other}): {RESUME_HINT}")
             abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, (params, train_state))
             try:
-                restored = manager.restore(
-                    step,
-                    args=ocp.args.Composite(
-                        params=ocp.args.StandardRestore(abstract[0]),
-                        train_state=ocp.args.StandardRestore(abstract[1]),
-                        meta=ocp.args.JsonRestore(),
-                    ),
-                )
+                with _quiet_read():
+                    restored = manager.restore(
+                        step,
+                        args=ocp.args.Composite(
+                            params=ocp.args.StandardRestore(abstract[0]),
+                            train_state=ocp.args.StandardRestore(abstract[1]),
+                            meta=ocp.args.JsonRestore(),
+                        ),
+                    )
             except Exception as err:  # noqa: BLE001 - any unreadable save is set aside, newest first
                 _warn_unreadable(root / str(step), err)
                 unreadable.append(step)
@@ -287,9 +321,11 @@ def load_params(directory, *, prefer: str = "latest"):
                 if steps is not None and step not in steps:
                     continue
                 try:
-                    restored = manager.restore(
-                        step, args=ocp.args.Composite(params=ocp.args.StandardRestore(), meta=ocp.args.JsonRestore())
-                    )
+                    with _quiet_read():
+                        restored = manager.restore(
+                            step,
+                            args=ocp.args.Composite(params=ocp.args.StandardRestore(), meta=ocp.args.JsonRestore()),
+                        )
                 except Exception as err:  # noqa: BLE001
                     _warn_unreadable(root / str(step), err)
                     continue
