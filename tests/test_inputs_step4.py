@@ -3,6 +3,7 @@ changes, seeds and YAML read wrongly. A bad input gives one line naming the key,
 nothing changed in the user's folders."""
 
 import json
+import os
 import pathlib
 import re
 
@@ -460,3 +461,33 @@ def test_a_damaged_checkpoint_is_one_line_not_orbaxs_tracebacks(tmp_path):
     skipped = f"warning: skipping unreadable checkpoint {damaged}: JSONDecodeError: Expecting value: line 1 column 1"
     assert lines == [f"{skipped} (char 0)", f"{skipped} (char 0)", lines[2]], done.stderr[-3000:]
     assert lines[2].startswith(f"warning: moved the unreadable checkpoint {damaged} to "), lines
+
+
+def test_a_full_disk_while_saving_is_one_line_naming_the_checkpoint_folder(tmp_path, monkeypatch):
+    """Catches a full disk ending the run in orbax's traceback: its save raises OSError(ENOSPC) naming no file (as
+    measured on a 64 KiB tmpfs), which the trainer's one-line errors turned into `error: [Errno 28] ...` at best."""
+    import errno
+
+    import jax.numpy as jnp
+    import orbax.checkpoint as ocp
+
+    from train.cli.common import run_cli
+    from train.run import checkpoint as ckpt
+
+    def full_disk(self, step, *args, **kwargs):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    saver = ckpt.Checkpointer(tmp_path / "run" / "checkpoints")
+    monkeypatch.setattr(ocp.CheckpointManager, "save", full_disk)
+
+    def train(args):
+        saver.save(3, {"w": jnp.ones(2)}, (), {"update": 3})
+
+    with pytest.raises(SystemExit) as stop:
+        run_cli(train, None, (ckpt.CheckpointError,))
+    saver.close()
+    message = stop.value.code
+    assert message == (
+        f"error: checkpoint of update 3 could not be written to {tmp_path / 'run' / 'checkpoints'}: No space left on "
+        "device; its half-written folder is skipped on resume: free space, then resume"
+    ), message

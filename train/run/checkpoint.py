@@ -167,14 +167,20 @@ class Checkpointer:
         """Saves update `update` (validated: to best/ first, so a kill between the two leaves a best that resuming
         sets aside, never a latest whose best is missing); a save orbax drops (a step at or below one on disk) is
         an error. A best save that ranks below the kept one is written, then dropped by orbax: that is no error."""
-        if val_success is not None:
-            saved = self.best.save(
-                update,
-                args=self._args(update, trainable, opt_state, meta),
-                metrics={"val_success": float(val_success)},
-            )
-            self._check_saved(self.best, update, saved, kept=True)
-        saved = self.latest.save(update, args=self._args(update, trainable, opt_state, meta))
+        try:
+            if val_success is not None:
+                saved = self.best.save(
+                    update,
+                    args=self._args(update, trainable, opt_state, meta),
+                    metrics={"val_success": float(val_success)},
+                )
+                self._check_saved(self.best, update, saved, kept=True)
+            saved = self.latest.save(update, args=self._args(update, trainable, opt_state, meta))
+        except OSError as err:  # e.g. a full disk (orbax raises OSError(ENOSPC), naming no file)
+            raise CheckpointError(
+                f"checkpoint of update {update} could not be written to {self.directory}: "
+                f"{err.strerror or err}; its half-written folder is skipped on resume: free space, then resume"
+            ) from None
         self._check_saved(self.latest, update, saved, kept=update in self.latest.all_steps())
 
     @staticmethod
