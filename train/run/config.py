@@ -19,6 +19,7 @@ import dataclasses
 import math
 import os
 import pathlib
+import re
 from typing import Any
 
 import yaml
@@ -59,6 +60,15 @@ def _positive_int(key, value):
 
 def _non_negative_int(key, value):
     _check(isinstance(value, int) and not isinstance(value, bool) and value >= 0, key, value, "an int >= 0")
+
+
+# JAX's PRNG keys take a seed of 32 bits: a larger one would be cut to its low bits (2**40 gives seed 0's run).
+SEED_LIMIT = 2**32
+
+
+def _seed(key, value):
+    ok = isinstance(value, int) and not isinstance(value, bool) and 0 <= value < SEED_LIMIT
+    _check(ok, key, value, f"an int in [0, 2**32) (a {SEED_LIMIT.bit_length() - 1}-bit PRNG seed)")
 
 
 def _number(key, value, lo=-math.inf, hi=math.inf, lo_open=False):
@@ -217,7 +227,7 @@ class TrainConfig:
 
     def validate(self) -> TrainConfig:
         _check(self.stage in STAGES, "stage", self.stage, f"one of {STAGES}")
-        _non_negative_int("seed", self.seed)
+        _seed("seed", self.seed)
         _positive_int("num_updates", self.num_updates)
         _number("max_minutes", self.max_minutes, 0)
         _positive_int("num_worlds", self.num_worlds)
@@ -225,7 +235,7 @@ class TrainConfig:
         _check(isinstance(self.out_dir, str) and self.out_dir, "out_dir", self.out_dir, "a non-empty path")
         _check(isinstance(self.env, EnvConfig), "env", self.env, "an EnvConfig (a mapping of its fields in YAML)")
         _check(isinstance(self.policy.name, str), "policy.name", self.policy.name, "a policy config name")
-        _non_negative_int("policy.seed", self.policy.seed)
+        _seed("policy.seed", self.policy.seed)
         _positive_int("policy.max_prompt_len", self.policy.max_prompt_len)
         _check(isinstance(self.policy.overrides, dict), "policy.overrides", self.policy.overrides, "a mapping")
         for key in ("pretrained", "tokenizer"):
@@ -321,6 +331,7 @@ class TrainConfig:
             "> 0 or eval.test_per_object > 0 (the final table needs episodes)",
         )
         _positive_int("eval.batch_size", self.eval.batch_size)
+        _seed("eval.seed", self.eval.seed)
         _non_negative_int("mesh.devices", self.mesh.devices)
         self._check_batch_divisibility()
         return self
@@ -492,7 +503,7 @@ def apply_overrides(tree: dict, overrides) -> dict:
         if not all(parts):
             raise ConfigError(f"override key {key!r} is malformed")
         try:
-            value = yaml.safe_load(raw)
+            value = _yaml(raw)
         except yaml.YAMLError as err:
             raise ConfigError(f"override {item!r}: value is not valid YAML ({_yaml_problem(err)})") from None
         node = tree
@@ -521,6 +532,37 @@ def resolve_config_path(name_or_path: str, folder: pathlib.Path | None = None) -
     raise ConfigError(f"config {name_or_path!r} not found: give a .yaml path or one of {known}")
 
 
+class _Loader(yaml.SafeLoader):
+    """PyYAML's safe loader with two of YAML 1.2's rules: a number in exponent form without a dot (1e2, 3e-4) is a
+    float, not a string; a key given twice in one mapping is an error, not the last one silently."""
+
+    def construct_mapping(self, node, deep=False):
+        if isinstance(node, yaml.MappingNode):
+            self.flatten_mapping(node)
+            seen = set()
+            for key_node, _ in node.value:
+                key = self.construct_object(key_node, deep=deep)
+                if not isinstance(key, (str, int, float, bool)):
+                    continue  # an unhashable key is SafeLoader's to refuse
+                if key in seen:
+                    raise yaml.constructor.ConstructorError(
+                        problem=f"key {key!r} is given twice", problem_mark=key_node.start_mark
+                    )
+                seen.add(key)
+        return super().construct_mapping(node, deep=deep)
+
+
+_Loader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?[0-9][0-9_]*[eE][-+]?[0-9]+$"),
+    list("-+0123456789"),
+)
+
+
+def _yaml(text: str):
+    return yaml.load(text, Loader=_Loader)  # a SafeLoader: plain data only
+
+
 def _yaml_problem(err: yaml.YAMLError) -> str:
     """What the YAML parser found wrong, and where, on one line."""
     mark = getattr(err, "problem_mark", None)
@@ -532,11 +574,13 @@ def read_yaml(path: pathlib.Path, _inheriting=()) -> dict:
     """Read a config YAML; a top-level `base: <name or .yaml path>` key inherits from another config (a relative
     path is read against this file's folder)."""
     try:
-        tree = yaml.safe_load(path.read_text()) or {}
+        tree = _yaml(path.read_text()) or {}
     except yaml.YAMLError as err:
         raise ConfigError(f"config file {path} is not valid YAML: {_yaml_problem(err)}") from None
     except OSError as err:
         raise ConfigError(f"config file {path} cannot be read: {err.strerror or err}") from None
+    except UnicodeDecodeError as err:
+        raise ConfigError(f"config file {path} is not UTF-8 text (byte {err.start}): save it as UTF-8") from None
     if not isinstance(tree, dict):
         raise ConfigError(f"config file {path} must hold a mapping")
     base = tree.pop("base", None)

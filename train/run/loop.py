@@ -15,6 +15,7 @@ validator still in memory. `--init-from RUN` starts from RUN's selected checkpoi
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import pathlib
@@ -24,7 +25,7 @@ from mjx_cdpr.instructions import INSTRUCTIONS
 from train.run import checkpoint as ckpt
 from train.run.config import ConfigError, check_training, saved_config_tree
 from train.run.metrics import MetricsLog, read_metrics
-from train.run.rundir import check_run_dir, claim_run_dir, discard_run
+from train.run.rundir import RunLock, check_run_dir, claim_run_dir, discard_run
 from train.run.sharding import replicate
 
 
@@ -33,6 +34,7 @@ def init_from_checkpoint(trainer, init_from):
     import numpy as np
 
     flat, meta = ckpt.load_params(pathlib.Path(init_from), prefer="best")
+    _refuse_dropped_weights(init_from, flat, ckpt.flat_params(trainer.trainable))
     # An auxiliary head the previous stage did not have starts fresh (it only shapes training).
     trainable = ckpt.unflat_params(trainer.trainable, flat, allow_missing=("aux_head",))
     want = meta.get("frozen_fingerprint")
@@ -44,6 +46,28 @@ def init_from_checkpoint(trainer, init_from):
         )
     trainer.set_trainable(trainable, as_reference=True)
     return meta
+
+
+# Weights of the --init-from run this run's model may leave out: what only trains (PPO's value head, for a GRPO
+# stage; an auxiliary head a GRPO stage does not keep). Any other weight it lacks would be dropped unseen.
+DROPPABLE = ("value_head", "aux_head")
+
+# The setting that gives a model each group of weights (the first part of their dotted name).
+WEIGHT_SETTINGS = {"proprio_projector": "policy.overrides.proprio_dim"}
+
+
+def _refuse_dropped_weights(init_from, saved: dict, model: dict) -> None:
+    """Refuses (ConfigError, one line) an --init-from run holding weights this run's model has no place for, but
+    DROPPABLE, naming them and the setting that makes them."""
+    dropped = sorted(name for name in set(saved) - set(model) if name.split(".")[0] not in DROPPABLE)
+    if not dropped:
+        return
+    groups = sorted({name.split(".")[0] for name in dropped})
+    settings = ", ".join(sorted({WEIGHT_SETTINGS.get(g, "policy.name / policy.overrides") for g in groups}))
+    raise ConfigError(
+        f"--init-from {init_from}: this run's model has no place for {len(dropped)} of its trained weights "
+        f"({', '.join(dropped)}): set {settings} as that run did"
+    )
 
 
 def evaluation(trainer, cache: dict):
@@ -152,12 +176,99 @@ def fit(
     parameters are re-initialised or restored exactly as a fresh one's would be. `on_ready(trainer)`: called
     once the inputs are checked and the model is built (the mesh and the policy's sizes checked by Trainer),
     before anything in out_dir is moved or written. A new run whose first update fails (e.g. non-finite values)
-    leaves out_dir as it was (_undo_new_run)."""
+    leaves out_dir as it was (_undo_new_run). The run folder is locked while fit runs (rundir.RunLock): a second
+    trainer on it is refused."""
+    lock, interrupts = RunLock(), _Interrupts()
+    try:
+        with interrupts:
+            return _fit(
+                cfg,
+                lock,
+                interrupts,
+                init_from=init_from,
+                resume=resume,
+                mesh=mesh,
+                base_env_factory=base_env_factory,
+                on_update=on_update,
+                quiet=quiet,
+                trainer=trainer,
+                final_eval=final_eval,
+                on_ready=on_ready,
+            )
+    except KeyboardInterrupt as err:  # every file of the run is closed (_fit's finally): say where it stands
+        raise Interrupted(_interrupted_line(cfg)) from err
+    finally:
+        lock.release()
+
+
+class Interrupted(KeyboardInterrupt):
+    """Ctrl-C (SIGINT) stopped fit: the run keeps its checkpoints, as a kill (SIGTERM) leaves them; the message says
+    which update the same command resumes after."""
+
+
+def _interrupted_line(cfg) -> str:
+    run_dir = pathlib.Path(cfg.out_dir)
+    root = run_dir / "checkpoints" / "latest"
+    steps = sorted(int(p.name) for p in root.iterdir() if p.name.isdigit()) if root.is_dir() else []
+    if not steps:
+        return f"interrupted (Ctrl-C): {run_dir} has no checkpoint yet; the same command starts it again"
+    return (
+        f"interrupted (Ctrl-C): {run_dir} keeps its checkpoint of update {steps[-1] + 1}/{cfg.num_updates}; "
+        "the same command resumes after it"
+    )
+
+
+class _Interrupts:
+    """While fit runs (in the main thread), Ctrl-C raises KeyboardInterrupt as usual (but inside deferred(): at its
+    end) and is also remembered, so that one a library swallows still stops the run at the next update (check)."""
+
+    def __init__(self):
+        self.hit, self.previous, self.holding = False, None, False
+
+    def _handler(self, signum, frame):
+        self.hit = True
+        if not self.holding:
+            raise KeyboardInterrupt
+
+    def check(self) -> None:
+        if self.hit:
+            raise KeyboardInterrupt
+
+    @contextlib.contextmanager
+    def deferred(self):
+        """A Ctrl-C inside is raised at its end (check), once what it writes is written."""
+        self.holding = True
+        try:
+            yield
+        finally:
+            self.holding = False
+        self.check()
+
+    def __enter__(self):
+        import signal
+        import threading
+
+        if threading.current_thread() is threading.main_thread():
+            self.previous = signal.signal(signal.SIGINT, self._handler)
+        return self
+
+    def __exit__(self, *exc):
+        import signal
+
+        if self.previous is not None:
+            signal.signal(signal.SIGINT, self.previous)
+        return False
+
+
+def _fit(
+    cfg, lock, interrupts, *, init_from, resume, mesh, base_env_factory, on_update, quiet, trainer, final_eval, on_ready
+):
     from train.run.trainer import Trainer
 
     # Every check comes before anything in out_dir is moved, created or written (config.json included):
-    # paths, the stage, the mesh, the model (Trainer), then the checkpoint to resume.
+    # paths, the stage, the run folder's lock, the mesh, the model (Trainer), then the checkpoint to resume.
     run_dir, newest = _check_run_inputs(cfg, init_from, resume)
+    lock.hold(run_dir)
     if trainer is None:  # Trainer checks that the mesh divides the worlds and that the policy fits the env
         trainer = Trainer(cfg, mesh=mesh, base_env_factory=base_env_factory)
     else:
@@ -175,6 +286,7 @@ def fit(
     existed = run_dir.exists()
     fresh = not existed or not any(run_dir.iterdir())  # this call makes the run: undone if its first update fails
     claim_run_dir(run_dir, init_from)
+    lock.hold(run_dir)  # a new folder's marker, or the one that replaced a run --no-resume moved aside
     (run_dir / "config.json").write_text(json.dumps(cfg.to_dict(), indent=2))
     log = MetricsLog(run_dir, cfg.log.tensorboard, resume_from_update=start if restored is not None else None)
     saver = ckpt.Checkpointer(run_dir / "checkpoints", keep=cfg.checkpoint.keep)
@@ -186,12 +298,13 @@ def fit(
         progress = tqdm(total=cfg.num_updates, initial=start, desc=f"{cfg.stage} {run_dir.name}", unit="update")
     records, eval_cache, test, finished = [], {}, None, False
     began_run = time.perf_counter()
-    if cfg.stage_section.aux_warmup_steps and restored is None:  # a fresh run, or one that starts from --init-from
-        curve = trainer.aux_warm_up(log=(lambda line: None) if quiet else (lambda line: print(line, flush=True)))
-        (run_dir / "aux_warmup.json").write_text(json.dumps({"curve": curve}, indent=1) + "\n")
-    began_updates = time.perf_counter()
     try:
+        if cfg.stage_section.aux_warmup_steps and restored is None:  # a fresh run, or one from --init-from
+            curve = trainer.aux_warm_up(log=(lambda line: None) if quiet else (lambda line: print(line, flush=True)))
+            (run_dir / "aux_warmup.json").write_text(json.dumps({"curve": curve}, indent=1) + "\n")
+        began_updates = time.perf_counter()
         for update in range(start, cfg.num_updates):
+            interrupts.check()  # a Ctrl-C swallowed in the warm-up or the last update stops the run here
             began = time.perf_counter()
             metrics = sampled(trainer.step(update))
             elapsed = time.perf_counter() - began
@@ -215,16 +328,17 @@ def fit(
                 )
             if cfg.eval.every and ((update + 1) % cfg.eval.every == 0 or last):
                 record.update(validate(trainer, eval_cache))
-            log.write(record)
-            records.append(record)
-            if (update + 1) % cfg.checkpoint.every == 0 or last:
-                saver.save(
-                    update,
-                    trainer.trainable,
-                    trainer.opt_state,
-                    dict(meta, update=update, metrics=_jsonable(record)),
-                    val_success=record.get("val_success"),
-                )
+            with interrupts.deferred():  # a finished update's line and its checkpoint are written both, or neither
+                log.write(record)
+                records.append(record)
+                if (update + 1) % cfg.checkpoint.every == 0 or last:
+                    saver.save(
+                        update,
+                        trainer.trainable,
+                        trainer.opt_state,
+                        dict(meta, update=update, metrics=_jsonable(record)),
+                        val_success=record.get("val_success"),
+                    )
             if progress is not None:
                 progress.set_postfix(
                     success=f"{record['success']:.2f}",
@@ -239,6 +353,7 @@ def fit(
                 on_update(update)
             if out_of_time:
                 break
+        interrupts.check()
         done_before = start >= cfg.num_updates and (run_dir / "eval" / "test.json").exists()
         if final_eval and done_before:  # a finished run resumed: its table stands
             from policies.weights import read_json
@@ -334,6 +449,7 @@ def _checkpoint_meta(cfg, trainer, init_from, restored) -> dict:
         "frozen_fingerprint": ckpt.fingerprint(trainer.frozen),
         "reference_from": str(pathlib.Path(init_from).absolute()) if init_from else None,
         "init_from_checkpoint": trainer.init_from,
+        "config": json.loads(json.dumps(cfg.to_dict())),  # every setting, for _changed_settings
     }
     if restored is not None:
         meta["reference_from"] = restored[3].get("reference_from")
@@ -427,6 +543,57 @@ RUN_SETTINGS = {
 }
 
 
+# The settings a resume may change (a dotted key, or a section: every key under it): how long the run goes on,
+# where and how it is written, logged and laid out on the devices, and the final test's protocol; none changes what
+# an update computes. Any other setting of the checkpoint's recorded config must be the same (_changed_settings),
+# so that a run's config.json holds the settings of every update it made.
+RESUME_MAY_CHANGE = (
+    "num_updates",
+    "max_minutes",
+    "out_dir",
+    "log",
+    "checkpoint",
+    "mesh",
+    "eval.every",
+    "eval.test_directions",
+    "eval.test_per_object",
+    "eval.batch_size",
+    "eval.baselines",
+)
+
+
+def _flat(tree: dict, prefix: str = "") -> dict:
+    """A nested mapping as dotted key -> value."""
+    out = {}
+    for key, value in tree.items():
+        if isinstance(value, dict) and value:
+            out.update(_flat(value, f"{prefix}{key}."))
+        else:
+            out[prefix + key] = value
+    return out
+
+
+def _under(key: str, sections) -> bool:
+    return any(key == s or key.startswith(s + ".") for s in sections)
+
+
+def _changed_settings(saved_config, cfg) -> list[str]:
+    """'<key>: checkpoint <old>, config <new>' for each setting of the checkpoint's config (its meta's "config"; an
+    older checkpoint has none) that differs in `cfg`, but for RESUME_MAY_CHANGE, RUN_SETTINGS (compared by name in
+    _check_resumable) and the section of the stage this run does not train."""
+    if not isinstance(saved_config, dict):
+        return []
+    before = _flat(saved_config_tree(saved_config))
+    after = _flat(json.loads(json.dumps(cfg.to_dict())))
+    skip = (*RESUME_MAY_CHANGE, *RUN_SETTINGS.values(), "grpo" if cfg.stage == "ppo" else "ppo")
+    unset = "<unset>"
+    return [
+        f"{key}: checkpoint {before.get(key, unset)!r}, config {after.get(key, unset)!r}"
+        for key in sorted(before.keys() | after.keys())
+        if not _under(key, skip) and before.get(key, unset) != after.get(key, unset)
+    ]
+
+
 # RUN_SETTINGS keys older checkpoints wrote under another name: old -> new.
 RENAMED_SETTINGS = {"image_size": "camera_size"}
 
@@ -452,8 +619,8 @@ def _run_settings(cfg) -> dict:
 
 
 def _check_resumable(cfg, trainer, meta: dict, run_dir) -> None:
-    """Refuses a checkpoint of another instruction set, of other RUN_SETTINGS or (given the trainer) of another
-    frozen base, naming them."""
+    """Refuses a checkpoint of another instruction set, of other RUN_SETTINGS, of other settings than a resume may
+    change (_changed_settings) or (given the trainer) of another frozen base, naming them."""
     import numpy as np
 
     ckpt.check_instructions(meta, run_dir)
@@ -464,6 +631,7 @@ def _check_resumable(cfg, trainer, meta: dict, run_dir) -> None:
         for k, v in want.items()
         if k in meta and meta[k] != v
     ]
+    differ += _changed_settings(meta.get("config"), cfg)
     saved = meta.get("frozen_fingerprint")
     if trainer is not None and saved is not None:
         have = ckpt.fingerprint(trainer.frozen)
