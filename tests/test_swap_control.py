@@ -169,6 +169,7 @@ def test_the_control_block_in_the_markdown():
         "ci95": [9.5, 90.5],
         "tight": {"rate": 0.0},
         "final": {"rate": 0.0},
+        "final_tight": {"rate": 0.0},
         "closest_median_m": 0.0,
         "final_distance_median_m": 0.0,
         "pushed_over_2cm": 0,

@@ -226,6 +226,7 @@ def test_runs_outside_the_paper_setting_never_stand_beside_its_numbers():
         "ci95": [67.6, 100.0],
         "tight": {"rate": 100.0},
         "final": {"rate": 100.0},
+        "final_tight": {"rate": 100.0},
         "closest_median_m": 0.0,
         "final_distance_median_m": 0.0,
         "pushed_over_2cm": 0,
@@ -327,3 +328,23 @@ def test_baselines_on_unrendered_scenes_equal_the_rendered_ones(state_env):
         outcomes.append(validator.run(random, "test", directions=1, per_object=1, seed=5).fields)
     for name, rendered in outcomes[0].items():
         np.testing.assert_array_equal(rendered, outcomes[1][name], err_msg=name)
+
+
+def test_not_the_papers_setting_names_each_reason():
+    """The line "Not the paper's setting" once read only the observation: a run trained with the simulator's target
+    offset as supervision, a privileged critic or our hold reward was called the paper's setting whenever it saw the
+    paper's cameras. Each reason is named; the paper-faithful configs have none."""
+    from train.eval.report import setting_differences
+    from train.run.config import load_config
+    from train.run.trainer import policy_config
+
+    def reasons(name, *overrides):
+        cfg = load_config(name, list(overrides))
+        return setting_differences(cfg, cfg.env, policy_config(cfg, cfg.env, value_head=cfg.stage == "ppo"))
+
+    assert reasons("gpu") == [] and reasons("gpu_grpo") == []
+    ours = " | ".join(reasons("cpu_pixels_objects", "env.views=paper"))
+    for part in ("supervision from the simulator", "perception warm-up", "critic that reads simulator state", "hold"):
+        assert part in ours, ours
+    assert "workspace views" in reasons("cpu_pixels_objects")[0]
+    assert any("proprio" in r for r in reasons("cpu"))

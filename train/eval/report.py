@@ -55,6 +55,34 @@ def observation_of(env_cfg, policy_cfg) -> tuple[str, bool]:
     return " + ".join(seen), paper
 
 
+def setting_differences(cfg, env_cfg, policy_cfg) -> list[str]:
+    """Why a learned run is not in the paper's setting (empty when it is): what its policy saw beyond the paper's two
+    cameras and the instruction, and the training-time help beyond the paper's RL (supervision from the simulator,
+    a critic on simulator state, ours reward and termination). Only runs with none are shown beside the paper."""
+    _, seen_as_paper = observation_of(env_cfg, policy_cfg)
+    reasons = []
+    if not env_cfg.render:
+        reasons.append("blank images")
+    elif env_cfg.views != "paper":
+        reasons.append(f"{env_cfg.views} views, not the paper's cameras")
+    if policy_cfg.proprio_dim:
+        reasons.append("proprio" + (" with the privileged target offset" if env_cfg.privileged_obs else ""))
+    section = cfg.stage_section
+    if section.aux_coef > 0 or section.aux_warmup_steps:
+        reasons.append(
+            "trained with supervision from the simulator (the auxiliary loss regresses the target's offset"
+            + (", and a perception warm-up of it" if section.aux_warmup_steps else "")
+            + "): no demonstrations, but not RL alone"
+        )
+    if cfg.stage == "ppo" and cfg.ppo.critic == "privileged":
+        reasons.append("a critic that reads simulator state")
+    if env_cfg.hold:
+        reasons.append("our reward and termination (env.hold: the episode runs past first passage)")
+    if not reasons and not seen_as_paper:
+        reasons.append("another observation than the paper's")
+    return reasons
+
+
 def training_help(cfg) -> str:
     """What the run used in training only (never a policy input): the critic's inputs, the auxiliary target and
     its warm-up, the training stream's instruction mix."""
@@ -97,9 +125,11 @@ def evaluation_meta(
     scripted one), what it saw, its run and checkpoint, the scenes (split, seed) and what it started from."""
     learned = policy_kind == "learned"
     if learned:
-        observation, paper = observation_of(env_cfg, policy_cfg)
+        observation, _ = observation_of(env_cfg, policy_cfg)
+        differences = setting_differences(cfg, env_cfg, policy_cfg)
     else:
-        observation, paper = f"{SCRIPTED_SEES[policy_kind]} (scripted {policy_kind} policy)", False
+        observation = f"{SCRIPTED_SEES[policy_kind]} (scripted {policy_kind} policy)"
+        differences = [f"a scripted {policy_kind} policy"]
     return {
         "label": f"{cfg.stage.upper()} {cfg.policy.name} ({policy_kind}{', sampled actions' if sample else ''})",
         "run": str(pathlib.Path(cfg.out_dir)),
@@ -111,7 +141,8 @@ def evaluation_meta(
         "checkpoint": checkpoint,
         "observation": observation,
         "trained_with": training_help(cfg) if learned else None,
-        "paper_setting": paper,
+        "paper_setting": not differences,
+        "not_paper_because": differences,
         "init_from": init_from,
     }
 
@@ -203,6 +234,11 @@ def _ci(row) -> str:
     return f"{row['rate']:.1f} [{lo:.1f}, {hi:.1f}]"
 
 
+def _because(report: dict) -> str:
+    reasons = report.get("not_paper_because")
+    return f" ({'; '.join(reasons)})" if reasons else ""
+
+
 def run_markdown(report: dict) -> str:
     """One row per instruction: first-passage success with its 95% interval, the tight and final-state
     rates, distances, pushing; then the four-direction mean and move-to-<object>."""
@@ -216,7 +252,7 @@ def run_markdown(report: dict) -> str:
         f"Policy: {label}. Split: {report.get('split')} scenes (seed {report.get('seed')}); checkpoint: "
         f"{report.get('checkpoint', 'in memory')}. Success = first passage (spec); rates in %, [95% Wilson].",
         f"The policy saw: {report.get('observation', 'see the run config')}."
-        + ("" if paper else " Not the paper's setting, so the paper's numbers are not shown beside these."),
+        + ("" if paper else f" Not the paper's setting{_because(report)}, so the paper's numbers are not shown."),
         *([f"Trained with (training only): {report['trained_with']}."] if report.get("trained_with") else []),
         "",
         "| Instruction | first passage (%) | n | at the end, 5 cm (%) | at the end, 0.02 m (%) | 0.02 m, first passage "
@@ -373,7 +409,9 @@ def table1(ppo: dict, grpo: dict | None) -> dict:
             row["grpo_below_ppo_interval"] = row["ppo->grpo"]["rate"] < low
         rows.append(row)
     sources = {
-        stage: {k: r.get(k) for k in ("run", "checkpoint", "split", "seed", "init_from", "observation")}
+        stage: {
+            k: r.get(k) for k in ("run", "checkpoint", "split", "seed", "init_from", "observation", "not_paper_because")
+        }
         for stage, r in (("ppo", ppo), ("ppo->grpo", grpo))
         if r is not None
     }
@@ -416,9 +454,14 @@ def table1_markdown(table: dict) -> str:
             "|---|---|---|---|---|---|---|" + "---|" * len(baselines),
         ]
     else:
+        why = "; ".join(
+            f"{stage}: {', '.join(src['not_paper_because'])}"
+            for stage, src in table.get("sources", {}).items()
+            if src.get("not_paper_because")
+        )
         lines += [
-            "Not the paper's setting (the policies did not see only the paper's two cameras and the instruction): "
-            "the paper's columns are left out.",
+            f"Not the paper's setting ({why or 'the policies did not see only the paper cameras and the instruction'})"
+            ": the paper's columns are left out.",
             "",
             "| Instruction | ours PPO (%) | ours PPO->GRPO (%) |" + base_header,
             "|---|---|---|" + "---|" * len(baselines),
