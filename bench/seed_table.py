@@ -50,11 +50,14 @@ def seed_row(run: Path) -> dict:
         "init_seed": _init_seed(test.get("init_from")),
         "checkpoint": test.get("checkpoint"),
         "directions": {name: test["per_instruction"][name]["rate"] for name in DIRECTIONS},
+        "directions_at_end": {name: test["per_instruction"][name]["final"]["rate"] for name in DIRECTIONS},
         "objects": objects["rate"],
         "objects_ci95": objects["ci95"],
         "objects_episodes": objects["episodes"],
         "tight": objects["tight"]["rate"],
         "at_end": objects["final"]["rate"],
+        "at_end_ci95": objects["final"].get("ci95"),
+        "at_end_tight": (objects.get("final_tight") or {}).get("rate"),
         "nearest": objects["nearest_is_target"]["rate"],
         "nearest_stay_put": stay["nearest_is_target"]["rate"] if stay else None,
         "final_over_start": test["families"]["objects"]["final_over_start"],
@@ -99,7 +102,20 @@ def table_markdown(rows: list[dict]) -> str:
         [f"**{r['objects']:.1f}%** [{r['objects_ci95'][0]:.1f}, {r['objects_ci95'][1]:.1f}]" for r in rows],
         f"**{_pct(_mean(rows, 'objects'))}**",
     )
-    add("... within 5 cm at the end", [_pct(r["at_end"]) for r in rows], _pct(_mean(rows, "at_end")))
+    add(
+        "each direction at the end (lowest of four)",
+        [_pct(min(r["directions_at_end"].values())) for r in rows],
+        _pct(statistics.fmean(min(r["directions_at_end"].values()) for r in rows)),
+    )
+    add(
+        "... within 5 cm at the end",
+        [
+            _pct(r["at_end"]) + (f" [{r['at_end_ci95'][0]:.1f}, {r['at_end_ci95'][1]:.1f}]" if r["at_end_ci95"] else "")
+            for r in rows
+        ],
+        _pct(_mean(rows, "at_end")),
+    )
+    add("... within 0.02 m at the end", [_pct(r["at_end_tight"]) for r in rows], _pct(_mean(rows, "at_end_tight")))
     add("... within 0.02 m at some point", [_pct(r["tight"]) for r in rows], _pct(_mean(rows, "tight")))
     add(
         "... median final / start distance",

@@ -302,7 +302,7 @@ def _fit(
         if cfg.stage_section.aux_warmup_steps and restored is None:  # a fresh run, or one from --init-from
             curve = trainer.aux_warm_up(log=(lambda line: None) if quiet else (lambda line: print(line, flush=True)))
             (run_dir / "aux_warmup.json").write_text(json.dumps({"curve": curve}, indent=1) + "\n")
-        began_updates = time.perf_counter()
+        pace = Pace(start, time.perf_counter())
         for update in range(start, cfg.num_updates):
             interrupts.check()  # a Ctrl-C swallowed in the warm-up or the last update stops the run here
             began = time.perf_counter()
@@ -347,8 +347,8 @@ def _fit(
                 )
                 progress.update(1)
             elif not quiet:  # a log file instead of a terminal: one line per update
-                pace = (time.perf_counter() - began_updates) / (update + 1 - start)
-                print(_update_line(cfg, run_dir, record, elapsed, pace * (cfg.num_updates - update - 1)), flush=True)
+                left = pace.left(update, cfg.num_updates, time.perf_counter())
+                print(_update_line(cfg, run_dir, record, elapsed, left), flush=True)
             if on_update is not None:
                 on_update(update)
             if out_of_time:
@@ -467,6 +467,23 @@ def sampled(metrics: dict) -> dict:
         if metrics.get(f"{family}/episodes") == 0:
             empty |= {key for key in metrics if key.startswith(f"{family}/") and key != f"{family}/episodes"}
     return {k: v for k, v in metrics.items() if k not in empty and k not in AUX_SAMPLES.values()}
+
+
+class Pace:
+    """A stage's time left, from the updates this process ran: the first one compiles, so once there are others the
+    pace is read from them (validation and saves included)."""
+
+    def __init__(self, start: int, now: float):
+        self.start, self.began, self.first_done = start, now, None
+
+    def left(self, update: int, num_updates: int, now: float) -> float:
+        """Seconds left after `update` (0-based) has finished at time `now`."""
+        if self.first_done is None:
+            self.first_done = now
+            per_update = now - self.began
+        else:
+            per_update = (now - self.first_done) / (update - self.start)
+        return per_update * (num_updates - update - 1)
 
 
 def _update_line(cfg, run_dir, record: dict, elapsed: float, left_s: float) -> str:
