@@ -2,9 +2,11 @@
 
     python bench/stop_traces.py RUN [--per-object 50] [--checkpoint best] [--out DIR]
 
-The run's selected checkpoint on the test protocol's move-to-<object> scenes (the validator's keys: the same scenes
-as its test table), deterministic actions, the full episode. After every sub-action the XY distance to the target
-is recorded (metrics["subaction_distance"]), and the sub-action's commanded step. An episode that came within the
+The run's selected checkpoint on the test protocol's move-to-<object> scenes (the validator's keys and the run's
+eval.test_directions: the same scenes as its test table), deterministic actions, the full episode. After every
+sub-action the XY distance to the target is recorded (metrics["subaction_distance"]), and the sub-action's
+commanded step (|dx, dy| in action units; the step right after one that ended inside the radius is the policy's
+command at the target). An episode that came within the
 success radius and ended outside it "left"; where it left from says why:
     in the chunk that entered     overshoot: the chunk planned from outside carried the tool through the radius
     in a later decision           drift: a decision taken at the target moved it away
@@ -33,7 +35,9 @@ def traces(cfg, agent, params, per_object: int, batch: int = 64):
 
     env_cfg = cfg.env.replace(instructions="all")
     validator = Validator(env_cfg, learned_policy(agent), batch)
-    ids, keys = validator._protocol("test", 0, per_object, cfg.eval.seed)
+    ids, keys = validator._protocol("test", cfg.eval.test_directions, per_object, cfg.eval.seed)
+    objects = np.flatnonzero(np.asarray(tasks.is_object_instruction(ids)))  # the table's own object scenes
+    ids, keys = ids[objects], keys[objects]
     env = BatchedEnv(env_cfg, batch, "test")
     stream = jnp.int32(env_cfg.stream_of("test"))
 
@@ -154,17 +158,22 @@ def main(argv=None) -> int:
     radius, chunk = cfg.env.object_success_radius, cfg.env.chunk
     counts = classify(distance, chunk, radius)
     counts.update(run=str(args.run), checkpoint=checkpoint_label(meta), hold=cfg.env.hold, seed=cfg.eval.seed)
-    print(json.dumps(counts, indent=1))
     out = args.out or args.run / "eval"
     out.mkdir(parents=True, exist_ok=True)
     inside = distance <= radius
     left = inside.any(axis=1) & ~inside[:, -1]
+    # The command while the tool is at the target: a policy that stops commands small steps there.
+    at_target = np.roll(inside, 1, axis=1)
+    at_target[:, 0] = False  # the sub-action after one that ended inside the radius
     summary = dict(
         counts,
+        mean_step_at_the_target=float(sizes[at_target].mean()) if at_target.any() else None,
+        mean_step_elsewhere=float(sizes[~at_target].mean()),
         median_distance_left=np.median(distance[left], axis=0).round(4).tolist() if left.any() else None,
         median_step_left=np.median(sizes[left], axis=0).round(4).tolist() if left.any() else None,
     )
     (out / "stop_traces.json").write_text(json.dumps(summary, indent=1) + "\n")
+    print(json.dumps({k: v for k, v in summary.items() if not k.startswith("median_")}, indent=1))
     title = f"{args.run} ({counts['checkpoint']}), {counts['episodes']} test move-to-<object> episodes"
     figure(out / "stop_traces.png", distance, sizes, chunk, radius, title)
     print(f"wrote {out / 'stop_traces.json'}, {out / 'stop_traces.png'}")

@@ -106,3 +106,31 @@ def test_seed_table_names_the_seed_a_second_stage_started_from(tmp_path):
     (tmp_path / "ppo_s7" / "config.json").write_text(json.dumps({"seed": 7}))
     assert seed_table._init_seed(f"{tmp_path / 'ppo_s7'} update 110") == 7
     assert seed_table._init_seed(f"{tmp_path / 'gone'} update 3") is None and seed_table._init_seed(None) is None
+
+
+def test_stop_traces_tells_overshoot_from_drift():
+    """bench/stop_traces.py: an episode that leaves the radius within the chunk that entered it overshot; one that
+    held it into a later decision and then left drifted; one that ends inside stayed. Catches a classification by
+    the first exit only (an episode can leave, come back, and leave for good later)."""
+    import importlib.util
+    import pathlib
+
+    import numpy as np
+
+    path = pathlib.Path(__file__).parents[1] / "bench" / "stop_traces.py"
+    spec = importlib.util.spec_from_file_location("stop_traces", path)
+    stop_traces = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(stop_traces)
+    far, near = 0.2, 0.01
+    chunk = 4
+    overshoot = [far, far, near, far, far, far, far, far]  # in and out within sub-actions 0-3
+    drift = [far, far, far, near, near, far, far, far]  # entered in chunk 0, left in chunk 1
+    back_and_drift = [far, near, far, far, near, near, far, far]  # first exit in chunk 0, for good in chunk 1
+    stayed = [far, far, far, far, far, near, near, near]
+    never = [far] * 8
+    counts = stop_traces.classify(np.asarray([overshoot, drift, back_and_drift, stayed, never]), chunk, 0.05)
+    assert counts["never_reached"] == 1 and counts["reached_and_ended_inside"] == 1
+    assert counts["reached_and_left"] == 3
+    assert counts["left_for_good_in_the_entry_chunk (overshoot)"] == 1
+    assert counts["left_for_good_in_a_later_decision (drift)"] == 2
+    assert counts["first_exit_in_the_entry_chunk"] == 2 and counts["first_exit_in_a_later_decision"] == 1
