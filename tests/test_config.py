@@ -126,6 +126,19 @@ def test_an_old_run_config_json_loads_in_the_new_names():
     assert again.env.camera_size == 64
 
 
+def test_a_run_saved_before_the_scans_is_evaluated_on_the_proxies_it_trained_on():
+    """env.objects came with the YCB scans as their default: a config.json written before it (no env.objects) was
+    trained on the lathe proxies, and read as today's default its policy was evaluated on other objects."""
+    import copy
+
+    old = copy.deepcopy(OLD_TREE)
+    old.get("env", {}).pop("objects", None)
+    assert TrainConfig.from_dict(saved_config_tree(old)).env.objects == "proxies"
+    new = TrainConfig.from_dict(saved_config_tree(OLD_TREE)).to_dict()
+    new["env"]["objects"] = "scans"
+    assert TrainConfig.from_dict(saved_config_tree(new)).env.objects == "scans"  # a saved setting stands
+
+
 def test_the_committed_run_configs_include_one_in_the_old_names():
     """The translation below is exercised on real files, not only on OLD_TREE."""
     assert any("num_worlds" in json.loads(p.read_text())["env"] for p in RUN_CONFIGS)

@@ -434,7 +434,16 @@ def saved_config_tree(tree: Any) -> Any:
             node = node.setdefault(part, {}) if isinstance(node, dict) else None
         if isinstance(node, dict):
             node.setdefault(name, value)
+    for key, value in BEFORE_IT_EXISTED.items():  # a setting added later: the saved run had the old behaviour
+        section, name = key.split(".")
+        if isinstance(tree.get(section), dict):
+            tree[section].setdefault(name, value)
     return tree
+
+
+# Settings whose default changed when they were added, with the value a config.json that lacks them was run with:
+# runs saved before the YCB scans trained on the lathe proxies.
+BEFORE_IT_EXISTED = {"env.objects": "proxies"}
 
 
 def is_config_tree(tree: Any) -> bool:
