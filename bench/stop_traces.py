@@ -4,7 +4,7 @@
 
 The run's selected checkpoint on the test protocol's move-to-<object> scenes (the validator's keys and the run's
 eval.test_directions: the same scenes as its test table), deterministic actions, the full episode. After every
-sub-action the XY distance to the target is recorded (metrics["subaction_distance"]), and the sub-action's
+sub-action the XY distance to the target is recorded (info["subaction_distance"]), and the sub-action's
 commanded step (|dx, dy| in action units; the step right after one that ended inside the radius is the policy's
 command at the target). An episode that came within the
 success radius and ended outside it "left"; where it left from says why:
@@ -48,7 +48,7 @@ def traces(cfg, agent, params, per_object: int, batch: int = 64):
         def step(state, _):
             action = agent.act_deterministic(params, state.obs)
             state = env.observe(env.advance(state, action))
-            return state, (state.metrics["subaction_distance"], jnp.linalg.norm(action[..., :2], axis=-1))
+            return state, (state.info["subaction_distance"], jnp.linalg.norm(action[..., :2], axis=-1))
 
         _, (distance, size) = jax.lax.scan(step, state, None, length=env.episode_length)
         flat = lambda x: jnp.swapaxes(x, 0, 1).reshape(x.shape[1], -1)  # (T, B, chunk) -> (B, T * chunk)

@@ -13,7 +13,8 @@ API:
 One step = one decision = config.chunk sub-actions, each held config.ctrl_dt with the PID run
 every physics substep. Success ends the episode (done = 1), unless config.hold (then only the episode limit
 does); the episode limit, auto-reset and batching are mjx_cdpr.batched.BatchedEnv's.
-metrics["subaction_distance"] (chunk,): the distance to the target after each sub-action of the decision.
+info["subaction_distance"] (chunk,): the distance to the target after each sub-action of the decision (in info:
+brax's wrappers sum every metric over an episode and take them for scalars).
 Rendering (config.render) needs impl="warp" (see rendering.py) and renders a batch of exactly `num_worlds`
 worlds (call observe under vmap).
 `stream` is the scene seed stream folded into the key (EnvConfig.stream_of(split); default train).
@@ -143,13 +144,8 @@ class CDPREnv(Env):
         ps = state.pipeline_state.replace(instruction=instruction)
         ps = ps.replace(distance=self._measure(ps)[0])
         obs = dict(state.obs, **self._state_obs(ps))
-        metrics = dict(
-            state.metrics,
-            distance=ps.distance,
-            closest_distance=ps.distance,
-            subaction_distance=jnp.full(self.config.chunk, ps.distance),
-        )
-        info = dict(state.info, privileged=self._privileged(ps))
+        metrics = dict(state.metrics, distance=ps.distance, closest_distance=ps.distance)
+        info = dict(state.info, privileged=self._privileged(ps), subaction_distance=self._unmoved(ps))
         return state.replace(pipeline_state=ps, obs=obs, metrics=metrics, info=info)
 
     def step(self, state: State, action: jax.Array) -> State:
@@ -195,10 +191,9 @@ class CDPREnv(Env):
             closest_distance=closest,
             nan_actions=nan_count.astype(jnp.float32),
             success_tight=jnp.max(tight),
-            subaction_distance=distances,
         )
         obs = dict(state.obs, **self._state_obs(ps))
-        info = dict(state.info, success=succeeded, privileged=self._privileged(ps))
+        info = dict(state.info, success=succeeded, privileged=self._privileged(ps), subaction_distance=distances)
         done = jnp.zeros_like(succeeded) if self.config.hold else succeeded  # hold: the episode limit ends it
         return state.replace(pipeline_state=ps, obs=obs, reward=reward, done=done, metrics=metrics, info=info)
 
@@ -283,16 +278,15 @@ class CDPREnv(Env):
         zero = jnp.zeros(())
         metrics = {name: zero for name in rewards.TERM_NAMES}
         metrics.update(
-            success=zero,
-            distance=ps.distance,
-            closest_distance=ps.distance,
-            nan_actions=zero,
-            success_tight=zero,
-            subaction_distance=jnp.full(self.config.chunk, ps.distance),
+            success=zero, distance=ps.distance, closest_distance=ps.distance, nan_actions=zero, success_tight=zero
         )
-        info = {"success": zero, "privileged": self._privileged(ps)}
+        info = {"success": zero, "privileged": self._privileged(ps), "subaction_distance": self._unmoved(ps)}
         state = State(pipeline_state=ps, obs=obs, reward=zero, done=zero, metrics=metrics, info=info)
         return self.observe(state) if observe else state
+
+    def _unmoved(self, ps: EnvState) -> jax.Array:
+        """info["subaction_distance"] before any sub-action: the current distance, chunk times."""
+        return jnp.full(self.config.chunk, ps.distance)
 
     def _state_obs(self, ps: EnvState) -> dict:
         """The non-image observations: proprio (EE pose, gripper; + target offset when privileged_obs),

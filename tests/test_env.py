@@ -236,7 +236,7 @@ def test_hold_runs_past_first_passage_and_pays_every_subaction_inside(warp_env):
     radius = warp_env.env.config.object_success_radius
     hold = CompiledEnv(warp_env.env.config.replace(render=False, hold=True), N)
     for step_no, state in enumerate(_object_oracle_episode(hold, seed=5)):
-        inside = np.asarray(state.metrics["subaction_distance"]) <= radius
+        inside = np.asarray(state.info["subaction_distance"]) <= radius
         np.testing.assert_allclose(np.asarray(state.metrics["reward/success"]), inside.sum(axis=1), rtol=1e-6)
         expected_done = step_no == 2  # the limit, not success, ends a held episode
         assert np.all((np.asarray(state.done) > 0) == expected_done)

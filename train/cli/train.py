@@ -119,12 +119,18 @@ def run(args) -> int:
 
 def _write_pair(ppo_cfg, grpo_cfg) -> None:
     """The paper's Table 1 of the two stages and Figure 1 of the second -> <second stage>/eval/."""
-    from train.eval.evaluate import write_run_figure1, write_table1
+    from train.eval.evaluate import one_world_policy, write_table1
+    from train.eval.figure import object_figure
+    from train.run.checkpoint import load_selected
+    from train.run.trainer import restore_policy
 
     out = pathlib.Path(grpo_cfg.out_dir) / "eval"
     write_table1(ppo_cfg.out_dir, grpo_cfg.out_dir, out)
     print((out / "table1.md").read_text())
-    write_run_figure1(grpo_cfg.out_dir, out / "figure1.png")
+    flat, _ = load_selected(pathlib.Path(grpo_cfg.out_dir), "best")
+    agent, params, _ = restore_policy(grpo_cfg, flat)
+    env_cfg = grpo_cfg.env.replace(instructions="all")
+    object_figure(out / "figure1.png", env_cfg, one_world_policy(agent, params, env_cfg.render), grpo_cfg.eval.seed)
     print(f"[mjx-cdpr-train] Table 1 and Figure 1: {out / 'table1.md'}, {out / 'figure1.png'}", flush=True)
 
 

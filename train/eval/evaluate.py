@@ -6,7 +6,6 @@ the paper's Figure 1, the paper's Table 1 from two runs' test reports.
     evaluate_run(cfg, learned, out_dir, *, policy_kind="learned", ...) -> report
     write_videos(out_dir, env_cfg, instructions, agent, params, count, seed, split="test") -> [mp4 paths]
     write_table1(ppo_run, grpo_run, out_dir) -> Table 1
-    write_run_figure1(run_dir, png_path) -> Figure 1's panels, of a run's selected checkpoint
     one_world_policy(agent, params, use_pixels=True)      the learned policy as mjx_cdpr.video calls it
 
 A report is <out_dir>/<split>.md and <split>.json (per instruction: first-passage success with its 95% Wilson
@@ -193,20 +192,6 @@ def evaluate_run(
         records=records,
         extra=extra,
     )
-
-
-def write_run_figure1(run_dir, png_path, checkpoint: str = "best") -> list[dict]:
-    """The paper's Figure 1 of a run's selected checkpoint (its config's test scenes and eval seed)."""
-    from train.eval.figure import object_figure
-    from train.run.checkpoint import load_selected
-    from train.run.rundir import run_config
-    from train.run.trainer import restore_policy
-
-    cfg = run_config(pathlib.Path(run_dir))
-    flat, _ = load_selected(pathlib.Path(run_dir), checkpoint)
-    agent, params, _ = restore_policy(cfg, flat)
-    env_cfg = cfg.env.replace(instructions="all")
-    return object_figure(png_path, env_cfg, one_world_policy(agent, params, env_cfg.render), cfg.eval.seed)
 
 
 def _check_table_runs(runs, reports) -> None:
