@@ -120,10 +120,16 @@ def test_oracle_succeeds_and_stays(scripted_validator):
 
 
 def test_overshoot_counts_as_first_passage_but_not_at_the_end(scripted_validator):
+    """Episode by episode: first passage is counted exactly where the tool came within the radius, success at the
+    end exactly where it ended within it; a scripted pass 0.15 m beyond the target gives many of the first kind
+    and none of the second (how many pass through depends on the scenes: 9 of 16 here)."""
     table, episodes = _objects(scripted_validator, OVERSHOOT)
+    f = episodes.fields
+    np.testing.assert_array_equal(f["success"] > 0, f["closest"] <= 0.05)
+    np.testing.assert_array_equal(f["final_success"] > 0, f["final_distance"] <= 0.05)
     summary = summarize(table)["move_to_object"]
-    assert summary["rate"] >= 75.0 and summary["final"]["rate"] <= 25.0, table
-    assert np.median(episodes.fields["closest"]) < 0.05 < np.median(episodes.fields["final_distance"])
+    assert summary["successes"] >= 6 and summary["final"]["rate"] <= 25.0, table
+    assert np.median(f["final_distance"]) > 0.05
 
 
 def test_going_to_the_wrong_object_shows_in_the_nearest_object_counts(scripted_validator):
