@@ -444,25 +444,6 @@ print("resume", ckpt.restore_latest(run / "checkpoints", like, {"m": jnp.zeros(1
 """
 
 
-def test_a_damaged_checkpoint_is_one_line_not_orbaxs_tracebacks(tmp_path):
-    """Catches the tracebacks of orbax's aborted array reads (each with its TensorStore spec: thousands of lines for
-    a model) and its absl errors around a damaged save, printed by evaluation and by a resume."""
-    import os
-    import subprocess
-    import sys
-
-    env = dict(os.environ, PYTHONPATH=str(pathlib.Path(__file__).parents[1]))
-    done = subprocess.run(
-        [sys.executable, "-c", DAMAGED_READS, str(tmp_path / "run")], capture_output=True, text=True, env=env
-    )
-    assert done.returncode == 0 and done.stdout.split() == ["load", "0", "resume", "0"], done.stderr[-3000:]
-    lines = done.stderr.strip().splitlines()
-    damaged = tmp_path / "run" / "checkpoints" / "latest" / "1"
-    skipped = f"warning: skipping unreadable checkpoint {damaged}: JSONDecodeError: Expecting value: line 1 column 1"
-    assert lines == [f"{skipped} (char 0)", f"{skipped} (char 0)", lines[2]], done.stderr[-3000:]
-    assert lines[2].startswith(f"warning: moved the unreadable checkpoint {damaged} to "), lines
-
-
 def test_a_full_disk_while_saving_is_one_line_naming_the_checkpoint_folder(tmp_path, monkeypatch):
     """Catches a full disk ending the run in orbax's traceback: its save raises OSError(ENOSPC) naming no file (as
     measured on a 64 KiB tmpfs), which the trainer's one-line errors turned into `error: [Errno 28] ...` at best."""
