@@ -9,13 +9,14 @@
 #      or any configs in order, each continuing from the one before: bash bench/gpu_session.sh run SECONDS gpu ...
 #   5. a second stage from runs trained elsewhere (copied under .gpu/init/, carried): the stage, then Table 1 of
 #      each pair on the test scenes:     bash bench/gpu_session.sh from SECONDS CONFIG RUN_NAME ...
-#   6. Table 1 of two runs in /tmp/runs:  bash bench/gpu_session.sh table SECONDS PPO_NAME GRPO_NAME
+#   6. runs side by side, each a NAME=CONFIG [ARG...] word:  bash bench/gpu_session.sh side SECONDS SPEC...
+#   7. Table 1 of two runs in /tmp/runs:  bash bench/gpu_session.sh table SECONDS PPO_NAME GRPO_NAME
 # Extra overrides per config: ARGS_gpu="num_updates=30" ARGS_gpu_grpo="..." (names with _ for -).
 # .gpu/ comes from ../shared/tools/gpu-bundle.sh (site.part.aa, .ab, ...: one transfer each); .gl holds the EGL
 # loader debs (device README).
 # Runs live in /tmp/runs on the machine, so a stopped recipe resumes there in the next call.
 set -uo pipefail
-step=${1:?stage|bench|recipe|all|run|from|seeds|table}
+step=${1:?stage|bench|recipe|all|run|from|seeds|side|table}
 limit=${2:-560}
 shift $(( $# < 2 ? $# : 2 ))
 out=${OUT:-/tmp/out}
@@ -112,6 +113,10 @@ r = Results(Path('$out'), 'gpu', 'matmul'); bench_matmul(r, default_sizes(True))
   seeds)  # the CPU recipe's stages and its PPO-continued control at several seeds: bench/gpu_seeds.sh
     setup
     bash bench/gpu_seeds.sh "$limit" "$@"
+    ;;
+  side)  # runs side by side, each NAME=CONFIG [ARG...]: bench/gpu_side.sh
+    setup
+    bash bench/gpu_side.sh "$limit" "$@"
     ;;
   table)
     setup
