@@ -7,7 +7,7 @@
 # holds that prediction to the target's offset while the features under it change.
 base: cpu_pixels_objects
 stage: grpo
-num_updates: 40
+num_updates: 30              # the 40-update runs selected updates 19 / 29 / 29 (seeds 7 / 1 / 0): none after 29
 max_minutes: 0
 out_dir: runs/cpu_pixels_objects_grpo
 ppo:
