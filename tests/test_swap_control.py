@@ -211,3 +211,51 @@ def test_write_evaluation_runs_the_control_with_objects_and_not_for_directions_o
     off = dict(common, baselines=False)
     rep = write_evaluation(tmp_path / "off", "test", validator, oracle, {}, per_object=1, **off)
     assert rep["swap_control"] is None and rep["baselines"] is None
+
+
+def test_a_table_on_the_same_scenes_takes_over_the_baselines_and_no_other(validator, tmp_path, monkeypatch):
+    """Bug: a second stage's test table ran the stay-put and random policies again on scenes the first stage's
+    table had already run them on (make train: minutes of physics on a CPU), or took them from a table of
+    other scenes (another seed): only a matching baseline_scenes may give them, and the report says whose."""
+    from train.eval import evaluate
+
+    common = dict(directions=1, per_object=1, scripted=True, baselines=True)
+    oracle = jnp.float32(SCRIPTED["oracle"])
+    first = evaluate.write_evaluation(tmp_path / "a", "test", validator, oracle, {"run": "runs/a"}, seed=5, **common)
+    assert first["baseline_scenes"]["seed"] == 5 and first["baselines_from"] is None
+
+    def no_second_run(*args, **kwargs):
+        raise AssertionError("the baselines ran again")
+
+    monkeypatch.setattr(evaluate, "baseline_reports", no_second_run)
+    second = evaluate.write_evaluation(
+        tmp_path / "b", "test", validator, oracle, {}, seed=5, baselines_from=first, **common
+    )
+    assert second["baselines"] == first["baselines"] and second["baselines_from"] == "runs/a"
+    assert "(their episodes ran for runs/a's table)" in (tmp_path / "b" / "test.md").read_text()
+
+    ran = []
+    monkeypatch.setattr(evaluate, "baseline_reports", lambda *a, **k: ran.append(k["seed"]) or first["baselines"])
+    other = evaluate.write_evaluation(
+        tmp_path / "c", "test", validator, oracle, {}, seed=6, baselines_from=first, **common
+    )
+    assert ran == [6] and other["baselines_from"] is None
+
+
+def test_a_second_stage_finds_the_table_of_the_run_it_started_from(tmp_path):
+    """Bug: a GRPO stage looked for its --init-from run's test table in one place only; --init-from takes the run,
+    its checkpoints folder or a checkpoint, and a run without a table (or a damaged one) gives none, not an error."""
+    import json
+
+    from train.run.loop import _init_run_report
+
+    run = tmp_path / "ppo"
+    (run / "checkpoints" / "best").mkdir(parents=True)
+    (run / "config.json").write_text("{}")
+    assert _init_run_report(f"{run} update 3") is None and _init_run_report(None) is None
+    (run / "eval").mkdir()
+    (run / "eval" / "test.json").write_text(json.dumps({"run": "runs/ppo"}))
+    for given in (run, run / "checkpoints", run / "checkpoints" / "best"):
+        assert _init_run_report(f"{given} update 3") == {"run": "runs/ppo"}, given
+    (run / "eval" / "test.json").write_text("{not json")
+    assert _init_run_report(f"{run} update 3") is None

@@ -32,6 +32,7 @@ from train.eval.validator import (
     SCRIPTED,
     Validator,
     baseline_reports,
+    baseline_scenes,
     evaluation_summary,
     learned_policy,
     protocol_instructions,
@@ -56,6 +57,7 @@ def write_evaluation(
     scripted: bool = False,
     records=None,
     extra: dict | None = None,
+    baselines_from: dict | None = None,
 ) -> dict:
     """The report of one policy on `split` (report.run_report): its episodes' summary, `meta`, unless
     baselines=False the stay-put and random policies on the same scenes and, when there are move-to-<object>
@@ -63,14 +65,20 @@ def write_evaluation(
     another object present in the same scenes), the learning curve of `records` (a run's metrics, when given) and
     `extra` (figure, videos) -> <out_dir>/<split>.json and .md, the policy's per-episode outcomes ->
     <out_dir>/<split>_episodes.csv (train.eval.paired); returns the report. `scripted`: `validator` runs
-    scripted_policy, so the baselines reuse its compiled runner. A base env without relabel (a test stand-in)
-    gets no control."""
+    scripted_policy, so the baselines reuse its compiled runner. `baselines_from`: an earlier report whose
+    baselines ran on the same scenes (the same baseline_scenes) gives them instead of a second run (the outcomes
+    of a scripted policy depend on nothing else); the report names its run. A base env without relabel (a test
+    stand-in) gets no control."""
     out_dir = pathlib.Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     protocol = dict(directions=directions, per_object=per_object, seed=seed)
     episodes = validator.run(params, split, progress=progress, **protocol)
     base = None
-    if baselines:
+    scenes = baseline_scenes(validator.env.config, split, **protocol) if baselines else None
+    taken = baselines_from if scenes is not None and _same_baseline_scenes(baselines_from, scenes) else None
+    if taken is not None:
+        base = taken["baselines"]
+    elif baselines:
         base = baseline_reports(
             validator.env.config,
             split,
@@ -86,12 +94,18 @@ def write_evaluation(
         swap = swap_control_report(validator, params, split, progress=progress, **protocol)
     write_episodes(out_dir / f"{split}_episodes.csv", episodes, validator.instructions)
     report = report_lib.run_report(evaluation_summary(episodes, validator.instructions), meta, base, swap)
+    if scenes is not None:
+        report.update(baseline_scenes=scenes, baselines_from=None if taken is None else taken.get("run"))
     if records is not None:
         png = out_dir / "learning_curve.png"
         report["learning_curve"] = str(png) if report_lib.plot_learning_curve(records, png) else None
     report.update(extra or {})
     report_lib.write_report(out_dir, split, report)
     return report
+
+
+def _same_baseline_scenes(report: dict | None, scenes: dict) -> bool:
+    return bool(report) and bool(report.get("baselines")) and report.get("baseline_scenes") == scenes
 
 
 def one_world_policy(agent, params, use_pixels: bool = True):

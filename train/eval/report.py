@@ -188,7 +188,8 @@ def baseline_markdown(report: dict) -> list[str]:
     names = {"learned": "this policy", "stay": "stay-put (zero action)", "random": "random (uniform actions)"}
     lines = [
         "",
-        "Against baselines on the same scenes:",
+        "Against baselines on the same scenes"
+        + (f" (their episodes ran for {report['baselines_from']}'s table):" if report.get("baselines_from") else ":"),
         "",
         "| | " + " | ".join(names.get(c, c) for c in columns) + " |",
         "|---|" + "---|" * len(columns),

@@ -10,6 +10,8 @@ API:
     summarize(table)     four-direction mean (and its pooled interval), pooled move-to-<object> rates.
     baseline_reports(env_cfg, split, ...) -> {"stay": ..., "random": ...}: the do-nothing and the random
                          policy on the same scenes (same seed and split), summarised as the learned table is.
+    baseline_scenes(env_cfg, split, ...) -> dict: what decides those outcomes (another report on the same scenes
+                         takes its baselines over when it matches).
     swap_control_report(validator, params, split, ...) -> dict: the instruction control, the same policy on
                          the same move-to-<object> scenes told another object present in the scene (below).
     Validator.run_swapped(params, split, ...) -> Episodes of that control; summarize_swap(episodes, radius).
@@ -45,6 +47,7 @@ that sweeps reaches both; one that ignores the instruction reaches the true targ
 from __future__ import annotations
 
 import dataclasses
+import json
 
 import jax
 import jax.numpy as jnp
@@ -436,6 +439,15 @@ def evaluation_summary(episodes: Episodes, instructions) -> dict:
     per-family distances."""
     table = summarize_episodes(episodes, instructions)
     return {"per_instruction": table, **summarize(table), "families": family_distances(episodes, instructions)}
+
+
+def baseline_scenes(env_cfg, split: str, *, directions: int, per_object: int, seed: int) -> dict:
+    """What decides the baselines' outcomes, as JSON: the unrendered env's settings, the split and the protocol. A
+    report keeps it beside its baselines, so that another report on the same scenes can take them over
+    (evaluate.write_evaluation's baselines_from) instead of running the two policies again."""
+    env = dataclasses.asdict(env_cfg.replace(render=False))
+    key = {"env": env, "split": split, "directions": directions, "per_object": per_object, "seed": seed}
+    return json.loads(json.dumps(key))
 
 
 def baseline_reports(

@@ -151,6 +151,7 @@ def test_table(trainer, cache: dict, checkpoint: str, log=None) -> dict:
         base_env_factory=trainer.base_env_factory,
         progress=cfg.log.progress,
         records=read_metrics(cfg.out_dir),
+        baselines_from=_init_run_report(trainer.init_from),
     )
     if log is not None:
         scalars = rate_scalars("test", result["per_instruction"], result)
@@ -501,6 +502,23 @@ def _update_line(cfg, run_dir, record: dict, elapsed: float, left_s: float) -> s
         f"{record['success']:.3f} return {record['episode_return']:.3f}{families}{aux} "
         f"sps {record['sps']:.0f} ({elapsed:.2f} s){val}, {left_s / 60:.1f} min left"
     )
+
+
+def _init_run_report(init_from: str | None) -> dict | None:
+    """The test report of the run a stage started from (trainer.init_from: "<run or checkpoints dir> update N"),
+    whose baselines a second stage on the same scenes takes over; None when there is none to read."""
+    from policies.weights import read_json
+
+    if not init_from:
+        return None
+    path = pathlib.Path(init_from.rsplit(" update ", 1)[0])
+    for run in (path, path.parent, path.parent.parent):
+        if (run / "config.json").is_file():
+            try:
+                return read_json(run / "eval" / "test.json")
+            except (OSError, ValueError):
+                return None
+    return None
 
 
 def _final_test(trainer, cfg, run_dir, cache, log) -> dict:
