@@ -64,7 +64,6 @@ def _test_line(report: dict) -> str:
 
 def run(args) -> int:
     from train.cli.common import path_option
-    from train.run.loop import fit
 
     out = path_option("--out", args.out)
     names = [i for i in args.items if "=" not in i]
@@ -78,43 +77,113 @@ def run(args) -> int:
     maybe_initialize_distributed()
     enable_compile_cache()
     plan = names or default_plan()
-    init_from = args.init_from
-    stages = []
+    stages = []  # every stage's config first: a mistake in the second is found before the first trains
     for name in plan:
-        extra = list(overrides)
-        if args.stage:
-            extra.append(f"stage={args.stage}")
+        extra = list(overrides) + ([f"stage={args.stage}"] if args.stage else [])
         cfg = load_config(name, extra)
         if out is not None:  # the path as given, not read as YAML ("exp #2", 123, 2026-12-24)
             cfg = cfg.replace(out_dir=str(out if len(plan) == 1 else out / name))
+        stages.append((name, cfg))
 
-        def announce(trainer, name=name, cfg=cfg):  # once fit has checked the inputs, the mesh and the policy
-            print(
-                f"[mjx-cdpr-train] {name}: stage {cfg.stage}, {cfg.num_worlds} worlds, policy {cfg.policy.name}, "
-                f"{cfg.num_updates} updates on {trainer.num_devices} device(s) "
-                f"({backend}: {jax.devices()[0].device_kind}) -> {cfg.out_dir}",
-                flush=True,
-            )
+    def train(index: int, final_eval: bool) -> dict:
+        name, cfg = stages[index]
+        init_from = args.init_from if index == 0 else stages[index - 1][1].out_dir
+        return _train_stage(name, cfg, backend, init_from, resume=not args.no_resume, final_eval=final_eval)
 
-        result = fit(
-            cfg, init_from=init_from, resume=not args.no_resume, final_eval=not args.no_eval, on_ready=announce
-        )
-        summary = _summary(name, result["records"])
-        if summary:
-            print(summary, flush=True)
-        if result["test"] is not None:
-            print((pathlib.Path(cfg.out_dir) / "eval" / "test.md").read_text())
-            print(f"[mjx-cdpr-train] {name}: test scenes, {result['test']['checkpoint']}: {_test_line(result['test'])}")
+    pair = [cfg.stage for _, cfg in stages] == ["ppo", "grpo"]
+    if not names and pair and backend == "cpu" and not args.no_eval:
+        two_stages_beside(train, lambda: _TableBeside(args, stages[0], overrides), _has_table(stages[0][1]))
+    else:
+        for index in range(len(stages)):
+            train(index, final_eval=not args.no_eval)
+    if not args.no_eval and pair:
+        _write_pair(stages[0][1], stages[1][1])
+    return 0
+
+
+def _train_stage(name, cfg, backend, init_from, *, resume: bool, final_eval: bool) -> dict:
+    """One stage (fit), its summary and, when it has one, its test table on stdout."""
+    from train.run.loop import fit
+
+    def announce(trainer):  # once fit has checked the inputs, the mesh and the policy
         print(
-            f"[mjx-cdpr-train] outputs: {pathlib.Path(cfg.out_dir).absolute()} "
-            f"(metrics.jsonl, tensorboard/, checkpoints/, eval/)",
+            f"[mjx-cdpr-train] {name}: stage {cfg.stage}, {cfg.num_worlds} worlds, policy {cfg.policy.name}, "
+            f"{cfg.num_updates} updates on {trainer.num_devices} device(s) "
+            f"({backend}: {jax.devices()[0].device_kind}) -> {cfg.out_dir}",
             flush=True,
         )
-        stages.append(cfg)
-        init_from = cfg.out_dir
-    if not args.no_eval and [c.stage for c in stages] == ["ppo", "grpo"]:
-        _write_pair(*stages)
-    return 0
+
+    result = fit(cfg, init_from=init_from, resume=resume, final_eval=final_eval, on_ready=announce)
+    summary = _summary(name, result["records"])
+    if summary:
+        print(summary, flush=True)
+    if result["test"] is not None:
+        print((pathlib.Path(cfg.out_dir) / "eval" / "test.md").read_text())
+        print(f"[mjx-cdpr-train] {name}: test scenes, {result['test']['checkpoint']}: {_test_line(result['test'])}")
+    print(
+        f"[mjx-cdpr-train] outputs: {pathlib.Path(cfg.out_dir).absolute()} "
+        f"(metrics.jsonl, tensorboard/, checkpoints/, eval/)",
+        flush=True,
+    )
+    return result
+
+
+def _has_table(cfg) -> bool:
+    return (pathlib.Path(cfg.out_dir) / "eval" / "test.json").is_file()
+
+
+def two_stages_beside(train, start_first_table, first_has_table: bool) -> None:
+    """The two stages on a CPU, the first stage's test table beside the second's training: MJX-Warp's CPU physics
+    runs on one core, so a second process doing physics nearly doubles what two cores get done. `train(index,
+    final_eval)` runs stage `index` in this process; `start_first_table()` starts the process that writes the
+    first stage's table (the same command, resuming the finished run) and returns it (.wait() -> exit code).
+    A table that did not come (that process failed) is made here, before the second stage's own."""
+    train(0, final_eval=first_has_table)  # a finished stage's table stands
+    beside = None if first_has_table else start_first_table()
+    try:
+        train(1, final_eval=False)
+        if beside is not None:
+            code, beside = beside.wait(), None
+            if code != 0:
+                print(f"[mjx-cdpr-train] the first stage's test table failed beside the second (exit {code}): here")
+                train(0, final_eval=True)
+        train(1, final_eval=True)  # after the first table, so that it takes over its baselines
+    finally:
+        if beside is not None:  # stopped early (Ctrl-C, an error): stop the table too; a rerun makes it
+            beside.terminate()
+            beside.wait()
+
+
+class _TableBeside:
+    """The first stage's test table in a child process (its output to <run>/eval/test.log, shown when it ends)."""
+
+    def __init__(self, args, stage, overrides):
+        import subprocess
+        import time
+
+        name, cfg = stage
+        self.name, self.log = name, pathlib.Path(cfg.out_dir) / "eval" / "test.log"
+        self.log.parent.mkdir(parents=True, exist_ok=True)
+        command = [sys.executable, "-m", "train.cli.train", name, *overrides, "--out", str(cfg.out_dir)]
+        command += [f"--{flag}" for flag in ("cpu", "debug") if getattr(args, flag)]
+        command += ["--stage", args.stage] if args.stage else []
+        command += ["--init-from", args.init_from] if args.init_from else []
+        self.started = time.perf_counter()
+        with open(self.log, "w") as log:
+            self.process = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT)
+        print(f"[mjx-cdpr-train] {name}: its test table runs beside the next stage (log: {self.log})", flush=True)
+
+    def wait(self) -> int:
+        import time
+
+        code = self.process.wait()
+        print(self.log.read_text(), end="", flush=True)
+        seconds = time.perf_counter() - self.started
+        print(f"[mjx-cdpr-train] {self.name}: test table beside the next stage, exit {code}, {seconds:.0f} s")
+        return code
+
+    def terminate(self) -> None:
+        self.process.terminate()
 
 
 def _write_pair(ppo_cfg, grpo_cfg) -> None:
