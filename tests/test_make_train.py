@@ -60,3 +60,19 @@ def test_a_stop_during_the_second_stage_stops_the_table_beside():
         two_stages_beside(train, lambda: Beside(calls, 0), False)
     assert calls == [(0, False), (1, False), "terminate", "wait"]
 
+
+def test_progress_bars_only_on_a_terminal():
+    """Bug: `make train > make_train.log` filled the log with tqdm's carriage-returned bars instead of one line
+    per update with the time left."""
+    import io
+    from types import SimpleNamespace
+
+    from train.run.loop import progress_bars
+
+    class Terminal(io.StringIO):
+        def isatty(self):
+            return True
+
+    on, off = SimpleNamespace(log=SimpleNamespace(progress=True)), SimpleNamespace(log=SimpleNamespace(progress=False))
+    assert progress_bars(on, Terminal()) and not progress_bars(on, io.StringIO())
+    assert not progress_bars(off, Terminal())

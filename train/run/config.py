@@ -185,6 +185,8 @@ class MeshSection:
 @dataclasses.dataclass(frozen=True)
 class LogSection:
     tensorboard: bool = True
+    # tqdm bars where stderr is a terminal (train.run.loop.progress_bars); a log file gets one line per update, with
+    # the time left, either way
     progress: bool = True
 
 

@@ -19,6 +19,7 @@ import contextlib
 import json
 import os
 import pathlib
+import sys
 import time
 
 from mjx_cdpr.instructions import INSTRUCTIONS
@@ -149,7 +150,7 @@ def test_table(trainer, cache: dict, checkpoint: str, log=None) -> dict:
         seed=cfg.eval.seed,
         baselines=cfg.eval.baselines,
         base_env_factory=trainer.base_env_factory,
-        progress=cfg.log.progress,
+        progress=progress_bars(cfg),
         records=read_metrics(cfg.out_dir),
         baselines_from=_init_run_report(trainer.init_from),
     )
@@ -293,7 +294,7 @@ def _fit(
     saver = ckpt.Checkpointer(run_dir / "checkpoints", keep=cfg.checkpoint.keep)
     meta = _checkpoint_meta(cfg, trainer, init_from, restored)
     progress = None
-    if cfg.log.progress and not quiet:
+    if progress_bars(cfg) and not quiet:
         from tqdm import tqdm
 
         progress = tqdm(total=cfg.num_updates, initial=start, desc=f"{cfg.stage} {run_dir.name}", unit="update")
@@ -477,14 +478,13 @@ class Pace:
     def __init__(self, start: int, now: float):
         self.start, self.began, self.first_done = start, now, None
 
-    def left(self, update: int, num_updates: int, now: float) -> float:
-        """Seconds left after `update` (0-based) has finished at time `now`."""
+    def left(self, update: int, num_updates: int, now: float) -> float | None:
+        """Seconds left after `update` (0-based) has finished at time `now`; None after the first one (its time is
+        the compile's, and a fresh run's warm-up's)."""
         if self.first_done is None:
             self.first_done = now
-            per_update = now - self.began
-        else:
-            per_update = (now - self.first_done) / (update - self.start)
-        return per_update * (num_updates - update - 1)
+            return None if update + 1 < num_updates else 0.0
+        return (now - self.first_done) / (update - self.start) * (num_updates - update - 1)
 
 
 def _update_line(cfg, run_dir, record: dict, elapsed: float, left_s: float) -> str:
@@ -500,8 +500,16 @@ def _update_line(cfg, run_dir, record: dict, elapsed: float, left_s: float) -> s
     return (
         f"[{cfg.stage} {run_dir.name}] update {record['update'] + 1}/{cfg.num_updates}: success "
         f"{record['success']:.3f} return {record['episode_return']:.3f}{families}{aux} "
-        f"sps {record['sps']:.0f} ({elapsed:.2f} s){val}, {left_s / 60:.1f} min left"
+        f"sps {record['sps']:.0f} ({elapsed:.2f} s){val}, "
+        + ("time left from the next update" if left_s is None else f"{left_s / 60:.1f} min left")
     )
+
+
+def progress_bars(cfg, stream=None) -> bool:
+    """tqdm bars (log.progress) only on a terminal: in a log file (make train > log) they are thousands of
+    carriage-returned lines; there each update prints one line instead."""
+    stream = sys.stderr if stream is None else stream
+    return bool(cfg.log.progress) and hasattr(stream, "isatty") and stream.isatty()
 
 
 def _init_run_report(init_from: str | None) -> dict | None:
