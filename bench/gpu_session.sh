@@ -10,13 +10,15 @@
 #   5. a second stage from runs trained elsewhere (copied under .gpu/init/, carried): the stage, then Table 1 of
 #      each pair on the test scenes:     bash bench/gpu_session.sh from SECONDS CONFIG RUN_NAME ...
 #   6. runs side by side, each a NAME=CONFIG [ARG...] word:  bash bench/gpu_session.sh side SECONDS SPEC...
-#   7. Table 1 of two runs in /tmp/runs:  bash bench/gpu_session.sh table SECONDS PPO_NAME GRPO_NAME
+#   7. the bare training command (make train's: both stages, Table 1, Figure 1), with overrides for both stages:
+#                                                      bash bench/gpu_session.sh bare SECONDS [key=value ...]
+#   8. Table 1 of two runs in /tmp/runs:  bash bench/gpu_session.sh table SECONDS PPO_NAME GRPO_NAME
 # Extra overrides per config: ARGS_gpu="num_updates=30" ARGS_gpu_grpo="..." (names with _ for -).
 # .gpu/ comes from ../shared/tools/gpu-bundle.sh (site.part.aa, .ab, ...: one transfer each); .gl holds the EGL
 # loader debs (device README).
 # Runs live in /tmp/runs on the machine, so a stopped recipe resumes there in the next call.
 set -uo pipefail
-step=${1:?stage|bench|recipe|all|run|from|seeds|side|table}
+step=${1:?stage|bench|recipe|all|run|from|seeds|side|bare|table}
 limit=${2:-560}
 shift $(( $# < 2 ? $# : 2 ))
 out=${OUT:-/tmp/out}
@@ -117,6 +119,14 @@ r = Results(Path('$out'), 'gpu', 'matmul'); bench_matmul(r, default_sizes(True))
   side)  # runs side by side, each NAME=CONFIG [ARG...]: bench/gpu_side.sh
     setup
     bash bench/gpu_side.sh "$limit" "$@"
+    ;;
+  bare)  # what `make train` runs on a GPU: the default plan's two stages, then Table 1 and Figure 1
+    setup
+    start=$(date +%s)
+    timeout "$limit" python3 -m train.cli.train "$@" log.progress=false 2>&1 | grep -v "Warp CUDA\|absl\|read only" \
+      | tee "$out/bare.log"
+    echo "[gpu_session] bare: exit ${PIPESTATUS[0]}, $(( $(date +%s) - start )) s wall" | tee -a "$out/bare.log"
+    for run in runs/gpu_ppo runs/gpu_grpo; do [ -d "$run" ] && pack_run "$run" "$out/$(basename "$run").tar.xz"; done
     ;;
   table)
     setup
