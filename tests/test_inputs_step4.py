@@ -432,7 +432,7 @@ from train.run import checkpoint as ckpt
 
 warnings.formatwarning = one_line_warning  # as the commands print warnings
 run = pathlib.Path(sys.argv[1])
-like = {"w": jnp.ones(2), "v": jnp.ones((3, 4))}
+like = {f"w{i}": jnp.ones((64, 64)) for i in range(24)}  # many arrays: reads still pending when one fails
 saver = ckpt.Checkpointer(run / "checkpoints", keep=3)
 for update in range(2):
     saver.save(update, like, {"m": jnp.zeros(1)}, {"update": update})
@@ -442,6 +442,27 @@ for file in (run / "checkpoints" / "latest" / "1" / "params" / "array_metadatas"
 print("load", ckpt.load_params(run)[1]["update"])
 print("resume", ckpt.restore_latest(run / "checkpoints", like, {"m": jnp.zeros(1)})[0])
 """
+
+
+def test_a_damaged_checkpoint_is_one_line_not_orbaxs_tracebacks(tmp_path):
+    """Catches the tracebacks of orbax's aborted array reads (each with its TensorStore spec: thousands of lines for
+    a model) and its absl errors around a damaged save, printed by evaluation and by a resume; some of the reads
+    outlive the restore and were printed when Python collected them, after the quieting had ended (130 lines here,
+    3,000-7,000 for a model)."""
+    import os
+    import subprocess
+    import sys
+
+    env = dict(os.environ, PYTHONPATH=str(pathlib.Path(__file__).parents[1]))
+    done = subprocess.run(
+        [sys.executable, "-c", DAMAGED_READS, str(tmp_path / "run")], capture_output=True, text=True, env=env
+    )
+    assert done.returncode == 0 and done.stdout.split() == ["load", "0", "resume", "0"], done.stderr[-3000:]
+    lines = done.stderr.strip().splitlines()
+    damaged = tmp_path / "run" / "checkpoints" / "latest" / "1"
+    skipped = f"warning: skipping unreadable checkpoint {damaged}: JSONDecodeError: Expecting value: line 1 column 1"
+    assert lines[:2] == [f"{skipped} (char 0)", f"{skipped} (char 0)"] and len(lines) == 3, done.stderr[-3000:]
+    assert lines[2].startswith(f"warning: moved the unreadable checkpoint {damaged} to "), lines
 
 
 def test_a_full_disk_while_saving_is_one_line_naming_the_checkpoint_folder(tmp_path, monkeypatch):

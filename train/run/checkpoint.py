@@ -76,14 +76,38 @@ def _quiet_read():
 
     absl.setLevel(logging.CRITICAL)
     sys.unraisablehook = drop_leftovers
+    failed = False
     try:
         yield
     except BaseException:
+        failed = True
         gc.collect()  # the aborted reads' coroutines go now, while their tracebacks are dropped
         raise
     finally:
         sys.unraisablehook = hook
         absl.setLevel(level)
+        if failed:
+            _drop_leftovers_from_now_on()
+
+
+def _drop_leftovers_from_now_on(leftover=_orbax_leftover) -> None:
+    """Some aborted reads outlive the restore (orbax's threads hold them; Python collects them later, at exit at the
+    latest, and prints each with its TensorStore spec): once a read has failed, the process drops them wherever
+    they surface. Any other unraisable error still goes to the hook there was before."""
+    previous = sys.unraisablehook
+    if getattr(previous, "drops_orbax_leftovers", False):
+        return
+
+    def hook(unraisable, previous=previous, leftover=leftover):
+        try:
+            dropped = leftover(unraisable)
+        except Exception:  # noqa: BLE001 - at interpreter exit the check's globals may be gone: keep the report
+            dropped = False
+        if not dropped:
+            previous(unraisable)
+
+    hook.drops_orbax_leftovers = True
+    sys.unraisablehook = hook
 
 
 def _warn_unreadable(step_dir: pathlib.Path, err: Exception) -> None:
