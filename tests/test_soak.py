@@ -7,9 +7,9 @@ starts up (a random delay), a random delay after its k-th new metrics line (betw
 save), or while its k-th save's `*.orbax-checkpoint-tmp*` folder exists (the save is held open for
 --save-delay seconds between writing its files and the rename, so the kill lands inside it).
 
-Over 60 s (80-100 s on the 2-core CPU): seven processes one after another (the reference, one per kill, the
-last to the end), each importing JAX and loading its programs (about 5 s) before its first update; a fresh
-process per kill is what the check is about: in start-up, after an update (twice) and mid-save (twice)."""
+About 60 s (70-90 s on the 2-core CPU): six processes one after another (the reference, one per kill, the last
+to the end), each importing JAX and loading its programs (about 5 s) before its first update; a fresh process per
+kill is what the check is about: in start-up, after an update and mid-save (twice: a save after a killed one)."""
 
 import json
 import os
@@ -33,7 +33,7 @@ pytestmark = pytest.mark.slow
 SCRIPT = pathlib.Path(__file__).with_name("soak_train.py")
 SEED = 20261216
 SAVE_DELAY = 0.4
-KINDS = ("save", "update", "startup", "save", "update")
+KINDS = ("save", "update", "startup", "save")  # each kill is a fresh process: about 20 s on 2 cores
 
 
 def _start(run_dir, log):
