@@ -280,6 +280,18 @@ def test_errors_are_one_line_exit_1(run, exported, tmp_path, capsys):
     assert not any((tmp_path / d).exists() for d in "abcd")
 
 
+def test_an_export_prints_its_one_line_and_no_transformers_warning(run, tmp_path, capfd, caplog):
+    """Bug: every export also printed transformers' "You are using a model of type `openvla` to instantiate a model
+    of type ``..." (reading the exported tokenizer back: openvla is remote code, not one of its model types). Its
+    handler writes to the stream pytest had at import, so the record is what is checked."""
+    capfd.readouterr()
+    export_main(["--run", run.out_dir, "--checkpoint", "latest", "--out", str(tmp_path / "quiet")])
+    out, err = capfd.readouterr()
+    assert not [r.getMessage() for r in caplog.records if "model of type" in r.getMessage()]
+    assert "model of type" not in out + err, err
+    assert [line for line in out.splitlines() if line.startswith("[mjx-cdpr-export]")], out
+
+
 def test_film_policies_are_refused(trained, tmp_path):
     """OFT's FiLM loader wants peft LoRA pairs in vision_backbone--*.pt: refused rather than written wrong."""
     _, _, _, pcfg = trained

@@ -306,7 +306,14 @@ def write_export(
         # the exported tokenizer must give the token table the run trained with (trust_remote_code=False:
         # a snapshot config's auto_map would otherwise make transformers ask whether to run its code)
         instructions = list(tasks.INSTRUCTIONS)
-        written = transformers.AutoTokenizer.from_pretrained(str(tmp), local_files_only=True, trust_remote_code=False)
+        verbosity = transformers.logging.get_verbosity()
+        transformers.logging.set_verbosity_error()  # else a warning on every export: openvla is not its model type
+        try:
+            written = transformers.AutoTokenizer.from_pretrained(
+                str(tmp), local_files_only=True, trust_remote_code=False
+            )
+        finally:
+            transformers.logging.set_verbosity(verbosity)
         want = prompts.tokenize_instructions(tokenizer, instructions, 256)
         got = prompts.tokenize_instructions(written, instructions, 256)
         if not all(np.array_equal(a, b) for a, b in zip(want, got)):
