@@ -76,3 +76,37 @@ def test_progress_bars_only_on_a_terminal():
     on, off = SimpleNamespace(log=SimpleNamespace(progress=True)), SimpleNamespace(log=SimpleNamespace(progress=False))
     assert progress_bars(on, Terminal()) and not progress_bars(on, io.StringIO())
     assert not progress_bars(off, Terminal())
+
+
+def test_no_resume_starts_each_stage_over_once_and_not_again_for_its_table(monkeypatch, tmp_path):
+    """Bug: `make train TRAIN_ARGS=--no-resume` trained the second stage, then, calling it again for its test table,
+    moved that run aside and trained it all over."""
+    import train.cli.train as cli
+
+    calls = []
+
+    def stage(name, cfg, backend, init_from, *, resume, final_eval):
+        calls.append((name, resume, final_eval))
+        return {"test": None}
+
+    class Beside:
+        def __init__(self, *args):
+            calls.append("beside")
+
+        def wait(self):
+            return 0
+
+    monkeypatch.setattr(cli, "_train_stage", stage)
+    monkeypatch.setattr(cli, "_TableBeside", Beside)
+    monkeypatch.setattr(cli, "_write_pair", lambda *cfgs: calls.append("pair"))
+    monkeypatch.setattr(cli, "check_backend", lambda cpu: "cpu")
+    monkeypatch.setattr(cli, "maybe_initialize_distributed", lambda: None)
+    monkeypatch.setattr(cli, "default_plan", lambda: ["cpu_pixels_objects", "cpu_pixels_objects_grpo"])
+    assert cli.run(cli.parse_args(["--no-resume", "--out", str(tmp_path)])) == 0
+    assert calls == [
+        ("cpu_pixels_objects", False, False),
+        "beside",
+        ("cpu_pixels_objects_grpo", False, False),
+        ("cpu_pixels_objects_grpo", True, True),
+        "pair",
+    ]

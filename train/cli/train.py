@@ -85,10 +85,16 @@ def run(args) -> int:
             cfg = cfg.replace(out_dir=str(out if len(plan) == 1 else out / name))
         stages.append((name, cfg))
 
+    trained = set()
+
     def train(index: int, final_eval: bool) -> dict:
+        """Stage `index` in this process; --no-resume starts a stage over only the first time (a second call, for
+        its table, resumes what the first trained)."""
         name, cfg = stages[index]
         init_from = args.init_from if index == 0 else stages[index - 1][1].out_dir
-        return _train_stage(name, cfg, backend, init_from, resume=not args.no_resume, final_eval=final_eval)
+        resume = index in trained or not args.no_resume
+        trained.add(index)
+        return _train_stage(name, cfg, backend, init_from, resume=resume, final_eval=final_eval)
 
     pair = [cfg.stage for _, cfg in stages] == ["ppo", "grpo"]
     if not names and pair and backend == "cpu" and not args.no_eval:
