@@ -79,7 +79,7 @@ def test_time_left_reads_the_pace_of_the_updates_after_the_compiling_one():
     read from it, the log said "212 min left" for a stage of 2 minutes, then "380 min left" for one of 3."""
     from train.run.loop import Pace
 
-    pace = Pace(start=10, now=0.0)
+    pace = Pace(start=10)
     assert pace.left(10, 20, now=100.0) is None  # only the compiling update seen: nothing to say yet
     assert pace.left(11, 20, now=101.0) == 1.0 * 8
     assert pace.left(13, 20, now=103.0) == 1.0 * 6

@@ -304,7 +304,7 @@ def _fit(
         if cfg.stage_section.aux_warmup_steps and restored is None:  # a fresh run, or one from --init-from
             curve = trainer.aux_warm_up(log=(lambda line: None) if quiet else (lambda line: print(line, flush=True)))
             (run_dir / "aux_warmup.json").write_text(json.dumps({"curve": curve}, indent=1) + "\n")
-        pace = Pace(start, time.perf_counter())
+        pace = Pace(start)
         for update in range(start, cfg.num_updates):
             interrupts.check()  # a Ctrl-C swallowed in the warm-up or the last update stops the run here
             began = time.perf_counter()
@@ -475,8 +475,8 @@ class Pace:
     """A stage's time left, from the updates this process ran: the first one compiles, so once there are others the
     pace is read from them (validation and saves included)."""
 
-    def __init__(self, start: int, now: float):
-        self.start, self.began, self.first_done = start, now, None
+    def __init__(self, start: int):
+        self.start, self.first_done = start, None
 
     def left(self, update: int, num_updates: int, now: float) -> float | None:
         """Seconds left after `update` (0-based) has finished at time `now`; None after the first one (its time is
@@ -487,7 +487,7 @@ class Pace:
         return (now - self.first_done) / (update - self.start) * (num_updates - update - 1)
 
 
-def _update_line(cfg, run_dir, record: dict, elapsed: float, left_s: float) -> str:
+def _update_line(cfg, run_dir, record: dict, elapsed: float, left_s: float | None) -> str:
     """One update's line in a log file (no terminal: no progress bar); `left_s`: the stage's time left, at the pace
     of its updates so far (validation and saves included)."""
     val = f" val_success {record['val_success']:.3f}" if "val_success" in record else ""
