@@ -13,6 +13,7 @@ API:
                                  tokenizer (policies.prompts) uses this one template.
     is_object_instruction(id)    bool array.
     instruction_object(id)       object category index (into OBJECT_NAMES) of a "move to" id, -1 for directions.
+    direction_axis(id)           (..., 2) unit XY axis of a direction id (ids are clipped into the directions).
     target_position(id, start_pos, object_pos, goal_distance)   directional goal point or object centre.
     distance_to_target(id, ee_pos, target_pos)                  3-D for directions, XY for objects.
     success(id, ee_pos, start_pos, target_pos, config)          -> (success, success_tight) float32.
@@ -48,13 +49,13 @@ def instruction_object(instruction: jax.Array) -> jax.Array:
     return jnp.where(is_object_instruction(instruction), instruction - NUM_DIRECTIONS, -1)
 
 
-def _direction_axis(instruction: jax.Array) -> jax.Array:
+def direction_axis(instruction: jax.Array) -> jax.Array:
     return jnp.asarray(DIRECTION_AXES)[jnp.clip(instruction, 0, NUM_DIRECTIONS - 1)]
 
 
 def target_position(instruction, start_pos, object_pos, goal_distance: float) -> jax.Array:
     """object_pos: (8, 3) centres of all object categories (parked ones included)."""
-    axis = _direction_axis(instruction)
+    axis = direction_axis(instruction)
     direction_goal = start_pos + goal_distance * jnp.concatenate([axis, jnp.zeros(1)])
     object_goal = object_pos[jnp.clip(instruction_object(instruction), 0, len(OBJECT_NAMES) - 1)]
     return jnp.where(is_object_instruction(instruction), object_goal, direction_goal)
@@ -68,7 +69,7 @@ def distance_to_target(instruction, ee_pos, target_pos) -> jax.Array:
 
 def success(instruction, ee_pos, start_pos, target_pos, config: EnvConfig) -> tuple[jax.Array, jax.Array]:
     """Directional: signed XY displacement along the axis >= threshold. Object: XY distance <= radius."""
-    displacement = jnp.dot(ee_pos[:2] - start_pos[:2], _direction_axis(instruction))
+    displacement = jnp.dot(ee_pos[:2] - start_pos[:2], direction_axis(instruction))
     direction_ok = displacement >= config.direction_success_distance
     planar = jnp.linalg.norm(ee_pos[:2] - target_pos[:2])
     is_object = is_object_instruction(instruction)

@@ -384,3 +384,32 @@ def test_training_options_size_the_policy_and_the_camera_reaches_the_towers():
         policy_config(bad, bad.env, value_head=True)
     with pytest.raises(ConfigError, match="ppo.critic"):
         load_config("cpu", ["ppo.critic=oracle"])
+
+
+def test_aux_direction_axis_label_is_the_instruction_not_the_unseen_goal_point():
+    """aux_direction_axis_m > 0: a direction's label is its axis times that many metres at every step, whatever the
+    tool has moved (bug caught: the goal point's offset, which shrinks with the unseen start, kept as the label;
+    or the object samples relabelled too)."""
+    obs = {
+        # move right, 0.1 m short of its goal point; move backward at its start; move to plate
+        "critic": jnp.array([[0.1, 0.0, 0.0, 0.3, 0, 0.4], [0.0, -0.25, 0.0, 0, 0, 0.4], [0.05, 0.1, 0.0, 0, 0, 0.4]]),
+        "instruction": jnp.array([1, 3, 11]),
+    }
+    labels = np.asarray(ppo.aux_labels(obs, 0.25)) * ppo.AUX_SCALE
+    np.testing.assert_allclose(labels, [[0.25, 0, 0], [0, -0.25, 0], [0.05, 0.1, 0.0]], atol=1e-6)
+    np.testing.assert_allclose(np.asarray(ppo.aux_labels(obs)) * ppo.AUX_SCALE, np.asarray(obs["critic"][:, :3]), atol=1e-6)
+    prediction = jnp.asarray(labels / ppo.AUX_SCALE)
+    loss, stats = ppo.aux_target_loss(prediction, obs, 0.1, 0.25)
+    assert float(loss) == pytest.approx(0.0, abs=1e-9) and float(stats["aux_direction_error_m"]) < 1e-6
+    loss_goal, _ = ppo.aux_target_loss(prediction, obs, 0.1)  # the same prediction against the goal points
+    assert float(loss_goal) == pytest.approx(0.1 * (1.5**2) / 1.2, rel=1e-5)
+
+
+def test_aux_direction_axis_needs_direction_samples():
+    from train.run.config import load_config
+
+    with pytest.raises(ValueError, match=r"ppo.aux_direction_axis_m.*0 unless ppo.aux_direction_weight > 0"):
+        load_config("cpu_pixels_objects", ["ppo.aux_direction_weight=0", "ppo.aux_direction_axis_m=0.25"])
+    with pytest.raises(ValueError, match=r"ppo.aux_direction_axis_m"):
+        load_config("cpu_pixels_objects", ["ppo.aux_direction_axis_m=-1"])
+    assert load_config("cpu_pixels_objects", ["ppo.aux_direction_axis_m=0.25"]).ppo.aux_direction_axis_m == 0.25

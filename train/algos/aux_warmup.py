@@ -85,6 +85,7 @@ def warm_up(
     extra: tuple[dict, int] | None = None,
     log=print,
     targets: dict | None = None,
+    direction_axis_m: float = 0.0,
 ):
     """`steps` Adam steps (own optimiser state, dropped afterwards) of the auxiliary loss on batches drawn from
     `scenes` (`batch` a step), each with `extra` = (more scenes, how many a step) drawn from a second pool (the
@@ -93,10 +94,10 @@ def warm_up(
     trainable params and the curve [{step, error_m, held_out_error_m, [held_out_direction_error_m,] seconds}]: the
     errors on the "move to <object>" scenes, and with a direction_weight > 0 on the directions' too. With `targets`
     (every_object_a_target of `scenes`) the object samples are drawn from its rows; held-out scenes keep their own
-    instructions either way."""
+    instructions either way. `direction_axis_m`: the directions' labels (train.algos.ppo.aux_labels)."""
 
     def loss_fn(params, data):
-        return aux_target_loss(agent.forward((params, frozen), data).aux, data, direction_weight)
+        return aux_target_loss(agent.forward((params, frozen), data).aux, data, direction_weight, direction_axis_m)
 
     opt = optax.adam(lr)
 

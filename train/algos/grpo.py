@@ -187,6 +187,6 @@ def make_grpo_loss(agent, frozen, ref_trainable, cfg):
             ref_log_prob = jax.lax.stop_gradient(log_prob)
         entropy = agent.entropy_fn(out.mean, out.log_std)
         loss, stats = grpo_loss_terms(log_prob, ref_log_prob, entropy, batch, cfg)
-        return with_aux(loss, stats, out, batch["obs"], cfg.aux_coef, cfg.aux_direction_weight)
+        return with_aux(loss, stats, out, batch["obs"], cfg)
 
     return loss_fn

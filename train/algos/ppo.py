@@ -6,7 +6,7 @@ import jax
 import jax.numpy as jnp
 
 from mjx_cdpr.config import TARGET_OFFSET_DIM
-from mjx_cdpr.tasks import is_object_instruction
+from mjx_cdpr.tasks import direction_axis, is_object_instruction
 from train.algos.gae import compute_gae
 from train.algos.rollout import Transition, world_major
 
@@ -50,13 +50,27 @@ def ppo_loss_terms(log_prob, entropy, values, batch, cfg):
 AUX_SAMPLES = {"aux_error_m": "aux_object_samples", "aux_direction_error_m": "aux_direction_samples"}
 
 
-def aux_target_loss(prediction, obs, direction_weight: float = 0.0) -> tuple[jax.Array, dict]:
-    """Weighted mean squared error of the auxiliary head's target offset (obs["critic"][:, :3] is target - tool),
-    in units of AUX_SCALE: weight 1 on "move to <object>" samples, `direction_weight` on the directions' (their
-    goal points). Stats: the loss, and the RMS planar error in metres on the "move to <object>" samples
-    (aux_error_m: whether the policy's features locate the named object, whatever the weights) and, with a
-    direction_weight > 0, on the directions' (aux_direction_error_m); and their sample counts (AUX_SAMPLES)."""
+def aux_labels(obs, direction_axis_m: float = 0.0) -> jax.Array:
+    """The auxiliary head's labels (B, 3) in units of AUX_SCALE: obs["critic"][:, :3], the target's offset from the
+    tool. With direction_axis_m > 0 a direction's label is instead its axis times that many metres: what the
+    instruction says, the same at every step. Its goal point's offset shrinks as the tool moves, and after the first
+    decision depends on where the episode started, which the policy never sees, so a head regressing it learns the
+    mean over starts and tells the action head to stop short of far goals."""
     target = obs["critic"][:, :TARGET_OFFSET_DIM] / AUX_SCALE
+    if direction_axis_m <= 0:
+        return target
+    axis = direction_axis(obs["instruction"])
+    along = jnp.pad(axis, ((0, 0), (0, TARGET_OFFSET_DIM - axis.shape[-1]))) * (direction_axis_m / AUX_SCALE)
+    return jnp.where(is_object_instruction(obs["instruction"])[:, None], target, along)
+
+
+def aux_target_loss(prediction, obs, direction_weight: float = 0.0, direction_axis_m: float = 0.0):
+    """Weighted mean squared error of the auxiliary head against aux_labels(obs, direction_axis_m): weight 1 on
+    "move to <object>" samples, `direction_weight` on the directions'. Returns (loss, stats). Stats: the loss, and
+    the RMS planar error in metres on the "move to <object>" samples (aux_error_m: whether the policy's features
+    locate the named object, whatever the weights) and, with a direction_weight > 0, on the directions'
+    (aux_direction_error_m); and their sample counts (AUX_SAMPLES)."""
+    target = aux_labels(obs, direction_axis_m)
     is_object = is_object_instruction(obs["instruction"]).astype(jnp.float32)
     weight = is_object + direction_weight * (1.0 - is_object)
     squared = jnp.square(prediction[:, :TARGET_OFFSET_DIM] - target)
@@ -72,13 +86,13 @@ def aux_target_loss(prediction, obs, direction_weight: float = 0.0) -> tuple[jax
     return loss, stats
 
 
-def with_aux(loss, stats, out, obs, coef: float, direction_weight: float = 0.0):
-    """loss + coef * the auxiliary loss (its direction samples weighted `direction_weight`), when the policy has
-    the head and coef > 0."""
-    if coef <= 0 or out.aux is None:
+def with_aux(loss, stats, out, obs, section):
+    """loss + section.aux_coef * the auxiliary loss (its direction samples weighted section.aux_direction_weight,
+    labelled by section.aux_direction_axis_m), when the policy has the head and aux_coef > 0."""
+    if section.aux_coef <= 0 or out.aux is None:
         return loss, stats
-    aux, aux_stats = aux_target_loss(out.aux, obs, direction_weight)
-    return loss + coef * aux, dict(stats, **aux_stats)
+    aux, aux_stats = aux_target_loss(out.aux, obs, section.aux_direction_weight, section.aux_direction_axis_m)
+    return loss + section.aux_coef * aux, dict(stats, **aux_stats)
 
 
 def ppo_batch(transitions: Transition, last_value, cfg) -> dict:
@@ -111,6 +125,6 @@ def make_ppo_loss(agent, frozen, cfg):
         log_prob = agent.log_prob_fn(out.mean, out.log_std, batch["action"])
         entropy = agent.entropy_fn(out.mean, out.log_std)
         loss, stats = ppo_loss_terms(log_prob, entropy, out.value, batch, cfg)
-        return with_aux(loss, stats, out, batch["obs"], cfg.aux_coef, cfg.aux_direction_weight)
+        return with_aux(loss, stats, out, batch["obs"], cfg)
 
     return loss_fn

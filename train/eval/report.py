@@ -97,7 +97,8 @@ def training_help(cfg) -> str:
         )
     if section.aux_coef > 0:
         w = section.aux_direction_weight
-        on = f", the directions' goal points too at weight {w:g}" if w > 0 else ""
+        label = f"axes at {section.aux_direction_axis_m:g} m" if section.aux_direction_axis_m > 0 else "goal points"
+        on = f", the directions' {label} too at weight {w:g}" if w > 0 else ""
         parts.append(f"auxiliary target-offset loss (weight {section.aux_coef:g}{on})")
     if section.aux_warmup_steps:
         every = ", each present object a target" if section.aux_warmup_targets == "every_object" else ""

@@ -104,6 +104,10 @@ class AuxSettings:
     aux_coef: float = 0.0
     # its weight on the directions' samples (their goal points), against 1 on "move to <object>" ones; 0: objects only
     aux_direction_weight: float = 0.0
+    # > 0: a direction sample's label is its axis times this many metres, the same at every step (what the
+    # instruction says), not its goal point's offset, which depends on the start the policy never sees
+    # (train.algos.ppo.aux_labels); 0 unless aux_direction_weight > 0
+    aux_direction_axis_m: float = 0.0
     # > 0 (with aux_coef > 0 and rendering): before the first update of a fresh run, this many supervised steps of
     # the auxiliary loss alone on aux_warmup_scenes freshly reset training scenes (no physics; "move to <object>"
     # only unless aux_direction_weight > 0),
@@ -273,6 +277,7 @@ class TrainConfig:
             _positive_int(f"{name}.grad_accum", section.grad_accum)
             _number(f"{name}.aux_coef", section.aux_coef, 0)
             _number(f"{name}.aux_direction_weight", section.aux_direction_weight, 0)
+            _number(f"{name}.aux_direction_axis_m", section.aux_direction_axis_m, 0)
         _number("ppo.value_lr", self.ppo.value_lr, 0, 1, lo_open=True)
         _number("ppo.gamma", self.ppo.gamma, 0, 1)
         _number("ppo.lam", self.ppo.lam, 0, 1)
@@ -645,6 +650,12 @@ def check_training(cfg: TrainConfig) -> TrainConfig:
         f"{stage}.aux_direction_weight",
         section.aux_direction_weight,
         f"0 unless {stage}.aux_coef > 0 (it weighs the auxiliary loss's direction samples)",
+    )
+    _check(
+        section.aux_direction_axis_m == 0 or section.aux_direction_weight > 0,
+        f"{stage}.aux_direction_axis_m",
+        section.aux_direction_axis_m,
+        f"0 unless {stage}.aux_direction_weight > 0 (it labels the auxiliary loss's direction samples)",
     )
     objects = cfg.env.instructions == "all" and cfg.env.object_share != 0
     _check(

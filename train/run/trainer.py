@@ -339,6 +339,7 @@ class Trainer:
             section.aux_warmup_lr,
             self.cfg.seed,
             direction_weight=section.aux_direction_weight,
+            direction_axis_m=section.aux_direction_axis_m,
             extra=extra,
             log=log,
             targets=targets,
