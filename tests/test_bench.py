@@ -134,3 +134,35 @@ def test_stop_traces_tells_overshoot_from_drift():
     assert counts["left_for_good_in_the_entry_chunk (overshoot)"] == 1
     assert counts["left_for_good_in_a_later_decision (drift)"] == 2
     assert counts["first_exit_in_the_entry_chunk"] == 2 and counts["first_exit_in_a_later_decision"] == 1
+
+
+def test_direction_reach_bins_starts_along_the_axis_and_lists_only_failures():
+    """bench/direction_reach.py: the start is measured along the direction's axis (move left: -x, so the starts
+    furthest left fill its last quarter); failures come shortest first. Catches the start binned by raw x whatever
+    the direction, or successes listed as failures."""
+    import importlib.util
+    import pathlib
+
+    import numpy as np
+
+    path = pathlib.Path(__file__).parents[1] / "bench" / "direction_reach.py"
+    spec = importlib.util.spec_from_file_location("direction_reach", path)
+    direction_reach = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(direction_reach)
+    x = np.array([-0.16, -0.12, -0.08, -0.04, 0.0, 0.04, 0.08, 0.12])
+    reached = np.array([0.10, 0.12, 0.3, 0.3, 0.3, 0.3, 0.3, 0.3])  # the two starting furthest left stop short
+    result = {
+        "scene": np.arange(8) + 100,
+        "start": np.stack([x, np.zeros(8), np.full(8, 0.4)], axis=1),
+        "displacement": np.stack([np.zeros(8), reached / 2, reached], axis=1),
+        "predicted": np.full((8, 2), 0.1),
+        "goal_offset": np.full((8, 2), 0.2),
+        "success": reached >= 0.2,
+    }
+    report = direction_reach.summary(result, np.array([-1.0, 0.0]))
+    assert report["episodes"] == 8 and report["success"] == 6
+    assert [f["scene"] for f in report["failures"]] == [100, 101]
+    assert report["failures"][0]["start_along_m"] == 0.16
+    last = report["by_start"][-1]  # the starts furthest along the axis: x = -0.16, -0.12
+    assert last["episodes"] == 2 and last["success"] == 0 and last["displacement_m"][-1] == 0.11
+    assert sum(row["episodes"] for row in report["by_start"]) == 8
