@@ -26,7 +26,8 @@ import numpy as np
 
 def reach(cfg, agent, params, instruction: str, batch: int = 64) -> dict:
     """{start (E, 3), displacement (E, T + 1), predicted (E, T), goal_offset (E, T), success (E,)} along the axis of
-    `instruction` on its test episodes (T decisions; displacement before each decision and after the last)."""
+    `instruction` on its test episodes (T decisions; displacement before each decision and after the last; success:
+    first passage at any sub-action, the test table's)."""
     from mjx_cdpr import tasks
     from mjx_cdpr.batched import BatchedEnv
     from train.algos.ppo import AUX_SCALE
@@ -55,12 +56,13 @@ def reach(cfg, agent, params, instruction: str, batch: int = 64) -> dict:
             out = agent.forward(params, state.obs)
             tool = state.info["privileged"]["tool_pos"]
             predicted = along(out.aux[:, :2] * AUX_SCALE) if out.aux is not None else jnp.full(tool.shape[0], jnp.nan)
-            record = (along(tool - start), predicted, along(state.obs["critic"][:, :2]))
-            return env.observe(env.advance(state, agent.deterministic_fn(out.mean))), record
+            goal = along(state.obs["critic"][:, :2])
+            state = env.observe(env.advance(state, agent.deterministic_fn(out.mean)))
+            return state, (along(tool - start), predicted, goal, state.info["success"])
 
-        state, (moved, predicted, goal) = jax.lax.scan(step, state, None, length=env.episode_length)
+        state, (moved, predicted, goal, success) = jax.lax.scan(step, state, None, length=env.episode_length)
         final = along(state.info["privileged"]["tool_pos"] - start)
-        return start, jnp.concatenate([moved, final[None]]).T, predicted.T, goal.T
+        return start, jnp.concatenate([moved, final[None]]).T, predicted.T, goal.T, success.max(axis=0)
 
     parts = []
     for begin in range(0, ids.size, batch):
@@ -68,14 +70,14 @@ def reach(cfg, agent, params, instruction: str, batch: int = 64) -> dict:
         parts.append(
             [np.asarray(x)[: min(batch, ids.size - begin)] for x in run(params, keys[idx], jnp.asarray(ids[idx]))]
         )
-    start, displacement, predicted, goal = (np.concatenate(p) for p in zip(*parts))
+    start, displacement, predicted, goal, success = (np.concatenate(p) for p in zip(*parts))
     return {
         "scene": mine,
         "start": start,
         "displacement": displacement,
         "predicted": predicted,
         "goal_offset": goal,
-        "success": displacement.max(axis=1) >= env_cfg.direction_success_distance,
+        "success": success > 0,
     }
 
 
