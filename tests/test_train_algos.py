@@ -405,11 +405,9 @@ def test_aux_direction_axis_label_is_the_instruction_not_the_unseen_goal_point()
     assert float(loss_goal) == pytest.approx(0.1 * (1.5**2) / 1.2, rel=1e-5)
 
 
-def test_aux_direction_axis_needs_direction_samples():
+def test_aux_direction_axis_is_checked_in_one_line():
     from train.run.config import load_config
 
-    with pytest.raises(ValueError, match=r"ppo.aux_direction_axis_m.*0 unless ppo.aux_direction_weight > 0"):
-        load_config("cpu_pixels_objects", ["ppo.aux_direction_weight=0", "ppo.aux_direction_axis_m=0.25"])
-    with pytest.raises(ValueError, match=r"ppo.aux_direction_axis_m"):
+    with pytest.raises(ValueError, match=r"ppo.aux_direction_axis_m=-1.0 is invalid"):
         load_config("cpu_pixels_objects", ["ppo.aux_direction_axis_m=-1"])
     assert load_config("cpu_pixels_objects", ["ppo.aux_direction_axis_m=0.25"]).ppo.aux_direction_axis_m == 0.25

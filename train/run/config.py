@@ -106,7 +106,7 @@ class AuxSettings:
     aux_direction_weight: float = 0.0
     # > 0: a direction sample's label is its axis times this many metres, the same at every step (what the
     # instruction says), not its goal point's offset, which depends on the start the policy never sees
-    # (train.algos.ppo.aux_labels); 0 unless aux_direction_weight > 0
+    # (train.algos.ppo.aux_labels); no effect while aux_direction_weight is 0
     aux_direction_axis_m: float = 0.0
     # > 0 (with aux_coef > 0 and rendering): before the first update of a fresh run, this many supervised steps of
     # the auxiliary loss alone on aux_warmup_scenes freshly reset training scenes (no physics; "move to <object>"
@@ -650,12 +650,6 @@ def check_training(cfg: TrainConfig) -> TrainConfig:
         f"{stage}.aux_direction_weight",
         section.aux_direction_weight,
         f"0 unless {stage}.aux_coef > 0 (it weighs the auxiliary loss's direction samples)",
-    )
-    _check(
-        section.aux_direction_axis_m == 0 or section.aux_direction_weight > 0,
-        f"{stage}.aux_direction_axis_m",
-        section.aux_direction_axis_m,
-        f"0 unless {stage}.aux_direction_weight > 0 (it labels the auxiliary loss's direction samples)",
     )
     objects = cfg.env.instructions == "all" and cfg.env.object_share != 0
     _check(
