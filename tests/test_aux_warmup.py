@@ -196,8 +196,10 @@ def test_the_tables_say_a_run_was_warmed_up():
     line = training_help(load_config("cpu_pixels_objects", ["ppo.aux_warmup_steps=3000"]))
     assert "a perception warm-up first (3000 supervised steps of that loss on 32768 reset scenes)" in line
     assert "warm-up" not in training_help(load_config("cpu_pixels_objects", ["ppo.aux_warmup_steps=0"]))
-    assert "(weight 0.25, the directions' goal points too at weight 0.1)" in line
-    assert "goal points" not in training_help(load_config("cpu_pixels_objects", ["ppo.aux_direction_weight=0"]))
+    assert "(weight 0.25, the directions' axes at 0.25 m too at weight 0.1)" in line
+    goal_points = training_help(load_config("cpu_pixels_objects", ["ppo.aux_direction_axis_m=0"]))
+    assert "(weight 0.25, the directions' goal points too at weight 0.1)" in goal_points
+    assert "directions'" not in training_help(load_config("cpu_pixels_objects", ["ppo.aux_direction_weight=0"]))
     every = training_help(load_config("cpu_pixels_objects", ["ppo.aux_warmup_targets=every_object"]))
     assert "reset scenes, each present object a target)" in every
 

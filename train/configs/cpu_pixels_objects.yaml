@@ -11,6 +11,8 @@
 #   ppo.aux_warmup_steps      before the first update, supervised steps of that loss alone on reset scenes
 #                             (no physics, no LLM pass): the towers learn to find the named object first
 #   aux_direction_weight      that loss also counts the directions' goal points (weight 0.1), and
+#   aux_direction_axis_m      a direction's label is its axis at 0.25 m at every step, not its goal point's offset
+#                             (which depends on the start the policy cannot see: that head told it to stop short)
 #   aux_to_action             the action head reads its prediction (computed from the cameras and the
 #                             instruction; stop-gradient): one "move along the predicted offset" for every
 #                             instruction
@@ -40,6 +42,7 @@ ppo:
   critic: privileged
   aux_coef: 0.25
   aux_direction_weight: 0.1
+  aux_direction_axis_m: 0.25  # with the goal point's offset (0) seed 1 stopped short of far "move right" goals (93%)
   aux_warmup_steps: 4000      # keypoints at seed 7: 0.116 m at 2500 steps, 0.094 m at 3000, still falling
   aux_warmup_scenes: 32768    # 8192 were memorised (training batches 0.13 m, held-out 0.20 m after 3000 steps)
 checkpoint:

@@ -22,6 +22,7 @@ grpo:
   minibatches: 4
   aux_coef: 0.25
   aux_direction_weight: 0.1
+  aux_direction_axis_m: 0.25
 checkpoint:
   every: 10
 eval:

@@ -28,6 +28,7 @@ ppo:
   critic: privileged
   aux_coef: 0.25
   aux_direction_weight: 0.1
+  aux_direction_axis_m: 0.25  # the directions' label: their axis (cpu_pixels_objects, docs/move-to-object.md)
   aux_warmup_steps: 4000
   aux_warmup_scenes: 65536
   aux_warmup_batch: 256
