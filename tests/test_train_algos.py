@@ -397,7 +397,9 @@ def test_aux_direction_axis_label_is_the_instruction_not_the_unseen_goal_point()
     }
     labels = np.asarray(ppo.aux_labels(obs, 0.25)) * ppo.AUX_SCALE
     np.testing.assert_allclose(labels, [[0.25, 0, 0], [0, -0.25, 0], [0.05, 0.1, 0.0]], atol=1e-6)
-    np.testing.assert_allclose(np.asarray(ppo.aux_labels(obs)) * ppo.AUX_SCALE, np.asarray(obs["critic"][:, :3]), atol=1e-6)
+    np.testing.assert_allclose(
+        np.asarray(ppo.aux_labels(obs)) * ppo.AUX_SCALE, np.asarray(obs["critic"][:, :3]), atol=1e-6
+    )
     prediction = jnp.asarray(labels / ppo.AUX_SCALE)
     loss, stats = ppo.aux_target_loss(prediction, obs, 0.1, 0.25)
     assert float(loss) == pytest.approx(0.0, abs=1e-9) and float(stats["aux_direction_error_m"]) < 1e-6
