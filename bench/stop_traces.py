@@ -147,13 +147,10 @@ def main(argv=None) -> int:
     p.add_argument("--checkpoint", default="best")
     p.add_argument("--out", type=pathlib.Path, default=None)
     args = p.parse_args(argv)
-    from train.run.checkpoint import checkpoint_label, load_selected
-    from train.run.rundir import run_config
-    from train.run.trainer import restore_policy
+    from train.run.checkpoint import checkpoint_label
+    from train.run.trainer import restore_run
 
-    cfg = run_config(args.run)
-    flat, meta = load_selected(args.run, args.checkpoint)
-    agent, params, _ = restore_policy(cfg, flat)
+    cfg, agent, params, meta = restore_run(args.run, args.checkpoint)
     ids, distance, sizes = traces(cfg, agent, params, args.per_object)
     radius, chunk = cfg.env.object_success_radius, cfg.env.chunk
     counts = classify(distance, chunk, radius)

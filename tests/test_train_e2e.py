@@ -324,3 +324,17 @@ def test_table1_from_a_ppo_run_and_its_grpo_continuation(ppo_run, tmp_path):
     assert not table["paper_setting"]  # blank images + proprio: the paper's columns stay out
     md = (tmp_path / "table" / "table1.md").read_text()
     assert "| Move left |" in md and "paper PPO" not in md
+
+
+def test_restore_run_gives_the_saved_checkpoint(ppo_run):
+    """train.run.trainer.restore_run (what bench/stop_traces.py and bench/direction_reach.py load): the run's config
+    and the named save's trained weights, not a freshly built policy's."""
+    from train.run.checkpoint import flat_params, load_selected
+    from train.run.trainer import restore_run
+
+    cfg, agent, params, meta = restore_run(ppo_run["run_dir"], "latest")
+    flat, want = load_selected(ppo_run["run_dir"], "latest")
+    assert cfg.stage == "ppo" and meta["update"] == want["update"]
+    got = flat_params(params[0])
+    assert set(got) == set(flat)
+    assert all(np.array_equal(np.asarray(got[k]), np.asarray(flat[k])) for k in flat)

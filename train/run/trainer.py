@@ -227,6 +227,18 @@ def restore_policy(cfg, flat: dict):
     return agent, (unflat_params(trainable, flat), frozen), pcfg
 
 
+def restore_run(run_dir, checkpoint: str = "best"):
+    """(TrainConfig, agent, params, checkpoint meta) of a mjx-cdpr-train run folder's save `checkpoint` (best,
+    latest or a step number), with checkpoint.load_selected's one-line errors."""
+    from train.run.checkpoint import load_selected
+    from train.run.rundir import run_config
+
+    cfg = run_config(run_dir)
+    flat, meta = load_selected(run_dir, checkpoint)
+    agent, params, _ = restore_policy(cfg, flat)
+    return cfg, agent, params, meta
+
+
 class Trainer:
     def __init__(self, cfg, *, mesh=None, base_env_factory=None):
         self.cfg = cfg
