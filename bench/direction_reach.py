@@ -25,9 +25,9 @@ import numpy as np
 
 
 def reach(cfg, agent, params, instruction: str, batch: int = 64) -> dict:
-    """{start (E, 3), displacement (E, T + 1), predicted (E, T), goal_offset (E, T), success (E,)} along the axis of
-    `instruction` on its test episodes (T decisions; displacement before each decision and after the last; success:
-    first passage at any sub-action, the test table's)."""
+    """{axis (2,), start (E, 3), displacement (E, T + 1), predicted (E, T), goal_offset (E, T), success (E,)} along the
+    axis of `instruction` (one of tasks.DIRECTIONS) on its test episodes (T decisions; displacement before each
+    decision and after the last; success: first passage at any sub-action, the test table's)."""
     from mjx_cdpr import tasks
     from mjx_cdpr.batched import BatchedEnv
     from train.algos.ppo import AUX_SCALE
@@ -35,8 +35,6 @@ def reach(cfg, agent, params, instruction: str, batch: int = 64) -> dict:
 
     env_cfg = cfg.env.replace(instructions="all")
     validator = Validator(env_cfg, learned_policy(agent), batch)
-    if instruction not in validator.instructions[: len(tasks.DIRECTIONS)]:
-        raise ValueError(f"--instruction {instruction!r} must be one of {list(tasks.DIRECTIONS)}")
     ids, keys = validator._protocol("test", cfg.eval.test_directions, 0, cfg.eval.seed)
     mine = np.flatnonzero(np.asarray(ids) == validator.instructions.index(instruction))
     ids, keys = ids[mine], keys[mine]
@@ -72,6 +70,7 @@ def reach(cfg, agent, params, instruction: str, batch: int = 64) -> dict:
         )
     start, displacement, predicted, goal, success = (np.concatenate(p) for p in zip(*parts))
     return {
+        "axis": np.asarray(axis),
         "scene": mine,
         "start": start,
         "displacement": displacement,
@@ -134,14 +133,15 @@ def main(argv=None) -> int:
     from train.run.checkpoint import checkpoint_label
     from train.run.trainer import restore_run
 
+    if args.instruction not in tasks.DIRECTIONS:  # before the run is loaded
+        p.error(f"--instruction {args.instruction!r} must be one of {list(tasks.DIRECTIONS)}")
     cfg, agent, params, meta = restore_run(args.run, args.checkpoint)
-    try:
-        result = reach(cfg, agent, params, args.instruction)
-    except ValueError as err:
-        p.error(str(err))
-    axis = np.asarray(tasks.DIRECTION_AXES[list(tasks.DIRECTIONS).index(args.instruction)])
+    result = reach(cfg, agent, params, args.instruction)
     report = dict(
-        summary(result, axis), run=str(args.run), checkpoint=checkpoint_label(meta), instruction=args.instruction
+        summary(result, result["axis"]),
+        run=str(args.run),
+        checkpoint=checkpoint_label(meta),
+        instruction=args.instruction,
     )
     out = args.out or args.run / "eval"
     out.mkdir(parents=True, exist_ok=True)
